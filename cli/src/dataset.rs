@@ -1,0 +1,653 @@
+//! Reading (and writing labels of) datasets in the reference layout (data-format.md §1):
+//!
+//! ```text
+//! <root>/dataset.json                       optional: name, frame size, patient split
+//! <root>/<patient>/<trajectory>/<patient>_<trajectory>_labels.json
+//! <root>/<patient>/<trajectory>/<frame files named in the labels>
+//! ```
+//!
+//! The reader validates as the format says and rejects, naming the file and the entry:
+//! missing or non-integer `pos_x/pos_y`, points outside the frame, confidence outside
+//! [0, 1], fewer than two keyframes, non-increasing `frame_index`, missing frame files and
+//! PNGs of another size than declared (the last two only when frames are needed).
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+
+use serde::{Deserialize, Serialize};
+use serde_json::Value;
+use sutureformer_core::geometry::FrameSize;
+
+use crate::atomic::{WriteError, write_atomic};
+
+/// The name of the optional dataset manifest in the root folder.
+pub const MANIFEST: &str = "dataset.json";
+
+/// Everything that can be wrong with a dataset, naming the file (and entry) concerned.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum DatasetError {
+    /// A file or folder could not be read.
+    #[error("cannot read {}: {source}", path.display())]
+    Io {
+        /// The file or folder.
+        path: PathBuf,
+        /// The underlying error.
+        #[source]
+        source: std::io::Error,
+    },
+    /// A file is not valid JSON.
+    #[error("{}: invalid JSON: {source}", path.display())]
+    Json {
+        /// The file.
+        path: PathBuf,
+        /// The parser's error (with line and column).
+        #[source]
+        source: serde_json::Error,
+    },
+    /// A labels entry is invalid.
+    #[error("{}: entry {index}: {message}", path.display())]
+    Entry {
+        /// The labels file.
+        path: PathBuf,
+        /// The entry's index in `labels`.
+        index: usize,
+        /// What is wrong with it.
+        message: String,
+    },
+    /// A file is well-formed JSON but its content is invalid.
+    #[error("{}: {message}", path.display())]
+    Invalid {
+        /// The file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// The frame size can be found neither in `dataset.json`, the labels, nor a PNG.
+    #[error("{}: cannot determine the frame size: no {MANIFEST}, no width/height in the labels and no frame image", root.display())]
+    NoFrameSize {
+        /// The dataset root.
+        root: PathBuf,
+    },
+    /// A split name that the dataset does not define.
+    #[error("unknown split {name:?}: the dataset defines {known}")]
+    UnknownSplit {
+        /// The requested split.
+        name: String,
+        /// The splits it has.
+        known: String,
+    },
+    /// A split was requested but the dataset has no split definition.
+    #[error("{}: no split definition: the dataset has no {MANIFEST}; name a split file", root.display())]
+    NoSplit {
+        /// The dataset root.
+        root: PathBuf,
+    },
+    /// A patient named in a split has no folder.
+    #[error("split {split:?} names patient {patient:?}, which has no trajectories under {}", root.display())]
+    MissingPatient {
+        /// The dataset root.
+        root: PathBuf,
+        /// The split.
+        split: String,
+        /// The patient id.
+        patient: String,
+    },
+    /// A frame image named in the labels does not exist.
+    #[error("{}: entry {index}: frame file {} is missing", path.display(), frame.display())]
+    MissingFrame {
+        /// The labels file.
+        path: PathBuf,
+        /// The entry's index.
+        index: usize,
+        /// The missing image.
+        frame: PathBuf,
+    },
+    /// A frame image does not have the declared size.
+    #[error("{}: is {found_w}x{found_h}, the dataset declares {want_w}x{want_h}", path.display())]
+    FrameSizeMismatch {
+        /// The image.
+        path: PathBuf,
+        /// Declared width.
+        want_w: u32,
+        /// Declared height.
+        want_h: u32,
+        /// Actual width.
+        found_w: u32,
+        /// Actual height.
+        found_h: u32,
+    },
+    /// A frame image could not be decoded.
+    #[error("{}: cannot read image: {message}", path.display())]
+    Image {
+        /// The image.
+        path: PathBuf,
+        /// The decoder's message.
+        message: String,
+    },
+    /// Writing a file failed.
+    #[error(transparent)]
+    Write(#[from] WriteError),
+}
+
+/// The patient-level split of a dataset.
+#[derive(Debug, Clone, Default, PartialEq, Serialize, Deserialize)]
+pub struct Splits {
+    /// Training patients.
+    #[serde(default)]
+    pub train: Vec<String>,
+    /// Validation patients.
+    #[serde(default)]
+    pub val: Vec<String>,
+    /// Test patients.
+    #[serde(default)]
+    pub test: Vec<String>,
+}
+
+impl Splits {
+    /// The patients of a split by name (`train`, `val` or `test`).
+    pub fn get(&self, name: &str) -> Option<&[String]> {
+        match name {
+            "train" => Some(&self.train),
+            "val" => Some(&self.val),
+            "test" => Some(&self.test),
+            _ => None,
+        }
+    }
+
+    /// Reads a split file: `{"train": [...], "val": [...], "test": [...]}`.
+    pub fn read(path: &Path) -> Result<Self, DatasetError> {
+        read_json(path)
+    }
+}
+
+/// `dataset.json`: our manifest of a dataset. Unknown fields are kept in `extra`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Manifest {
+    /// Format version of this manifest.
+    pub format_version: u32,
+    /// Dataset name.
+    pub name: String,
+    /// Default frame width in pixels.
+    pub width: u32,
+    /// Default frame height in pixels.
+    pub height: u32,
+    /// The patient-level split.
+    pub split: Splits,
+    /// Everything else (for synthetic data: the generator and its configuration).
+    #[serde(flatten)]
+    pub extra: BTreeMap<String, Value>,
+}
+
+/// Identifies a trajectory: `<patient>/<trajectory>`.
+#[derive(Debug, Clone, PartialEq, Eq, PartialOrd, Ord, Hash)]
+pub struct TrajectoryId {
+    /// Patient folder name.
+    pub patient: String,
+    /// Trajectory folder name.
+    pub trajectory: String,
+}
+
+impl std::fmt::Display for TrajectoryId {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        write!(f, "{}/{}", self.patient, self.trajectory)
+    }
+}
+
+/// One labels entry (one video frame).
+#[derive(Debug, Clone, PartialEq)]
+pub struct Label {
+    /// Frame image, relative to the trajectory folder.
+    pub frame_file: String,
+    /// Annotated tip column (integer pixel).
+    pub x: i64,
+    /// Annotated tip row (integer pixel).
+    pub y: i64,
+    /// Whether this is an expert keyframe.
+    pub is_keyframe: bool,
+    /// 1.0 on keyframes, 0.45..0.9 on interpolated frames.
+    pub confidence: f64,
+    /// Video frame number, when the file records it.
+    pub frame_index: Option<u32>,
+    /// Rendered tip position (synthetic data only).
+    pub truth: Option<[f64; 2]>,
+    /// Whether the tip is visible (synthetic data only).
+    pub tip_visible: Option<bool>,
+}
+
+/// A loaded, validated trajectory.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Trajectory {
+    /// Its id.
+    pub id: TrajectoryId,
+    /// Its folder.
+    pub dir: PathBuf,
+    /// Its frame size.
+    pub frame: FrameSize,
+    /// One entry per frame, in time order.
+    pub labels: Vec<Label>,
+}
+
+/// Where a trajectory lives on disk, before it is loaded.
+#[derive(Debug, Clone, PartialEq)]
+pub struct TrajectoryRef {
+    /// Its id.
+    pub id: TrajectoryId,
+    /// Its folder.
+    pub dir: PathBuf,
+    /// Its labels file.
+    pub labels_path: PathBuf,
+}
+
+/// A dataset found on disk: its manifest (if any) and its trajectories, sorted by id.
+#[derive(Debug, Clone)]
+pub struct Dataset {
+    root: PathBuf,
+    manifest: Option<Manifest>,
+    splits: Option<Splits>,
+    trajectories: Vec<TrajectoryRef>,
+    frame: Option<FrameSize>,
+}
+
+/// The labels file name of a trajectory: `<patient>_<trajectory>_labels.json`.
+pub fn labels_file_name(id: &TrajectoryId) -> String {
+    format!("{}_{}_labels.json", id.patient, id.trajectory)
+}
+
+fn read_json<T: serde::de::DeserializeOwned>(path: &Path) -> Result<T, DatasetError> {
+    let bytes = std::fs::read(path).map_err(|source| DatasetError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    serde_json::from_slice(&bytes).map_err(|source| DatasetError::Json {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
+fn sorted_subdirs(dir: &Path) -> Result<Vec<(String, PathBuf)>, DatasetError> {
+    let io = |source| DatasetError::Io {
+        path: dir.to_path_buf(),
+        source,
+    };
+    let mut out = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(io)? {
+        let entry = entry.map_err(io)?;
+        if !entry.file_type().map_err(io)?.is_dir() {
+            continue;
+        }
+        let name = entry.file_name();
+        let Some(name) = name.to_str() else {
+            return Err(DatasetError::Invalid {
+                path: entry.path(),
+                message: "folder name is not valid UTF-8".to_string(),
+            });
+        };
+        if !name.starts_with('.') {
+            out.push((name.to_string(), entry.path()));
+        }
+    }
+    out.sort();
+    Ok(out)
+}
+
+impl Dataset {
+    /// Finds the dataset under `root`. `splits` names a split file, used when the dataset
+    /// has no `dataset.json` (or to override its split).
+    pub fn open(root: &Path, splits: Option<&Path>) -> Result<Self, DatasetError> {
+        let manifest_path = root.join(MANIFEST);
+        let manifest: Option<Manifest> = if manifest_path.exists() {
+            Some(read_json(&manifest_path)?)
+        } else {
+            None
+        };
+        let frame = match &manifest {
+            Some(m) => {
+                Some(
+                    FrameSize::new(m.width, m.height).map_err(|e| DatasetError::Invalid {
+                        path: manifest_path.clone(),
+                        message: e.to_string(),
+                    })?,
+                )
+            }
+            None => None,
+        };
+        let splits = match splits {
+            Some(p) => Some(Splits::read(p)?),
+            None => manifest.as_ref().map(|m| m.split.clone()),
+        };
+        let mut trajectories = Vec::new();
+        for (patient, pdir) in sorted_subdirs(root)? {
+            for (trajectory, tdir) in sorted_subdirs(&pdir)? {
+                let id = TrajectoryId {
+                    patient: patient.clone(),
+                    trajectory,
+                };
+                let labels_path = tdir.join(labels_file_name(&id));
+                if !labels_path.is_file() {
+                    return Err(DatasetError::Invalid {
+                        path: tdir,
+                        message: format!(
+                            "trajectory folder without its labels file {}",
+                            labels_file_name(&id)
+                        ),
+                    });
+                }
+                trajectories.push(TrajectoryRef {
+                    id,
+                    dir: tdir,
+                    labels_path,
+                });
+            }
+        }
+        Ok(Self {
+            root: root.to_path_buf(),
+            manifest,
+            splits,
+            trajectories,
+            frame,
+        })
+    }
+
+    /// The dataset's root folder.
+    pub fn root(&self) -> &Path {
+        &self.root
+    }
+
+    /// `dataset.json`, when present.
+    pub fn manifest(&self) -> Option<&Manifest> {
+        self.manifest.as_ref()
+    }
+
+    /// Every trajectory found, sorted by id.
+    pub fn trajectories(&self) -> &[TrajectoryRef] {
+        &self.trajectories
+    }
+
+    /// The trajectories of a named split (`None`: all of them). Every patient the split
+    /// names must have trajectories.
+    pub fn select(&self, split: Option<&str>) -> Result<Vec<&TrajectoryRef>, DatasetError> {
+        let Some(name) = split else {
+            return Ok(self.trajectories.iter().collect());
+        };
+        let splits = self.splits.as_ref().ok_or_else(|| DatasetError::NoSplit {
+            root: self.root.clone(),
+        })?;
+        let patients = splits.get(name).ok_or_else(|| DatasetError::UnknownSplit {
+            name: name.to_string(),
+            known: "train, val and test".to_string(),
+        })?;
+        for p in patients {
+            if !self.trajectories.iter().any(|t| &t.id.patient == p) {
+                return Err(DatasetError::MissingPatient {
+                    root: self.root.clone(),
+                    split: name.to_string(),
+                    patient: p.clone(),
+                });
+            }
+        }
+        Ok(self
+            .trajectories
+            .iter()
+            .filter(|t| patients.contains(&t.id.patient))
+            .collect())
+    }
+
+    /// Loads and validates one trajectory. With `frames_needed`, every frame file must
+    /// exist and be a PNG of the trajectory's frame size.
+    pub fn load(&self, t: &TrajectoryRef, frames_needed: bool) -> Result<Trajectory, DatasetError> {
+        let path = &t.labels_path;
+        let doc: Value = read_json(path)?;
+        let invalid = |message: String| DatasetError::Invalid {
+            path: path.clone(),
+            message,
+        };
+        let entries = doc
+            .get("labels")
+            .and_then(Value::as_array)
+            .ok_or_else(|| invalid("no \"labels\" array".to_string()))?;
+        let frame = match (
+            doc.get("width").and_then(Value::as_u64),
+            doc.get("height").and_then(Value::as_u64),
+        ) {
+            (Some(w), Some(h)) => FrameSize::new(
+                u32::try_from(w).unwrap_or(u32::MAX),
+                u32::try_from(h).unwrap_or(u32::MAX),
+            )
+            .map_err(|e| invalid(e.to_string()))?,
+            _ => match self.frame {
+                Some(f) => f,
+                None => self.frame_size_from_png(t, entries)?,
+            },
+        };
+        let mut labels = Vec::with_capacity(entries.len());
+        for (index, entry) in entries.iter().enumerate() {
+            let label = parse_label(entry, frame).map_err(|message| DatasetError::Entry {
+                path: path.clone(),
+                index,
+                message,
+            })?;
+            if let Some(prev) = labels.last() {
+                check_order(prev, &label).map_err(|message| DatasetError::Entry {
+                    path: path.clone(),
+                    index,
+                    message,
+                })?;
+            }
+            labels.push(label);
+        }
+        let keyframes = labels.iter().filter(|l| l.is_keyframe).count();
+        if keyframes < 2 {
+            return Err(invalid(format!(
+                "{keyframes} keyframes; a trajectory needs at least 2"
+            )));
+        }
+        if frames_needed {
+            for (index, l) in labels.iter().enumerate() {
+                let frame_path = t.dir.join(&l.frame_file);
+                if !frame_path.is_file() {
+                    return Err(DatasetError::MissingFrame {
+                        path: path.clone(),
+                        index,
+                        frame: frame_path,
+                    });
+                }
+                let (w, h) = png_size(&frame_path)?;
+                if (w, h) != (frame.width(), frame.height()) {
+                    return Err(DatasetError::FrameSizeMismatch {
+                        path: frame_path,
+                        want_w: frame.width(),
+                        want_h: frame.height(),
+                        found_w: w,
+                        found_h: h,
+                    });
+                }
+            }
+        }
+        Ok(Trajectory {
+            id: t.id.clone(),
+            dir: t.dir.clone(),
+            frame,
+            labels,
+        })
+    }
+
+    fn frame_size_from_png(
+        &self,
+        t: &TrajectoryRef,
+        entries: &[Value],
+    ) -> Result<FrameSize, DatasetError> {
+        let first = entries
+            .first()
+            .and_then(|e| e.get("frame_file"))
+            .and_then(Value::as_str)
+            .map(|f| t.dir.join(f))
+            .filter(|p| p.is_file())
+            .ok_or_else(|| DatasetError::NoFrameSize {
+                root: self.root.clone(),
+            })?;
+        let (w, h) = png_size(&first)?;
+        FrameSize::new(w, h).map_err(|e| DatasetError::Image {
+            path: first,
+            message: e.to_string(),
+        })
+    }
+}
+
+/// The size of an image file, reading only its header.
+pub fn png_size(path: &Path) -> Result<(u32, u32), DatasetError> {
+    image::ImageReader::open(path)
+        .map_err(|source| DatasetError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?
+        .with_guessed_format()
+        .map_err(|source| DatasetError::Io {
+            path: path.to_path_buf(),
+            source,
+        })?
+        .into_dimensions()
+        .map_err(|e| DatasetError::Image {
+            path: path.to_path_buf(),
+            message: e.to_string(),
+        })
+}
+
+fn integer_field(entry: &Value, name: &str) -> Result<i64, String> {
+    let v = entry
+        .get(name)
+        .ok_or_else(|| format!("{name} is missing"))?;
+    if let Some(i) = v.as_i64() {
+        return Ok(i);
+    }
+    // Integral floats (3.0, as numpy writes them) are integers too.
+    match v.as_f64() {
+        Some(f) if f.fract() == 0.0 && f.abs() < 9.0e15 => Ok(f as i64),
+        _ => Err(format!("{name} is not an integer (got {v})")),
+    }
+}
+
+fn parse_label(entry: &Value, frame: FrameSize) -> Result<Label, String> {
+    if !entry.is_object() {
+        return Err(format!("expected an object, got {entry}"));
+    }
+    let x = integer_field(entry, "pos_x")?;
+    let y = integer_field(entry, "pos_y")?;
+    if !(0..i64::from(frame.width())).contains(&x) || !(0..i64::from(frame.height())).contains(&y) {
+        return Err(format!(
+            "point ({x}, {y}) is outside the {}x{} frame",
+            frame.width(),
+            frame.height()
+        ));
+    }
+    let is_keyframe = entry
+        .get("is_keyframe")
+        .ok_or("is_keyframe is missing")?
+        .as_bool()
+        .ok_or("is_keyframe is not a boolean")?;
+    let confidence = entry
+        .get("confidence")
+        .ok_or("confidence is missing")?
+        .as_f64()
+        .ok_or("confidence is not a number")?;
+    if !(0.0..=1.0).contains(&confidence) {
+        return Err(format!("confidence {confidence} is outside [0, 1]"));
+    }
+    let frame_file = entry
+        .get("frame_file")
+        .ok_or("frame_file is missing")?
+        .as_str()
+        .ok_or("frame_file is not a string")?
+        .to_string();
+    let frame_index = match entry.get("frame_index") {
+        None | Some(Value::Null) => None,
+        Some(_) => {
+            let i = integer_field(entry, "frame_index")?;
+            Some(u32::try_from(i).map_err(|_| format!("frame_index {i} is out of range"))?)
+        }
+    };
+    let truth = match (entry.get("true_x"), entry.get("true_y")) {
+        (Some(a), Some(b)) => match (a.as_f64(), b.as_f64()) {
+            (Some(a), Some(b)) => Some([a, b]),
+            _ => return Err("true_x/true_y are not numbers".to_string()),
+        },
+        _ => None,
+    };
+    let tip_visible = entry.get("tip_visible").and_then(Value::as_bool);
+    Ok(Label {
+        frame_file,
+        x,
+        y,
+        is_keyframe,
+        confidence,
+        frame_index,
+        truth,
+        tip_visible,
+    })
+}
+
+fn check_order(prev: &Label, next: &Label) -> Result<(), String> {
+    match (prev.frame_index, next.frame_index) {
+        (Some(a), Some(b)) if b <= a => Err(format!(
+            "frame_index {b} does not increase (previous entry: {a})"
+        )),
+        (Some(_), None) | (None, Some(_)) => {
+            Err("frame_index is present in some entries but not in others".to_string())
+        }
+        _ => Ok(()),
+    }
+}
+
+/// One entry as written to a labels file.
+#[derive(Debug, Serialize)]
+struct LabelOut<'a> {
+    frame_file: &'a str,
+    pos_x: i64,
+    pos_y: i64,
+    is_keyframe: bool,
+    confidence: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    frame_index: Option<u32>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    true_x: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    true_y: Option<f64>,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    tip_visible: Option<bool>,
+}
+
+/// Writes a labels file (atomically) in the reference format, plus our `width` and
+/// `height` so the file carries its own frame size.
+pub fn write_labels(path: &Path, frame: FrameSize, labels: &[Label]) -> Result<(), DatasetError> {
+    #[derive(Serialize)]
+    struct File<'a> {
+        width: u32,
+        height: u32,
+        labels: Vec<LabelOut<'a>>,
+    }
+    let file = File {
+        width: frame.width(),
+        height: frame.height(),
+        labels: labels
+            .iter()
+            .map(|l| LabelOut {
+                frame_file: &l.frame_file,
+                pos_x: l.x,
+                pos_y: l.y,
+                is_keyframe: l.is_keyframe,
+                confidence: l.confidence,
+                frame_index: l.frame_index,
+                true_x: l.truth.map(|t| t[0]),
+                true_y: l.truth.map(|t| t[1]),
+                tip_visible: l.tip_visible,
+            })
+            .collect(),
+    };
+    let mut bytes = serde_json::to_vec_pretty(&file).map_err(|source| DatasetError::Json {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    bytes.push(b'\n');
+    write_atomic(path, &bytes)?;
+    Ok(())
+}

@@ -1,0 +1,7 @@
+//! The `sutureformer` command-line tool's library: the dataset reader and the commands,
+//! usable from other tools and tests.
+
+pub mod atomic;
+pub mod dataset;
+pub mod densify;
+pub mod score;

@@ -1,0 +1,114 @@
+//! `sutureformer`: the command-line tool of SutureFormer.
+
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+use clap::{Parser, Subcommand};
+use sutureformer::dataset::Dataset;
+use sutureformer::score::{self, Format};
+use sutureformer_core::metrics::Protocol;
+use sutureformer_core::split::Setting;
+
+/// Needle-tip trajectory prediction for surgical suturing video.
+#[derive(Debug, Parser)]
+#[command(name = "sutureformer", version, about)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Debug, Subcommand)]
+enum Command {
+    /// Densify expert keyframes into a per-frame labels file (natural cubic spline).
+    Densify {
+        /// Input JSON: {"width": W, "height": H, "keyframes": [{"frame_index": i, "x": .., "y": ..}, ...]}.
+        #[arg(long)]
+        keyframes: PathBuf,
+        /// Output labels file in the reference format.
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Score predictions on a dataset: ADE, FDE and discrete Fréchet distance in pixels.
+    Score {
+        /// Dataset root in the reference layout.
+        #[arg(long)]
+        data: PathBuf,
+        /// Evaluation setting.
+        #[arg(long, value_parser = parse_setting)]
+        setting: Setting,
+        /// Predictions JSON: {"<patient>/<trajectory>": [[x, y], ...]}, pixels.
+        #[arg(long)]
+        pred: PathBuf,
+        /// Score only this split (train, val or test); default: every trajectory.
+        #[arg(long)]
+        split: Option<String>,
+        /// Split file {"train": [...], "val": [...], "test": [...]} for datasets without
+        /// dataset.json (or to override its split).
+        #[arg(long)]
+        splits: Option<PathBuf>,
+        /// Which predicted frames are scored.
+        #[arg(long, default_value = "keyframe", value_parser = parse_protocol)]
+        protocol: Protocol,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = Format::Table)]
+        format: Format,
+    },
+}
+
+fn parse_setting(s: &str) -> Result<Setting, String> {
+    s.parse()
+        .map_err(|e: sutureformer_core::Error| e.to_string())
+}
+
+fn parse_protocol(s: &str) -> Result<Protocol, String> {
+    s.parse()
+        .map_err(|e: sutureformer_core::Error| e.to_string())
+}
+
+fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
+    match cli.command {
+        Command::Densify { keyframes, out } => {
+            let n = sutureformer::densify::run(&keyframes, &out)?;
+            eprintln!("wrote {n} labels to {}", out.display());
+        }
+        Command::Score {
+            data,
+            setting,
+            pred,
+            split,
+            splits,
+            protocol,
+            format,
+        } => {
+            let dataset = Dataset::open(&data, splits.as_deref())?;
+            let predictions = score::read_predictions(&pred)?;
+            let report = score::score(&dataset, split.as_deref(), setting, protocol, &predictions)?;
+            for (id, reason) in &report.skipped {
+                eprintln!("skipped {id}: {reason}");
+            }
+            if report.unused_predictions > 0 {
+                eprintln!(
+                    "note: {} predictions belong to trajectories that were not scored",
+                    report.unused_predictions
+                );
+            }
+            print!("{}", report.render(format, setting, protocol));
+        }
+    }
+    Ok(())
+}
+
+fn main() -> ExitCode {
+    match run(Cli::parse()) {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e}");
+            let mut source = e.source();
+            while let Some(s) = source {
+                eprintln!("  caused by: {s}");
+                source = s.source();
+            }
+            ExitCode::FAILURE
+        }
+    }
+}

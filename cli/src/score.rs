@@ -1,0 +1,251 @@
+//! `sutureformer score`: scores predictions of any method on a dataset with our protocol
+//! (method.md §2, §10).
+//!
+//! Predictions are `{"<patient>/<trajectory>": [[x, y], ...]}` in pixels, one point per
+//! predicted frame of the setting, in order.
+
+use std::collections::BTreeMap;
+use std::fmt::Write as _;
+use std::path::{Path, PathBuf};
+
+use serde_json::Value;
+use sutureformer_core::geometry::PixelPoint;
+use sutureformer_core::metrics::{self, Aggregate, Protocol, Scores};
+use sutureformer_core::split::{Setting, split};
+
+use crate::dataset::{Dataset, DatasetError, Trajectory};
+
+/// A failed scoring run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum ScoreError {
+    /// The dataset is invalid.
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    /// The predictions file is invalid.
+    #[error("{}: {message}", path.display())]
+    Predictions {
+        /// The predictions file.
+        path: PathBuf,
+        /// What is wrong.
+        message: String,
+    },
+    /// A trajectory that the setting scores has no prediction.
+    #[error("no prediction for trajectory {trajectory} (the setting predicts {expected} frames)")]
+    Missing {
+        /// The trajectory id.
+        trajectory: String,
+        /// How many points it needs.
+        expected: usize,
+    },
+    /// A prediction has the wrong number of points.
+    #[error(
+        "prediction for trajectory {trajectory} has {found} points, the setting predicts {expected} frames"
+    )]
+    WrongLength {
+        /// The trajectory id.
+        trajectory: String,
+        /// How many points it needs.
+        expected: usize,
+        /// How many it has.
+        found: usize,
+    },
+    /// Every selected trajectory was skipped.
+    #[error("nothing to score: all {skipped} selected trajectories were skipped")]
+    Nothing {
+        /// How many were skipped.
+        skipped: usize,
+    },
+}
+
+/// Predictions read from a file, by trajectory id.
+pub type Predictions = BTreeMap<String, Vec<PixelPoint>>;
+
+/// Reads a predictions file, checking every point.
+pub fn read_predictions(path: &Path) -> Result<Predictions, ScoreError> {
+    let bad = |message: String| ScoreError::Predictions {
+        path: path.to_path_buf(),
+        message,
+    };
+    let bytes = std::fs::read(path).map_err(|source| DatasetError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let doc: Value = serde_json::from_slice(&bytes).map_err(|source| DatasetError::Json {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let obj = doc.as_object().ok_or_else(|| {
+        bad("expected an object {\"<patient>/<trajectory>\": [[x, y], ...]}".into())
+    })?;
+    let mut out = Predictions::new();
+    for (key, v) in obj {
+        let pts = v
+            .as_array()
+            .ok_or_else(|| bad(format!("{key}: expected an array of [x, y] points")))?;
+        let mut parsed = Vec::with_capacity(pts.len());
+        for (i, p) in pts.iter().enumerate() {
+            let xy = p
+                .as_array()
+                .filter(|a| a.len() == 2)
+                .and_then(|a| Some((a[0].as_f64()?, a[1].as_f64()?)));
+            match xy {
+                Some((x, y)) if x.is_finite() && y.is_finite() => {
+                    parsed.push(PixelPoint::new(x, y))
+                }
+                _ => {
+                    return Err(bad(format!(
+                        "{key}: point {i} is not [x, y] with finite numbers (got {p})"
+                    )));
+                }
+            }
+        }
+        out.insert(key.clone(), parsed);
+    }
+    Ok(out)
+}
+
+/// What a scoring run found.
+#[derive(Debug, Clone, PartialEq)]
+pub struct Report {
+    /// Mean scores over the scored trajectories.
+    pub scores: Scores,
+    /// Number of scored trajectories.
+    pub n: usize,
+    /// Number of selected trajectories skipped, with the reasons (trajectory id, reason).
+    pub skipped: Vec<(String, String)>,
+    /// Predictions for trajectories that were not scored (not selected or skipped).
+    pub unused_predictions: usize,
+}
+
+/// The true points, keyframe flags and number of predicted frames of a trajectory under a
+/// setting, or why it is skipped.
+pub struct Target {
+    /// Ground truth of the predicted frames, pixels.
+    pub truth: Vec<PixelPoint>,
+    /// Keyframe flags of the predicted frames.
+    pub is_keyframe: Vec<bool>,
+}
+
+/// The predicted part of a trajectory under a setting, or the reason it is skipped.
+pub fn target(t: &Trajectory, setting: Setting) -> Result<Target, String> {
+    let s = split(t.labels.iter().map(|l| l.is_keyframe), setting).map_err(|e| e.to_string())?;
+    let pred = &t.labels[s.n_obs..];
+    Ok(Target {
+        truth: pred
+            .iter()
+            .map(|l| PixelPoint::new(l.x as f64, l.y as f64))
+            .collect(),
+        is_keyframe: pred.iter().map(|l| l.is_keyframe).collect(),
+    })
+}
+
+/// Scores `predictions` on the selected trajectories of `data`.
+pub fn score(
+    data: &Dataset,
+    split_name: Option<&str>,
+    setting: Setting,
+    protocol: Protocol,
+    predictions: &Predictions,
+) -> Result<Report, ScoreError> {
+    let mut agg = Aggregate::new();
+    let mut skipped = Vec::new();
+    let mut used = 0;
+    let mut row = Vec::new();
+    for r in data.select(split_name)? {
+        let t = data.load(r, false)?;
+        let key = t.id.to_string();
+        let target = match target(&t, setting) {
+            Ok(x) => x,
+            Err(reason) => {
+                skipped.push((key, reason));
+                continue;
+            }
+        };
+        if protocol == Protocol::Keyframe && !target.is_keyframe.contains(&true) {
+            skipped.push((key, "no predicted frame is a keyframe".to_string()));
+            continue;
+        }
+        let n = target.truth.len();
+        let pred = predictions.get(&key).ok_or_else(|| ScoreError::Missing {
+            trajectory: key.clone(),
+            expected: n,
+        })?;
+        if pred.len() != n {
+            return Err(ScoreError::WrongLength {
+                trajectory: key,
+                expected: n,
+                found: pred.len(),
+            });
+        }
+        used += 1;
+        row.resize(n, 0.0);
+        let s = metrics::score(pred, &target.truth, &target.is_keyframe, protocol, &mut row)
+            .map_err(|e| ScoreError::Predictions {
+                path: PathBuf::from(&key),
+                message: e.to_string(),
+            })?;
+        agg.push(s);
+    }
+    let scores = agg.mean().ok_or(ScoreError::Nothing {
+        skipped: skipped.len(),
+    })?;
+    Ok(Report {
+        scores,
+        n: agg.count(),
+        skipped,
+        unused_predictions: predictions.len() - used,
+    })
+}
+
+/// Output formats of a report.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Format {
+    /// A Markdown table for people.
+    Table,
+    /// One JSON object `{"ade", "fde", "fd", "n", "skipped"}`.
+    Json,
+    /// A CSV header and one row.
+    Csv,
+}
+
+impl Report {
+    /// Renders the report.
+    pub fn render(&self, format: Format, setting: Setting, protocol: Protocol) -> String {
+        let s = &self.scores;
+        match format {
+            Format::Json => {
+                let v = serde_json::json!({
+                    "ade": s.ade,
+                    "fde": s.fde,
+                    "fd": s.fd,
+                    "n": self.n,
+                    "skipped": self.skipped.len(),
+                });
+                format!("{v}\n")
+            }
+            Format::Csv => format!(
+                "ade,fde,fd,n,skipped\n{},{},{},{},{}\n",
+                s.ade,
+                s.fde,
+                s.fd,
+                self.n,
+                self.skipped.len()
+            ),
+            Format::Table => {
+                let mut out = format!("setting {setting}, protocol {protocol} (pixels)\n\n");
+                out.push_str("| ADE | FDE | FD | n | skipped |\n|---:|---:|---:|---:|---:|\n");
+                let _ = writeln!(
+                    out,
+                    "| {:.2} | {:.2} | {:.2} | {} | {} |",
+                    s.ade,
+                    s.fde,
+                    s.fd,
+                    self.n,
+                    self.skipped.len()
+                );
+                out
+            }
+        }
+    }
+}

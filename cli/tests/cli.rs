@@ -1,0 +1,416 @@
+//! End-to-end tests of `sutureformer densify` and `sutureformer score` on small datasets
+//! written by the tests themselves.
+
+use std::path::Path;
+
+use assert_cmd::Command;
+use serde_json::{Value, json};
+use sutureformer::dataset::{
+    Dataset, DatasetError, Label, TrajectoryId, labels_file_name, write_labels,
+};
+use sutureformer::densify::densify_labels;
+use sutureformer_core::annotate::Keyframe;
+use sutureformer_core::geometry::FrameSize;
+
+const W: u32 = 640;
+const H: u32 = 480;
+
+fn frame() -> FrameSize {
+    FrameSize::new(W, H).unwrap()
+}
+
+/// Nine keyframes every 4 frames (33 frames) on a gentle curve, offset per trajectory.
+fn labels(offset: f64, n_keyframes: usize) -> Vec<Label> {
+    let keys: Vec<Keyframe> = (0..n_keyframes)
+        .map(|i| Keyframe {
+            frame_index: 4 * i as u32,
+            x: 100.0 + offset + 20.0 * i as f64,
+            y: 200.0 + 3.0 * (i * i) as f64,
+        })
+        .collect();
+    densify_labels(frame(), &keys).unwrap()
+}
+
+fn write_trajectory(root: &Path, patient: &str, trajectory: &str, labels: &[Label]) {
+    let id = TrajectoryId {
+        patient: patient.into(),
+        trajectory: trajectory.into(),
+    };
+    let path = root
+        .join(patient)
+        .join(trajectory)
+        .join(labels_file_name(&id));
+    write_labels(&path, frame(), labels).unwrap();
+}
+
+fn write_manifest(root: &Path) {
+    let m = json!({
+        "format_version": 1, "name": "test", "width": W, "height": H,
+        "split": {"train": ["001"], "val": [], "test": ["002"]}
+    });
+    std::fs::write(root.join("dataset.json"), m.to_string()).unwrap();
+}
+
+/// Two patients, three trajectories with 9 keyframes, one with only 6 keyframes.
+fn dataset() -> tempfile::TempDir {
+    let dir = tempfile::tempdir().unwrap();
+    write_manifest(dir.path());
+    write_trajectory(dir.path(), "001", "010", &labels(0.0, 9));
+    write_trajectory(dir.path(), "001", "011", &labels(10.0, 9));
+    write_trajectory(dir.path(), "002", "020", &labels(30.0, 9));
+    write_trajectory(dir.path(), "002", "021", &labels(40.0, 6));
+    dir
+}
+
+/// Predictions = ground truth of the predicted frames shifted by (dx, dy).
+fn predictions(root: &Path, k: usize, dx: f64, dy: f64) -> Value {
+    let data = Dataset::open(root, None).unwrap();
+    let mut out = serde_json::Map::new();
+    for r in data.trajectories() {
+        let t = data.load(r, false).unwrap();
+        let mut seen = 0;
+        let s = t.labels.iter().position(|l| {
+            seen += l.is_keyframe as usize;
+            seen == k
+        });
+        let Some(s) = s else { continue };
+        let pts: Vec<Value> = t.labels[s + 1..]
+            .iter()
+            .map(|l| json!([l.x as f64 + dx, l.y as f64 + dy]))
+            .collect();
+        out.insert(t.id.to_string(), Value::Array(pts));
+    }
+    Value::Object(out)
+}
+
+fn score_json(root: &Path, pred: &Value, args: &[&str]) -> Value {
+    let pred_path = root.join("pred.json");
+    std::fs::write(&pred_path, pred.to_string()).unwrap();
+    let out = Command::cargo_bin("sutureformer")
+        .unwrap()
+        .args(["score", "--data"])
+        .arg(root)
+        .arg("--pred")
+        .arg(&pred_path)
+        .args(["--format", "json"])
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    serde_json::from_slice(&out.stdout).unwrap()
+}
+
+fn score_err(root: &Path, pred: &Value, args: &[&str]) -> String {
+    let pred_path = root.join("pred.json");
+    std::fs::write(&pred_path, pred.to_string()).unwrap();
+    let out = Command::cargo_bin("sutureformer")
+        .unwrap()
+        .args(["score", "--data"])
+        .arg(root)
+        .arg("--pred")
+        .arg(&pred_path)
+        .args(args)
+        .output()
+        .unwrap();
+    assert!(!out.status.success());
+    String::from_utf8_lossy(&out.stderr).into_owned()
+}
+
+#[test]
+fn perfect_predictions_score_zero() {
+    let d = dataset();
+    let pred = predictions(d.path(), 6, 0.0, 0.0);
+    let r = score_json(d.path(), &pred, &["--setting", "kf6"]);
+    assert_eq!(
+        r,
+        json!({"ade": 0.0, "fde": 0.0, "fd": 0.0, "n": 3, "skipped": 1})
+    );
+}
+
+#[test]
+fn a_constant_offset_scores_its_length_in_both_protocols() {
+    let d = dataset();
+    for (setting, k) in [("kf6", 6), ("kf3", 3)] {
+        let pred = predictions(d.path(), k, 3.0, -4.0);
+        for protocol in ["keyframe", "dense"] {
+            let r = score_json(
+                d.path(),
+                &pred,
+                &["--setting", setting, "--protocol", protocol],
+            );
+            assert_eq!(r["ade"], 5.0, "{setting} {protocol}");
+            assert_eq!(r["fde"], 5.0);
+            assert_eq!(r["fd"], 5.0);
+        }
+    }
+    // kf3 needs 4 keyframes: the 6-keyframe trajectory counts too.
+    let r = score_json(
+        d.path(),
+        &predictions(d.path(), 3, 0.0, 0.0),
+        &["--setting", "kf3"],
+    );
+    assert_eq!((r["n"].clone(), r["skipped"].clone()), (json!(4), json!(0)));
+}
+
+#[test]
+fn protocols_differ_as_hand_computed() {
+    // One trajectory: 9 keyframes every 4 frames; kf6 observes frames 0..=20 and predicts
+    // 21..=32, whose keyframes are 24, 28, 32. Error 10 px on frame 32 only.
+    let d = tempfile::tempdir().unwrap();
+    write_manifest(d.path());
+    write_trajectory(d.path(), "001", "001", &labels(0.0, 9));
+    let mut pred = predictions(d.path(), 6, 0.0, 0.0);
+    let pts = pred["001/001"].as_array_mut().unwrap();
+    assert_eq!(pts.len(), 12);
+    let last = pts[11].as_array().unwrap().clone();
+    pts[11] = json!([
+        last[0].as_f64().unwrap() + 6.0,
+        last[1].as_f64().unwrap() + 8.0
+    ]);
+    let k = score_json(d.path(), &pred, &["--setting", "kf6"]);
+    assert_eq!(k["fde"], 10.0);
+    assert!((k["ade"].as_f64().unwrap() - 10.0 / 3.0).abs() < 1e-12);
+    assert_eq!(k["fd"], 10.0);
+    let dense = score_json(
+        d.path(),
+        &pred,
+        &["--setting", "kf6", "--protocol", "dense"],
+    );
+    assert!((dense["ade"].as_f64().unwrap() - 10.0 / 12.0).abs() < 1e-12);
+}
+
+#[test]
+fn split_selects_patients() {
+    let d = dataset();
+    let pred = predictions(d.path(), 6, 0.0, 0.0);
+    let r = score_json(d.path(), &pred, &["--setting", "kf6", "--split", "train"]);
+    assert_eq!((r["n"].clone(), r["skipped"].clone()), (json!(2), json!(0)));
+    let r = score_json(d.path(), &pred, &["--setting", "kf6", "--split", "test"]);
+    assert_eq!((r["n"].clone(), r["skipped"].clone()), (json!(1), json!(1)));
+    let err = score_err(d.path(), &pred, &["--setting", "kf6", "--split", "holdout"]);
+    assert!(err.contains("unknown split"), "{err}");
+}
+
+#[test]
+fn split_file_for_datasets_without_manifest() {
+    let d = dataset();
+    std::fs::remove_file(d.path().join("dataset.json")).unwrap();
+    let pred = predictions(d.path(), 6, 0.0, 0.0);
+    // Labels carry their own frame size, so no manifest is needed without a split.
+    let r = score_json(d.path(), &pred, &["--setting", "kf6"]);
+    assert_eq!(r["n"], 3);
+    let err = score_err(d.path(), &pred, &["--setting", "kf6", "--split", "test"]);
+    assert!(err.contains("no split definition"), "{err}");
+    let splits = d.path().join("splits.json");
+    std::fs::write(&splits, r#"{"train": [], "val": [], "test": ["001"]}"#).unwrap();
+    let r = score_json(
+        d.path(),
+        &pred,
+        &[
+            "--setting",
+            "kf6",
+            "--split",
+            "test",
+            "--splits",
+            splits.to_str().unwrap(),
+        ],
+    );
+    assert_eq!(r["n"], 2);
+}
+
+#[test]
+fn missing_and_wrong_length_predictions_name_the_trajectory() {
+    let d = dataset();
+    let mut pred = predictions(d.path(), 6, 0.0, 0.0);
+    pred.as_object_mut().unwrap().remove("001/011");
+    let err = score_err(d.path(), &pred, &["--setting", "kf6"]);
+    assert!(
+        err.contains("no prediction for trajectory 001/011"),
+        "{err}"
+    );
+    let mut pred = predictions(d.path(), 6, 0.0, 0.0);
+    pred["002/020"].as_array_mut().unwrap().pop();
+    let err = score_err(d.path(), &pred, &["--setting", "kf6"]);
+    assert!(err.contains("002/020 has 11 points"), "{err}");
+    let mut pred = predictions(d.path(), 6, 0.0, 0.0);
+    pred["002/020"][0] = json!([1.0]);
+    let err = score_err(d.path(), &pred, &["--setting", "kf6"]);
+    assert!(err.contains("002/020: point 0"), "{err}");
+    // The skipped trajectory needs no prediction, and extra ones are only noted.
+    let mut pred = predictions(d.path(), 6, 0.0, 0.0);
+    pred["002/021"] = json!([[1.0, 2.0]]);
+    assert_eq!(score_json(d.path(), &pred, &["--setting", "kf6"])["n"], 3);
+}
+
+#[test]
+fn table_and_csv_formats() {
+    let d = dataset();
+    let pred = predictions(d.path(), 6, 3.0, 4.0);
+    let pred_path = d.path().join("pred.json");
+    std::fs::write(&pred_path, pred.to_string()).unwrap();
+    let run = |format: &str| {
+        let out = Command::cargo_bin("sutureformer")
+            .unwrap()
+            .args(["score", "--setting", "kf6", "--format", format, "--data"])
+            .arg(d.path())
+            .arg("--pred")
+            .arg(&pred_path)
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        String::from_utf8(out.stdout).unwrap()
+    };
+    assert_eq!(run("csv"), "ade,fde,fd,n,skipped\n5,5,5,3,1\n");
+    let table = run("table");
+    assert!(table.contains("| 5.00 | 5.00 | 5.00 | 3 | 1 |"), "{table}");
+}
+
+#[test]
+fn densify_writes_reference_labels() {
+    let d = tempfile::tempdir().unwrap();
+    let input = d.path().join("keys.json");
+    std::fs::write(
+        &input,
+        r#"{"width": 200, "height": 200, "keyframes": [
+            {"frame_index": 10, "x": 10, "y": 0}, {"frame_index": 12, "x": 20, "y": 100},
+            {"frame_index": 14, "x": 30, "y": 0}]}"#,
+    )
+    .unwrap();
+    let out = d.path().join("sub/labels.json");
+    Command::cargo_bin("sutureformer")
+        .unwrap()
+        .args(["densify", "--keyframes"])
+        .arg(&input)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    let v: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    let labels = v["labels"].as_array().unwrap();
+    assert_eq!(labels.len(), 5);
+    // Hand-computed natural spline (see core's annotate tests): y = 0, 69, 100, 69, 0.
+    let ys: Vec<i64> = labels
+        .iter()
+        .map(|l| l["pos_y"].as_i64().unwrap())
+        .collect();
+    assert_eq!(ys, [0, 69, 100, 69, 0]);
+    assert_eq!(labels[1]["frame_file"], "000011.png");
+    assert_eq!(labels[1]["frame_index"], 11);
+    assert_eq!(labels[1]["is_keyframe"], false);
+    assert_eq!(labels[1]["confidence"], 0.45);
+    assert_eq!(labels[2]["confidence"], 1.0);
+
+    // Bad keyframes are errors naming the input.
+    std::fs::write(
+        &input,
+        r#"{"width": 200, "height": 200, "keyframes": [{"frame_index": 3, "x": 1, "y": 1}]}"#,
+    )
+    .unwrap();
+    let o = Command::cargo_bin("sutureformer")
+        .unwrap()
+        .args(["densify", "--keyframes"])
+        .arg(&input)
+        .arg("--out")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    let err = String::from_utf8_lossy(&o.stderr);
+    assert!(
+        err.contains("keys.json") && err.contains("keyframes"),
+        "{err}"
+    );
+}
+
+/// Rewrites one entry of a trajectory's labels file with `edit` and returns the reader's
+/// error.
+fn corrupt(edit: impl Fn(&mut Value)) -> DatasetError {
+    let d = dataset();
+    let id = TrajectoryId {
+        patient: "001".into(),
+        trajectory: "010".into(),
+    };
+    let path = d.path().join("001/010").join(labels_file_name(&id));
+    let mut v: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+    edit(&mut v);
+    std::fs::write(&path, v.to_string()).unwrap();
+    let data = Dataset::open(d.path(), None).unwrap();
+    let r = &data.trajectories()[0];
+    data.load(r, false).unwrap_err()
+}
+
+#[test]
+fn reader_rejects_corrupted_labels() {
+    let msg = |e: DatasetError| e.to_string();
+    let e = msg(corrupt(|v| v["labels"][3]["pos_x"] = json!(12.5)));
+    assert!(e.contains("entry 3: pos_x is not an integer"), "{e}");
+    let e = msg(corrupt(|v| {
+        v["labels"][4].as_object_mut().unwrap().remove("pos_y");
+    }));
+    assert!(e.contains("entry 4: pos_y is missing"), "{e}");
+    let e = msg(corrupt(|v| v["labels"][5]["pos_x"] = json!(640)));
+    assert!(e.contains("entry 5: point (640, "), "{e}");
+    let e = msg(corrupt(|v| v["labels"][6]["confidence"] = json!(1.5)));
+    assert!(
+        e.contains("entry 6: confidence 1.5 is outside [0, 1]"),
+        "{e}"
+    );
+    let e = msg(corrupt(|v| v["labels"][7]["frame_index"] = json!(2)));
+    assert!(
+        e.contains("entry 7: frame_index 2 does not increase"),
+        "{e}"
+    );
+    let e = msg(corrupt(|v| {
+        for l in v["labels"].as_array_mut().unwrap().iter_mut().skip(1) {
+            l["is_keyframe"] = json!(false);
+        }
+    }));
+    assert!(
+        e.contains("1 keyframes; a trajectory needs at least 2"),
+        "{e}"
+    );
+    assert!(e.contains("001_010_labels.json"), "{e}");
+    let e = msg(corrupt(|v| v["labels"] = json!({})));
+    assert!(e.contains("no \"labels\" array"), "{e}");
+    // Integral floats are accepted as integers.
+    let d = dataset();
+    let data = Dataset::open(d.path(), None).unwrap();
+    assert!(data.load(&data.trajectories()[0], false).is_ok());
+}
+
+#[test]
+fn reader_checks_frames_when_needed() {
+    let d = dataset();
+    let data = Dataset::open(d.path(), None).unwrap();
+    let r = &data.trajectories()[0];
+    let e = data.load(r, true).unwrap_err();
+    assert!(
+        matches!(e, DatasetError::MissingFrame { index: 0, .. }),
+        "{e}"
+    );
+    // Write every frame, one of the wrong size.
+    let t = data.load(r, false).unwrap();
+    for (i, l) in t.labels.iter().enumerate() {
+        let (w, h) = if i == 2 { (W / 2, H) } else { (W, H) };
+        image::RgbImage::new(w, h)
+            .save(r.dir.join(&l.frame_file))
+            .unwrap();
+    }
+    let e = data.load(r, true).unwrap_err();
+    assert!(
+        matches!(e, DatasetError::FrameSizeMismatch { found_w: 320, .. }),
+        "{e}"
+    );
+    image::RgbImage::new(W, H)
+        .save(r.dir.join(&t.labels[2].frame_file))
+        .unwrap();
+    assert!(data.load(r, true).is_ok());
+    // A trajectory folder without its labels file is an error, not a silent skip.
+    std::fs::create_dir_all(d.path().join("003/030")).unwrap();
+    let e = Dataset::open(d.path(), None).unwrap_err();
+    assert!(e.to_string().contains("003_030_labels.json"), "{e}");
+}

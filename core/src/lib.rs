@@ -1,0 +1,40 @@
+//! The portable core of SutureFormer: needle-tip trajectory prediction from endoscopic
+//! video as goal-conditioned offline reinforcement learning in pixel space.
+//!
+//! Everything here is `#![no_std]`, allocation-free unless the `alloc` feature is on, and
+//! computes every transcendental function through [`libm`] so that the same inputs give
+//! the same output bits on x86-64, wasm32 and bare-metal ARM.
+//!
+//! | module | holds |
+//! |---|---|
+//! | [`geometry`] | frame size, normalised/pixel points, clamping, the 9-action table, discretisation, one rollout step |
+//! | [`annotate`] | natural cubic spline densification of keyframes, confidence |
+//! | [`split`] | the kfK observation/prediction split |
+//! | [`extrapolate`] | test-time guidance: quadratic, hold, constant velocity, circle |
+//! | [`metrics`] | ADE, FDE, discrete Fréchet distance, the two protocols, aggregation |
+//! | [`reward`] | expert transitions, rewards and done flags for training |
+//!
+//! ```
+//! use sutureformer_core::geometry::{FrameSize, PixelPoint};
+//! let frame = FrameSize::new(1264, 902)?;
+//! let p = frame.to_normalized(PixelPoint::new(1263.0, 901.0));
+//! assert_eq!((p.x, p.y), (1.0, 1.0));
+//! # Ok::<(), sutureformer_core::Error>(())
+//! ```
+#![no_std]
+#![cfg_attr(docsrs, feature(doc_cfg))]
+
+#[cfg(feature = "alloc")]
+extern crate alloc;
+#[cfg(feature = "std")]
+extern crate std;
+
+pub mod annotate;
+mod error;
+pub mod extrapolate;
+pub mod geometry;
+pub mod metrics;
+pub mod reward;
+pub mod split;
+
+pub use error::{Error, Result};
