@@ -12,6 +12,7 @@
 //! | [`split`] | the kfK observation/prediction split |
 //! | [`extrapolate`] | test-time guidance: quadratic, hold, constant velocity, circle |
 //! | [`metrics`] | ADE, FDE, discrete Fréchet distance, the two protocols, aggregation |
+//! | [`observe`] | the crop and the guidance channel of an observed frame |
 //! | [`reward`] | expert transitions, rewards and done flags for training |
 //!
 //! ```
@@ -34,6 +35,7 @@ mod error;
 pub mod extrapolate;
 pub mod geometry;
 pub mod metrics;
+pub mod observe;
 pub mod reward;
 pub mod split;
 

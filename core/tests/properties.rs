@@ -43,6 +43,25 @@ proptest! {
     }
 
     #[test]
+    fn frechet_matches_the_full_coupling_table(p in polyline(30), q in polyline(30)) {
+        // Independent implementation: the whole (n x m) Eiter-Mannila table.
+        let (n, m) = (p.len(), q.len());
+        let mut ca = vec![vec![0.0f64; m]; n];
+        for i in 0..n {
+            for j in 0..m {
+                let d = p[i].distance(q[j]);
+                ca[i][j] = match (i, j) {
+                    (0, 0) => d,
+                    (0, _) => ca[0][j - 1].max(d),
+                    (_, 0) => ca[i - 1][0].max(d),
+                    _ => ca[i - 1][j].min(ca[i - 1][j - 1]).min(ca[i][j - 1]).max(d),
+                };
+            }
+        }
+        prop_assert_eq!(fd(&p, &q), ca[n - 1][m - 1]);
+    }
+
+    #[test]
     fn frechet_zero_on_identical(p in polyline(40)) {
         prop_assert_eq!(fd(&p, &p), 0.0);
     }
