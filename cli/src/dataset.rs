@@ -16,7 +16,8 @@ use std::path::{Path, PathBuf};
 
 use serde::{Deserialize, Serialize};
 use serde_json::Value;
-use sutureformer_core::geometry::FrameSize;
+use sutureformer_core::geometry::{FrameSize, PixelPoint};
+use sutureformer_core::split::{Setting, Skip, Split, split};
 
 use crate::atomic::{WriteError, write_atomic};
 
@@ -226,6 +227,21 @@ pub struct Trajectory {
     pub frame: FrameSize,
     /// One entry per frame, in time order.
     pub labels: Vec<Label>,
+}
+
+impl Trajectory {
+    /// Where the trajectory splits under a setting, or why the setting skips it.
+    pub fn split(&self, setting: Setting) -> Result<Split, Skip> {
+        split(self.labels.iter().map(|l| l.is_keyframe), setting)
+    }
+
+    /// The annotated tip pixels of a range of frames.
+    pub fn pixels(&self, range: std::ops::Range<usize>) -> Vec<PixelPoint> {
+        self.labels[range]
+            .iter()
+            .map(|l| PixelPoint::new(l.x as f64, l.y as f64))
+            .collect()
+    }
 }
 
 /// Where a trajectory lives on disk, before it is loaded.

@@ -2,6 +2,7 @@
 //! usable from other tools and tests.
 
 pub mod atomic;
+pub mod baseline;
 pub mod dataset;
 pub mod densify;
 pub mod score;

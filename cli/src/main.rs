@@ -4,8 +4,10 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
+use sutureformer::baseline;
 use sutureformer::dataset::Dataset;
 use sutureformer::score::{self, Format};
+use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::metrics::Protocol;
 use sutureformer_core::split::Setting;
 
@@ -27,6 +29,27 @@ enum Command {
         /// Output labels file in the reference format.
         #[arg(long)]
         out: PathBuf,
+    },
+    /// Predict with a non-learned extrapolator; writes predictions in the `score` format.
+    Baseline {
+        /// Dataset root in the reference layout.
+        #[arg(long)]
+        data: PathBuf,
+        /// Evaluation setting.
+        #[arg(long, value_parser = parse_setting)]
+        setting: Setting,
+        /// The extrapolator: quadratic, circle, hold or constant-velocity.
+        #[arg(long, value_parser = parse_extrapolator)]
+        method: Extrapolator,
+        /// Output predictions JSON.
+        #[arg(long)]
+        out: PathBuf,
+        /// Predict only this split (train, val or test); default: every trajectory.
+        #[arg(long)]
+        split: Option<String>,
+        /// Split file for datasets without dataset.json (or to override its split).
+        #[arg(long)]
+        splits: Option<PathBuf>,
     },
     /// Score predictions on a dataset: ADE, FDE and discrete Fréchet distance in pixels.
     Score {
@@ -60,6 +83,11 @@ fn parse_setting(s: &str) -> Result<Setting, String> {
         .map_err(|e: sutureformer_core::Error| e.to_string())
 }
 
+fn parse_extrapolator(s: &str) -> Result<Extrapolator, String> {
+    s.parse()
+        .map_err(|e: sutureformer_core::Error| e.to_string())
+}
+
 fn parse_protocol(s: &str) -> Result<Protocol, String> {
     s.parse()
         .map_err(|e: sutureformer_core::Error| e.to_string())
@@ -70,6 +98,27 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         Command::Densify { keyframes, out } => {
             let n = sutureformer::densify::run(&keyframes, &out)?;
             eprintln!("wrote {n} labels to {}", out.display());
+        }
+        Command::Baseline {
+            data,
+            setting,
+            method,
+            out,
+            split,
+            splits,
+        } => {
+            let dataset = Dataset::open(&data, splits.as_deref())?;
+            let result = baseline::predict(&dataset, split.as_deref(), setting, method)?;
+            for (id, reason) in &result.skipped {
+                eprintln!("skipped {id}: {reason}");
+            }
+            baseline::write_predictions(&out, &result.predictions)?;
+            eprintln!(
+                "wrote {method} predictions for {} trajectories ({} skipped) to {}",
+                result.predictions.len(),
+                result.skipped.len(),
+                out.display()
+            );
         }
         Command::Score {
             data,

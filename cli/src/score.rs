@@ -11,7 +11,7 @@ use std::path::{Path, PathBuf};
 use serde_json::Value;
 use sutureformer_core::geometry::PixelPoint;
 use sutureformer_core::metrics::{self, Aggregate, Protocol, Scores};
-use sutureformer_core::split::{Setting, split};
+use sutureformer_core::split::Setting;
 
 use crate::dataset::{Dataset, DatasetError, Trajectory};
 
@@ -118,8 +118,7 @@ pub struct Report {
     pub unused_predictions: usize,
 }
 
-/// The true points, keyframe flags and number of predicted frames of a trajectory under a
-/// setting, or why it is skipped.
+/// The ground truth of a trajectory's predicted frames under a setting.
 pub struct Target {
     /// Ground truth of the predicted frames, pixels.
     pub truth: Vec<PixelPoint>,
@@ -129,14 +128,10 @@ pub struct Target {
 
 /// The predicted part of a trajectory under a setting, or the reason it is skipped.
 pub fn target(t: &Trajectory, setting: Setting) -> Result<Target, String> {
-    let s = split(t.labels.iter().map(|l| l.is_keyframe), setting).map_err(|e| e.to_string())?;
-    let pred = &t.labels[s.n_obs..];
+    let s = t.split(setting).map_err(|e| e.to_string())?;
     Ok(Target {
-        truth: pred
-            .iter()
-            .map(|l| PixelPoint::new(l.x as f64, l.y as f64))
-            .collect(),
-        is_keyframe: pred.iter().map(|l| l.is_keyframe).collect(),
+        truth: t.pixels(s.n_obs..s.len()),
+        is_keyframe: t.labels[s.n_obs..].iter().map(|l| l.is_keyframe).collect(),
     })
 }
 

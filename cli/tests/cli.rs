@@ -414,3 +414,74 @@ fn reader_checks_frames_when_needed() {
     let e = Dataset::open(d.path(), None).unwrap_err();
     assert!(e.to_string().contains("003_030_labels.json"), "{e}");
 }
+
+fn baseline(root: &Path, setting: &str, method: &str) -> Value {
+    let out = root.join(format!("pred-{method}.json"));
+    Command::cargo_bin("sutureformer")
+        .unwrap()
+        .args([
+            "baseline",
+            "--setting",
+            setting,
+            "--method",
+            method,
+            "--data",
+        ])
+        .arg(root)
+        .arg("--out")
+        .arg(&out)
+        .assert()
+        .success();
+    serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap()
+}
+
+#[test]
+fn baselines_extrapolate_the_observation() {
+    // A straight path at constant speed (5, 2) px per frame: velocity-based methods are
+    // exact, hold is not.
+    let d = tempfile::tempdir().unwrap();
+    write_manifest(d.path());
+    let keys: Vec<Keyframe> = (0..9)
+        .map(|i| Keyframe {
+            frame_index: 4 * i,
+            x: 100.0 + 20.0 * i as f64,
+            y: 200.0 + 8.0 * i as f64,
+        })
+        .collect();
+    write_trajectory(
+        d.path(),
+        "001",
+        "001",
+        &densify_labels(frame(), &keys).unwrap(),
+    );
+    for setting in ["kf6", "kf3"] {
+        for method in ["quadratic", "constant-velocity", "circle"] {
+            let pred = baseline(d.path(), setting, method);
+            let r = score_json(
+                d.path(),
+                &pred,
+                &["--setting", setting, "--protocol", "dense"],
+            );
+            assert!(r["ade"].as_f64().unwrap() < 1e-3, "{setting} {method}: {r}");
+        }
+        let hold = baseline(d.path(), setting, "hold");
+        let pts = hold["001/001"].as_array().unwrap();
+        // kf6 observes frames 0..=20 (last point (200, 240)); kf3 0..=8 ((140, 216)).
+        let last = if setting == "kf6" {
+            json!([200.0, 240.0])
+        } else {
+            json!([140.0, 216.0])
+        };
+        // Normalised f32 coordinates carry about 1e-5 px of round-off.
+        let near = |p: &Value| {
+            (0..2).all(|i| (p[i].as_f64().unwrap() - last[i].as_f64().unwrap()).abs() < 1e-4)
+        };
+        assert!(pts.iter().all(near), "{setting}: {hold}");
+        assert_eq!(pts.len(), if setting == "kf6" { 12 } else { 24 });
+    }
+    // Skipped trajectories get no prediction.
+    let d = dataset();
+    let pred = baseline(d.path(), "kf6", "hold");
+    assert!(pred.get("002/021").is_none());
+    assert_eq!(pred.as_object().unwrap().len(), 3);
+}

@@ -149,7 +149,8 @@ pub fn frechet(p: &[PixelPoint], q: &[PixelPoint], row: &mut [f64]) -> Result<f6
 }
 
 /// The Eiter–Mannila recursion `c(i,j) = max(d(i,j), min(c(i-1,j), c(i-1,j-1), c(i,j-1)))`
-/// one row at a time. `inner` is iterated once per outer point and must yield exactly
+/// one row at a time, on squared distances: the square root is monotone and correctly
+/// rounded, so taking it once at the end gives the same bits as taking it per cell. `inner` is iterated once per outer point and must yield exactly
 /// `row.len()` (at least one) points; `outer` must yield at least one.
 fn frechet_iter<A, B>(outer: A, inner: B, row: &mut [f64]) -> f64
 where
@@ -160,7 +161,8 @@ where
         // `diag` is c(i-1, j-1), `left` is c(i, j-1); the cell still holds c(i-1, j).
         let (mut diag, mut left) = (0.0, 0.0);
         for (j, (b, cell)) in inner.clone().zip(row.iter_mut()).enumerate() {
-            let d = a.distance(b);
+            let (dx, dy) = (a.x - b.x, a.y - b.y);
+            let d = dx * dx + dy * dy;
             let up = *cell;
             let c = match (i, j) {
                 (0, 0) => d,
@@ -173,7 +175,7 @@ where
             left = c;
         }
     }
-    row[row.len() - 1]
+    libm::sqrt(row[row.len() - 1])
 }
 
 /// Scores one trajectory's predicted frames under a protocol.

@@ -101,7 +101,11 @@ impl Track<'_> {
                 found: self.confidence.len(),
             });
         }
-        if let Some(index) = self.confidence.iter().position(|c| !(0.0..=1.0).contains(c)) {
+        if let Some(index) = self
+            .confidence
+            .iter()
+            .position(|c| !(0.0..=1.0).contains(c))
+        {
             return Err(Error::OutOfRange {
                 what: "track confidence",
                 index,
@@ -136,7 +140,14 @@ fn check_len(what: &'static str, len: usize, needed: usize) -> Result<()> {
 
 /// Copies the crop centred on `(cx, cy)` out of an RGB frame (`H×W×3` bytes, row-major)
 /// into `out` as CHW bytes (`3×S×S`); pixels outside the frame are 0.
-pub fn crop_rgb(frame: &[u8], size: FrameSize, cx: i64, cy: i64, crop: usize, out: &mut [u8]) -> Result<()> {
+pub fn crop_rgb(
+    frame: &[u8],
+    size: FrameSize,
+    cx: i64,
+    cy: i64,
+    crop: usize,
+    out: &mut [u8],
+) -> Result<()> {
     check_crop(crop)?;
     let (w, h) = (size.width() as usize, size.height() as usize);
     if frame.len() != w * h * 3 {
@@ -241,13 +252,33 @@ fn draw_guidance<T: Copy + PartialOrd>(
 }
 
 /// The `f32` guidance channel (`S×S`) of observed frame `t`.
-pub fn guidance(track: Track<'_>, t: usize, mode: GuidanceMode, crop: usize, out: &mut [f32]) -> Result<()> {
+pub fn guidance(
+    track: Track<'_>,
+    t: usize,
+    mode: GuidanceMode,
+    crop: usize,
+    out: &mut [f32],
+) -> Result<()> {
     draw_guidance(track, t, mode, crop, 0.0, |c| c, out)
 }
 
 /// The byte guidance channel (`S×S`) of observed frame `t`: `round(255 c)`.
-pub fn guidance_u8(track: Track<'_>, t: usize, mode: GuidanceMode, crop: usize, out: &mut [u8]) -> Result<()> {
-    draw_guidance(track, t, mode, crop, 0, |c| libm::roundf(255.0 * c) as u8, out)
+pub fn guidance_u8(
+    track: Track<'_>,
+    t: usize,
+    mode: GuidanceMode,
+    crop: usize,
+    out: &mut [u8],
+) -> Result<()> {
+    draw_guidance(
+        track,
+        t,
+        mode,
+        crop,
+        0,
+        |c| libm::roundf(255.0 * c) as u8,
+        out,
+    )
 }
 
 /// The full `f32` input (`4×S×S`, CHW, RGB / 255 then guidance) of observed frame `t`
@@ -321,7 +352,11 @@ mod tests {
         crop_rgb(&f, size, 1, 1, s, &mut out).unwrap();
         // Tip (1, 1) sits at crop (2, 2).
         let px = |out: &[u8], r: usize, c: usize| {
-            (out[r * s + c], out[s * s + r * s + c], out[2 * s * s + r * s + c])
+            (
+                out[r * s + c],
+                out[s * s + r * s + c],
+                out[2 * s * s + r * s + c],
+            )
         };
         assert_eq!(px(&out, 2, 2), (1, 1, 11));
         // Row 0 is y = -1 and column 0 is x = -1: outside, zero.
@@ -370,7 +405,10 @@ mod tests {
         // (20, 20) -> outside, not drawn.
         let points = [(7, 10), (10, 10), (10, 10), (13, 6), (20, 20)];
         let conf = [0.5, 0.9, 0.45, 1.0, 1.0];
-        let track = Track { points: &points, confidence: &conf };
+        let track = Track {
+            points: &points,
+            confidence: &conf,
+        };
         let mut g = vec![0.0f32; s * s];
         guidance(track, 1, GuidanceMode::Window, s, &mut g).unwrap();
         let at = |r: usize, c: usize| g[r * s + c];
@@ -396,7 +434,10 @@ mod tests {
         let s = 8;
         let points = [(10, 10), (11, 10), (12, 10)];
         let conf = [1.0, 0.5, 0.7];
-        let track = Track { points: &points, confidence: &conf };
+        let track = Track {
+            points: &points,
+            confidence: &conf,
+        };
         let (mut w, mut c) = (vec![0.0f32; s * s], vec![0.0f32; s * s]);
         guidance(track, 0, GuidanceMode::Window, s, &mut w).unwrap();
         guidance(track, 0, GuidanceMode::Causal, s, &mut c).unwrap();
@@ -416,7 +457,10 @@ mod tests {
         let s = 4;
         let points = [(3, 2), (4, 3)];
         let conf = [1.0, 0.45];
-        let track = Track { points: &points, confidence: &conf };
+        let track = Track {
+            points: &points,
+            confidence: &conf,
+        };
         let mut rgb = vec![0u8; 3 * s * s];
         crop_rgb(&f, size, 4, 3, s, &mut rgb).unwrap();
         let mut obs = vec![0.0f32; 4 * s * s];
@@ -444,12 +488,21 @@ mod tests {
         assert!(crop_rgb(&f, size, i64::MAX, i64::MIN, 4, &mut out).is_ok());
         let points = [(0, 0)];
         let mut g = vec![0.0f32; 16];
-        let bad_conf = Track { points: &points, confidence: &[1.5] };
+        let bad_conf = Track {
+            points: &points,
+            confidence: &[1.5],
+        };
         assert!(guidance(bad_conf, 0, GuidanceMode::Window, 4, &mut g).is_err());
-        let ok = Track { points: &points, confidence: &[1.0] };
+        let ok = Track {
+            points: &points,
+            confidence: &[1.0],
+        };
         assert!(guidance(ok, 1, GuidanceMode::Window, 4, &mut g).is_err());
         let far = [(i64::MIN, i64::MAX), (i64::MAX, i64::MIN)];
-        let t = Track { points: &far, confidence: &[1.0, 1.0] };
+        let t = Track {
+            points: &far,
+            confidence: &[1.0, 1.0],
+        };
         assert!(guidance(t, 0, GuidanceMode::Window, 4, &mut g).is_ok());
         assert_eq!("causal".parse::<GuidanceMode>(), Ok(GuidanceMode::Causal));
         assert!("both".parse::<GuidanceMode>().is_err());
