@@ -375,6 +375,11 @@ impl Dataset {
         self.manifest.as_ref()
     }
 
+    /// Whether a patient split is defined (by `dataset.json` or a split file).
+    pub fn has_splits(&self) -> bool {
+        self.splits.is_some()
+    }
+
     /// Every trajectory found, sorted by id.
     pub fn trajectories(&self) -> &[TrajectoryRef] {
         &self.trajectories

@@ -5,4 +5,5 @@ pub mod atomic;
 pub mod baseline;
 pub mod dataset;
 pub mod densify;
+pub mod prepare;
 pub mod score;

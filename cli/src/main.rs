@@ -6,9 +6,11 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand};
 use sutureformer::baseline;
 use sutureformer::dataset::Dataset;
+use sutureformer::prepare;
 use sutureformer::score::{self, Format};
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::metrics::Protocol;
+use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::split::Setting;
 
 /// Needle-tip trajectory prediction for surgical suturing video.
@@ -51,6 +53,34 @@ enum Command {
         #[arg(long)]
         splits: Option<PathBuf>,
     },
+    /// Write the training-tensor shards (crops, guidance, expert actions, rewards).
+    Prepare {
+        /// Dataset root in the reference layout.
+        #[arg(long)]
+        data: PathBuf,
+        /// Evaluation setting.
+        #[arg(long, value_parser = parse_setting)]
+        setting: Setting,
+        /// Output folder; shards go to OUT/<setting>-<guidance>/<split>/.
+        #[arg(long)]
+        out: PathBuf,
+        /// Guidance-channel mode.
+        #[arg(long, default_value = "window", value_parser = parse_guidance)]
+        guidance: GuidanceMode,
+        /// Comma-separated splits to write; default: train,val,test when the dataset
+        /// defines a split, else every trajectory into one folder `all`.
+        #[arg(long, value_delimiter = ',')]
+        split: Vec<String>,
+        /// Split file for datasets without dataset.json (or to override its split).
+        #[arg(long)]
+        splits: Option<PathBuf>,
+        /// Crop size in pixels (even).
+        #[arg(long, default_value_t = sutureformer_core::observe::CROP)]
+        crop: usize,
+        /// Trajectories per shard.
+        #[arg(long, default_value_t = 32)]
+        shard_trajectories: usize,
+    },
     /// Score predictions on a dataset: ADE, FDE and discrete Fréchet distance in pixels.
     Score {
         /// Dataset root in the reference layout.
@@ -88,6 +118,11 @@ fn parse_extrapolator(s: &str) -> Result<Extrapolator, String> {
         .map_err(|e: sutureformer_core::Error| e.to_string())
 }
 
+fn parse_guidance(s: &str) -> Result<GuidanceMode, String> {
+    s.parse()
+        .map_err(|e: sutureformer_core::Error| e.to_string())
+}
+
 fn parse_protocol(s: &str) -> Result<Protocol, String> {
     s.parse()
         .map_err(|e: sutureformer_core::Error| e.to_string())
@@ -120,6 +155,54 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 out.display()
             );
         }
+        Command::Prepare {
+            data,
+            setting,
+            out,
+            guidance,
+            split,
+            splits,
+            crop,
+            shard_trajectories,
+        } => {
+            let dataset = Dataset::open(&data, splits.as_deref())?;
+            let split_names: Vec<Option<String>> = if !split.is_empty() {
+                split.into_iter().map(Some).collect()
+            } else if dataset.has_splits() {
+                ["train", "val", "test"].map(|s| Some(s.to_string())).into()
+            } else {
+                vec![None]
+            };
+            let options = prepare::Options {
+                setting,
+                guidance,
+                crop,
+                shard_trajectories,
+            };
+            let source = prepare::PngFrames;
+            for name in &split_names {
+                let n = dataset.select(name.as_deref())?.len() as u64;
+                let bar = progress_bar(n, &format!("prepare {}", name.as_deref().unwrap_or("all")));
+                let index = prepare::prepare_split(
+                    &dataset,
+                    name.as_deref(),
+                    &options,
+                    &source,
+                    &out,
+                    &|k| bar.inc(k as u64),
+                )?;
+                bar.finish_and_clear();
+                eprintln!(
+                    "{} {setting}-{guidance}: {} trajectories ({} skipped), {} observed and {} predicted frames in {} shards",
+                    index.split,
+                    index.trajectories,
+                    index.skipped.len(),
+                    index.observed_frames,
+                    index.predicted_frames,
+                    index.shards.len()
+                );
+            }
+        }
         Command::Score {
             data,
             setting,
@@ -145,6 +228,18 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     Ok(())
+}
+
+/// A progress bar on stderr (hidden when stderr is not a terminal).
+fn progress_bar(len: u64, what: &str) -> indicatif::ProgressBar {
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{msg} [{bar:40}] {pos}/{len} ({eta})")
+            .expect("static template")
+            .progress_chars("=> "),
+    );
+    bar.set_message(what.to_string());
+    bar
 }
 
 fn main() -> ExitCode {

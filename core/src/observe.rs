@@ -117,7 +117,7 @@ impl Track<'_> {
 }
 
 fn check_crop(size: usize) -> Result<()> {
-    if size == 0 || size % 2 != 0 || size > MAX_CROP {
+    if size == 0 || !size.is_multiple_of(2) || size > MAX_CROP {
         return Err(Error::OutOfRange {
             what: "crop size (even, 2..=1024)",
             index: 0,
