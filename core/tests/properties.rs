@@ -6,6 +6,7 @@ use sutureformer_core::annotate::{Keyframe, densify_vec};
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, PixelPoint, Point, discretize, softmax, step};
 use sutureformer_core::metrics::{Protocol, frechet, score};
+use sutureformer_core::observe::{GuidanceMode, Track, crop_rgb, observation_u8};
 use sutureformer_core::reward::expert_transitions;
 use sutureformer_core::split::{Setting, split};
 
@@ -147,6 +148,34 @@ proptest! {
             for l in labels {
                 prop_assert!(l.x >= 0 && l.x < i64::from(w) && l.y >= 0 && l.y < i64::from(h));
             }
+        }
+    }
+
+    #[test]
+    fn no_panic_in_observe(
+        pts in prop::collection::vec((any::<i64>(), any::<i64>(), any::<f32>()), 1..12),
+        t in 0usize..14,
+        cx in any::<i64>(),
+        cy in any::<i64>(),
+        crop in 0usize..20,
+        w in 0u32..12,
+        h in 0u32..12,
+    ) {
+        let points: Vec<(i64, i64)> = pts.iter().map(|p| (p.0 % 50, p.1 % 50)).collect();
+        let conf: Vec<f32> = pts.iter().map(|p| p.2).collect();
+        let track = Track { points: &points, confidence: &conf };
+        let mut out = vec![0u8; 4 * crop * crop];
+        let rgb = vec![7u8; 3 * crop * crop];
+        for mode in [GuidanceMode::Window, GuidanceMode::Causal] {
+            let _ = observation_u8(&rgb, track, t, mode, crop, &mut out);
+        }
+        if let Ok(size) = FrameSize::new(w, h) {
+            let frame = vec![1u8; (w * h * 3) as usize];
+            let mut c = vec![0u8; 3 * crop * crop];
+            if crop_rgb(&frame, size, cx % 100, cy % 100, crop, &mut c).is_ok() {
+                prop_assert!(c.iter().all(|&b| b <= 1));
+            }
+            let _ = crop_rgb(&frame, size, cx, cy, crop, &mut c);
         }
     }
 }
