@@ -1,0 +1,13 @@
+#!/usr/bin/env bash
+# Create (once) and reuse the training venv outside the repository.
+# Usage: models/train/setup-venv.sh [VENV]   (default /root/.cache/sutureformer/venv)
+set -euo pipefail
+here="$(cd "$(dirname "$0")" && pwd)"
+venv="${1:-${SUTUREFORMER_VENV:-$HOME/.cache/sutureformer/venv}}"
+if [ ! -x "$venv/bin/python" ]; then
+    python3 -m venv "$venv"
+    "$venv/bin/pip" install --quiet --upgrade pip
+fi
+# pip skips what is already installed at the pinned versions.
+"$venv/bin/pip" install --quiet -e "$here[test]"
+echo "$venv"
