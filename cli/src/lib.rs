@@ -5,5 +5,7 @@ pub mod atomic;
 pub mod baseline;
 pub mod dataset;
 pub mod densify;
+pub mod overlay;
 pub mod prepare;
 pub mod score;
+pub mod synth;

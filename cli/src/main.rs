@@ -8,6 +8,7 @@ use sutureformer::baseline;
 use sutureformer::dataset::Dataset;
 use sutureformer::prepare;
 use sutureformer::score::{self, Format};
+use sutureformer::synth;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::metrics::Protocol;
 use sutureformer_core::observe::GuidanceMode;
@@ -53,6 +54,30 @@ enum Command {
         #[arg(long)]
         splits: Option<PathBuf>,
     },
+    /// Generate a synthetic suturing dataset in the reference layout.
+    Synth {
+        /// Output root.
+        #[arg(long)]
+        out: PathBuf,
+        /// Number of patients (each with its own tissue, needle and surgeon style).
+        #[arg(long, default_value_t = 50)]
+        patients: u32,
+        /// Trajectories (stitches) per patient.
+        #[arg(long, default_value_t = 23)]
+        trajectories_per_patient: u32,
+        /// Seed of every random choice.
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Scene distribution (TOML or JSON; missing fields take their defaults).
+        #[arg(long)]
+        config: Option<PathBuf>,
+        /// Whether to write PNG frames (without them, frames re-render from dataset.json).
+        #[arg(long, value_enum, default_value_t = synth::Frames::None)]
+        frames: synth::Frames,
+        /// Also write this many annotated sample frames and a contact sheet to OUT/preview/.
+        #[arg(long, default_value_t = 0)]
+        preview: usize,
+    },
     /// Write the training-tensor shards (crops, guidance, expert actions, rewards).
     Prepare {
         /// Dataset root in the reference layout.
@@ -80,6 +105,10 @@ enum Command {
         /// Trajectories per shard.
         #[arg(long, default_value_t = 32)]
         shard_trajectories: usize,
+        /// Where crops come from: `auto` renders them for synthetic datasets and reads
+        /// PNGs otherwise.
+        #[arg(long, value_enum, default_value_t = FrameInput::Auto)]
+        frames: FrameInput,
     },
     /// Score predictions on a dataset: ADE, FDE and discrete Fréchet distance in pixels.
     Score {
@@ -106,6 +135,17 @@ enum Command {
         #[arg(long, value_enum, default_value_t = Format::Table)]
         format: Format,
     },
+}
+
+/// Where `prepare` takes its crops from.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum FrameInput {
+    /// Render for synthetic datasets, read PNG files otherwise.
+    Auto,
+    /// Read the PNG files named in the labels.
+    Png,
+    /// Render with the generator recorded in dataset.json.
+    Render,
 }
 
 fn parse_setting(s: &str) -> Result<Setting, String> {
@@ -155,6 +195,44 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 out.display()
             );
         }
+        Command::Synth {
+            out,
+            patients,
+            trajectories_per_patient,
+            seed,
+            config,
+            frames,
+            preview,
+        } => {
+            let config = match config {
+                Some(path) => synth::read_config(&path)?,
+                None => sutureformer_synth::SceneConfig::default(),
+            };
+            let options = synth::Options {
+                out: out.clone(),
+                patients,
+                trajectories_per_patient,
+                seed,
+                config,
+                frames,
+            };
+            let bar = progress_bar(
+                u64::from(patients) * u64::from(trajectories_per_patient),
+                "synth",
+            );
+            let summary = synth::generate(&options, &|| bar.inc(1))?;
+            bar.finish_and_clear();
+            eprintln!(
+                "{}: {} trajectories generated, {} already present",
+                out.display(),
+                summary.generated,
+                summary.resumed
+            );
+            if preview > 0 {
+                let sheet = synth::preview(&options, preview)?;
+                eprintln!("preview: {}", sheet.display());
+            }
+        }
         Command::Prepare {
             data,
             setting,
@@ -164,8 +242,17 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             splits,
             crop,
             shard_trajectories,
+            frames,
         } => {
             let dataset = Dataset::open(&data, splits.as_deref())?;
+            let generator = dataset.manifest().and_then(synth::generator_of);
+            let source: Box<dyn prepare::FrameSource> = match (frames, generator) {
+                (FrameInput::Png, _) | (FrameInput::Auto, None) => Box::new(prepare::PngFrames),
+                (_, Some(g)) => Box::new(prepare::SynthFrames::new(g?)),
+                (FrameInput::Render, None) => {
+                    return Err(format!("{}: not a synthetic dataset (no generator in dataset.json); use --frames png", data.display()).into());
+                }
+            };
             let split_names: Vec<Option<String>> = if !split.is_empty() {
                 split.into_iter().map(Some).collect()
             } else if dataset.has_splits() {
@@ -179,7 +266,6 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 crop,
                 shard_trajectories,
             };
-            let source = prepare::PngFrames;
             for name in &split_names {
                 let n = dataset.select(name.as_deref())?.len() as u64;
                 let bar = progress_bar(n, &format!("prepare {}", name.as_deref().unwrap_or("all")));
@@ -187,7 +273,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                     &dataset,
                     name.as_deref(),
                     &options,
-                    &source,
+                    source.as_ref(),
                     &out,
                     &|k| bar.inc(k as u64),
                 )?;

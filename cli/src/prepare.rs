@@ -24,12 +24,14 @@ use safetensors::{Dtype, tensor::TensorView};
 use serde::{Deserialize, Serialize};
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::Point;
-use sutureformer_core::observe::{GuidanceMode, Track, observation_u8};
+use sutureformer_core::observe::{GuidanceMode, Track, crop_rgb, observation_u8, window_to_chw};
 use sutureformer_core::reward::{Transition, expert_transitions};
 use sutureformer_core::split::Setting;
+use sutureformer_synth::{Clip, Generator};
 
 use crate::atomic::write_atomic;
 use crate::dataset::{Dataset, DatasetError, Trajectory, TrajectoryRef};
+use crate::synth;
 
 /// A failed `prepare` run.
 #[derive(Debug, thiserror::Error)]
@@ -69,10 +71,18 @@ pub enum PrepareError {
 
 /// Where the RGB crops come from.
 pub trait FrameSource: Sync {
-    /// Writes the `3×S×S` CHW RGB crop of frame `index` of `t`, centred on `(cx, cy)`.
+    /// Opens the frames of one trajectory.
+    fn open<'a>(
+        &'a self,
+        t: &'a Trajectory,
+    ) -> Result<Box<dyn TrajectoryFrames + 'a>, PrepareError>;
+}
+
+/// The frames of one trajectory.
+pub trait TrajectoryFrames {
+    /// Writes the `3×S×S` CHW RGB crop of frame `index`, centred on `(cx, cy)`.
     fn rgb_crop(
-        &self,
-        t: &Trajectory,
+        &mut self,
         index: usize,
         cx: i64,
         cy: i64,
@@ -85,16 +95,27 @@ pub trait FrameSource: Sync {
 #[derive(Debug, Clone, Copy, Default)]
 pub struct PngFrames;
 
+struct PngTrajectory<'a>(&'a Trajectory);
+
 impl FrameSource for PngFrames {
+    fn open<'a>(
+        &'a self,
+        t: &'a Trajectory,
+    ) -> Result<Box<dyn TrajectoryFrames + 'a>, PrepareError> {
+        Ok(Box::new(PngTrajectory(t)))
+    }
+}
+
+impl TrajectoryFrames for PngTrajectory<'_> {
     fn rgb_crop(
-        &self,
-        t: &Trajectory,
+        &mut self,
         index: usize,
         cx: i64,
         cy: i64,
         crop: usize,
         out: &mut [u8],
     ) -> Result<(), PrepareError> {
+        let t = self.0;
         let err = |message: String| PrepareError::Frame {
             trajectory: t.id.to_string(),
             index,
@@ -114,8 +135,82 @@ impl FrameSource for PngFrames {
                 t.frame.height()
             )));
         }
-        sutureformer_core::observe::crop_rgb(img.as_raw(), t.frame, cx, cy, crop, out)
-            .map_err(|e| err(e.to_string()))
+        crop_rgb(img.as_raw(), t.frame, cx, cy, crop, out).map_err(|e| err(e.to_string()))
+    }
+}
+
+/// Renders crops of a synthetic dataset on demand with its generator, without rendering
+/// whole frames; the bytes equal those of the PNG frames `synth --frames png` writes.
+pub struct SynthFrames {
+    generator: Generator,
+}
+
+impl SynthFrames {
+    /// A source for the dataset the generator made.
+    pub fn new(generator: Generator) -> Self {
+        Self { generator }
+    }
+}
+
+struct SynthTrajectory<'a> {
+    t: &'a Trajectory,
+    clip: Clip,
+    window: Vec<u8>,
+}
+
+impl FrameSource for SynthFrames {
+    fn open<'a>(
+        &'a self,
+        t: &'a Trajectory,
+    ) -> Result<Box<dyn TrajectoryFrames + 'a>, PrepareError> {
+        let (p, k) = synth::parse_id(&t.id).ok_or_else(|| PrepareError::Frame {
+            trajectory: t.id.to_string(),
+            index: 0,
+            message: "not a generator id (<patient>/<trajectory> numbers)".to_string(),
+        })?;
+        let clip = self.generator.clip(p, k);
+        let [w, h] = clip.frame_size();
+        if (w, h) != (t.frame.width(), t.frame.height()) {
+            return Err(PrepareError::Frame {
+                trajectory: t.id.to_string(),
+                index: 0,
+                message: format!(
+                    "the generator renders {w}x{h}, the labels declare {}x{}",
+                    t.frame.width(),
+                    t.frame.height()
+                ),
+            });
+        }
+        Ok(Box::new(SynthTrajectory {
+            t,
+            clip,
+            window: Vec::new(),
+        }))
+    }
+}
+
+impl TrajectoryFrames for SynthTrajectory<'_> {
+    fn rgb_crop(
+        &mut self,
+        index: usize,
+        cx: i64,
+        cy: i64,
+        crop: usize,
+        out: &mut [u8],
+    ) -> Result<(), PrepareError> {
+        let err = |message: String| PrepareError::Frame {
+            trajectory: self.t.id.to_string(),
+            index,
+            message,
+        };
+        let frame = self.t.labels[index].frame_index.unwrap_or(index as u32);
+        let half = (crop / 2) as i64;
+        self.window.resize(crop * crop * 3, 0);
+        let side = u32::try_from(crop).map_err(|e| err(e.to_string()))?;
+        self.clip
+            .render_window(frame, cx - half, cy - half, side, side, &mut self.window)
+            .map_err(|e| err(e.to_string()))?;
+        window_to_chw(&self.window, crop, out).map_err(|e| err(e.to_string()))
     }
 }
 
@@ -192,9 +287,10 @@ pub fn record(
     let plane = 4 * crop * crop;
     let mut obs_crops = vec![0u8; s.n_obs * plane];
     let mut rgb = vec![0u8; 3 * crop * crop];
+    let mut frames = source.open(t)?;
     for (i, chunk) in obs_crops.chunks_exact_mut(plane).enumerate() {
         let (x, y) = points[i];
-        source.rgb_crop(t, i, x, y, crop, &mut rgb)?;
+        frames.rgb_crop(i, x, y, crop, &mut rgb)?;
         observation_u8(&rgb, track, i, options.guidance, crop, chunk).map_err(core)?;
     }
     let norm = |range: std::ops::Range<usize>| -> Vec<Point> {

@@ -1,0 +1,429 @@
+//! `sutureformer synth`: a synthetic suturing dataset in the reference layout
+//! (data-format.md §1), from a scene distribution and a seed.
+//!
+//! Each trajectory's nine expert-style keyframes come from the generator; the dense
+//! `pos_x/pos_y` are core's spline densification of them (method.md §3), exactly as
+//! experts' sparse clicks are densified in the paper; the rendered truth goes into
+//! `true_x/true_y` and `tip_visible`. Patient `p` lives in folder `{p:03}` and its
+//! trajectory `t` in `{t:03}` (both from 0), so a reader can re-render any frame from
+//! `dataset.json` (generator name, version, seed, full configuration) bit for bit.
+//!
+//! Trajectories are generated in parallel; every file is written atomically and the
+//! labels file last, so a re-run skips finished trajectories and resumes.
+
+use std::path::{Path, PathBuf};
+
+use image::RgbImage;
+use rayon::prelude::*;
+use serde::{Deserialize, Serialize};
+use sutureformer_core::annotate::Keyframe;
+use sutureformer_core::geometry::{FrameSize, PixelPoint};
+use sutureformer_synth::{Clip, Generator, SceneConfig};
+
+use crate::atomic::write_atomic;
+use crate::dataset::{
+    DatasetError, Label, MANIFEST, Manifest, Splits, TrajectoryId, labels_file_name, write_labels,
+};
+use crate::densify::densify_labels;
+use crate::overlay;
+
+/// The generator name recorded in `dataset.json`.
+pub const GENERATOR: &str = "sutureformer-synth";
+
+/// A failed `synth` run.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum SynthError {
+    /// Reading or writing the dataset failed.
+    #[error(transparent)]
+    Dataset(#[from] DatasetError),
+    /// The scene configuration is invalid.
+    #[error("scene configuration: {0}")]
+    Config(String),
+    /// The generator failed.
+    #[error("trajectory {trajectory}: {message}")]
+    Generate {
+        /// The trajectory id.
+        trajectory: String,
+        /// What went wrong.
+        message: String,
+    },
+    /// The output folder holds a different dataset.
+    #[error("{}: holds a different dataset ({reason}); choose another --out", path.display())]
+    Mismatch {
+        /// Its `dataset.json`.
+        path: PathBuf,
+        /// What differs.
+        reason: String,
+    },
+}
+
+/// Whether to write frame images.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum Frames {
+    /// Labels only; frames are re-rendered on demand from `dataset.json`.
+    None,
+    /// Real PNG frames next to the labels.
+    Png,
+}
+
+/// The `generator` entry of `dataset.json`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GeneratorInfo {
+    /// Always [`GENERATOR`].
+    pub name: String,
+    /// The generator crate's version.
+    pub version: String,
+    /// The seed.
+    pub seed: u64,
+    /// Number of patients.
+    pub patients: u32,
+    /// Trajectories per patient.
+    pub trajectories_per_patient: u32,
+    /// The full scene distribution.
+    pub config: SceneConfig,
+}
+
+/// Options of a `synth` run.
+#[derive(Debug, Clone)]
+pub struct Options {
+    /// Output root.
+    pub out: PathBuf,
+    /// Number of patients.
+    pub patients: u32,
+    /// Trajectories per patient.
+    pub trajectories_per_patient: u32,
+    /// Seed.
+    pub seed: u64,
+    /// Scene distribution.
+    pub config: SceneConfig,
+    /// Whether to write PNG frames.
+    pub frames: Frames,
+}
+
+/// Reads a scene distribution from TOML (`.toml`) or JSON (anything else); missing fields
+/// take their defaults.
+pub fn read_config(path: &Path) -> Result<SceneConfig, SynthError> {
+    let text = std::fs::read_to_string(path).map_err(|source| DatasetError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    let config: SceneConfig = if path.extension().is_some_and(|e| e == "toml") {
+        toml::from_str(&text).map_err(|e| SynthError::Config(format!("{}: {e}", path.display())))?
+    } else {
+        serde_json::from_str(&text)
+            .map_err(|e| SynthError::Config(format!("{}: {e}", path.display())))?
+    };
+    config
+        .validate()
+        .map_err(|e| SynthError::Config(format!("{}: {e}", path.display())))?;
+    Ok(config)
+}
+
+/// The patient split of the paper (35/8/7 of 50 patients) scaled to `patients`: the first
+/// patients train, then validation, then test (patients are independent draws).
+pub fn split_patients(patients: u32) -> Splits {
+    let n = patients as f64;
+    let mut val = (n * 8.0 / 50.0).round() as u32;
+    let mut test = (n * 7.0 / 50.0).round() as u32;
+    if patients >= 3 {
+        val = val.max(1);
+        test = test.max(1);
+    } else {
+        val = 0;
+        test = patients.min(1);
+    }
+    let train = patients - val - test;
+    let ids = |r: std::ops::Range<u32>| r.map(patient_id).collect::<Vec<_>>();
+    Splits {
+        train: ids(0..train),
+        val: ids(train..train + val),
+        test: ids(train + val..patients),
+    }
+}
+
+/// Folder name of patient `p`.
+pub fn patient_id(p: u32) -> String {
+    format!("{p:03}")
+}
+
+/// Folder name of trajectory `t`.
+pub fn trajectory_id(t: u32) -> String {
+    format!("{t:03}")
+}
+
+/// Parses the generator coordinates `(patient, trajectory)` back from a trajectory id.
+pub fn parse_id(id: &TrajectoryId) -> Option<(u32, u32)> {
+    Some((id.patient.parse().ok()?, id.trajectory.parse().ok()?))
+}
+
+/// The manifest of a synthetic dataset.
+pub fn manifest(options: &Options) -> Manifest {
+    let info = GeneratorInfo {
+        name: GENERATOR.to_string(),
+        version: sutureformer_synth::VERSION.to_string(),
+        seed: options.seed,
+        patients: options.patients,
+        trajectories_per_patient: options.trajectories_per_patient,
+        config: options.config,
+    };
+    let mut extra = std::collections::BTreeMap::new();
+    extra.insert(
+        "generator".to_string(),
+        serde_json::to_value(info).unwrap_or(serde_json::Value::Null),
+    );
+    Manifest {
+        format_version: 1,
+        name: format!("synthetic-seed{}", options.seed),
+        width: options.config.width,
+        height: options.config.height,
+        split: split_patients(options.patients),
+        extra,
+    }
+}
+
+/// The generator described by a dataset manifest, when the dataset is synthetic.
+pub fn generator_of(manifest: &Manifest) -> Option<Result<Generator, SynthError>> {
+    let info = manifest.extra.get("generator")?;
+    let info: GeneratorInfo = match serde_json::from_value(info.clone()) {
+        Ok(i) => i,
+        Err(e) => {
+            return Some(Err(SynthError::Config(format!(
+                "dataset.json generator: {e}"
+            ))));
+        }
+    };
+    if info.name != GENERATOR {
+        return None;
+    }
+    if info.version != sutureformer_synth::VERSION {
+        return Some(Err(SynthError::Config(format!(
+            "dataset.json was made by {GENERATOR} {}, this build has {}: frames would not re-render bit for bit",
+            info.version,
+            sutureformer_synth::VERSION
+        ))));
+    }
+    Some(Generator::new(info.config, info.seed).map_err(|e| SynthError::Config(e.to_string())))
+}
+
+/// The labels of a clip: core's densification of its keyframes plus the rendered truth.
+pub fn clip_labels(clip: &Clip, frame: FrameSize) -> Result<Vec<Label>, sutureformer_core::Error> {
+    let keys: Vec<Keyframe> = clip
+        .keyframes()
+        .iter()
+        .map(|k| Keyframe {
+            frame_index: k.frame,
+            x: k.x,
+            y: k.y,
+        })
+        .collect();
+    let mut labels = densify_labels(frame, &keys)?;
+    for l in &mut labels {
+        let f = l.frame_index.unwrap_or(0);
+        l.truth = clip.tip(f);
+        l.tip_visible = clip.tip_visible(f);
+    }
+    Ok(labels)
+}
+
+/// Renders frame `f` of a clip as an image.
+pub fn render_image(clip: &Clip, f: u32) -> Result<RgbImage, sutureformer_synth::Error> {
+    let [w, h] = clip.frame_size();
+    let mut buf = vec![0u8; w as usize * h as usize * 3];
+    clip.render(f, &mut buf)?;
+    Ok(RgbImage::from_raw(w, h, buf).unwrap_or_default())
+}
+
+fn png_bytes(img: &RgbImage) -> Result<Vec<u8>, image::ImageError> {
+    let mut out = Vec::new();
+    let enc = image::codecs::png::PngEncoder::new_with_quality(
+        &mut out,
+        image::codecs::png::CompressionType::Fast,
+        image::codecs::png::FilterType::Adaptive,
+    );
+    img.write_with_encoder(enc)?;
+    Ok(out)
+}
+
+/// Writes an image as PNG, atomically.
+pub fn write_png(path: &Path, img: &RgbImage) -> Result<(), DatasetError> {
+    let bytes = png_bytes(img).map_err(|e| DatasetError::Image {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    write_atomic(path, &bytes)?;
+    Ok(())
+}
+
+/// What a run did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Summary {
+    /// Trajectories generated in this run.
+    pub generated: usize,
+    /// Trajectories found finished from an earlier run.
+    pub resumed: usize,
+}
+
+/// Generates the dataset (resuming an interrupted run); `progress` is called once per
+/// finished trajectory.
+pub fn generate(options: &Options, progress: &(dyn Fn() + Sync)) -> Result<Summary, SynthError> {
+    options
+        .config
+        .validate()
+        .map_err(|e| SynthError::Config(e.to_string()))?;
+    let generator = Generator::new(options.config, options.seed)
+        .map_err(|e| SynthError::Config(e.to_string()))?;
+    let frame = FrameSize::new(options.config.width, options.config.height)
+        .map_err(|e| SynthError::Config(e.to_string()))?;
+    let m = manifest(options);
+    let manifest_path = options.out.join(MANIFEST);
+    if manifest_path.exists() {
+        let bytes = std::fs::read(&manifest_path).map_err(|source| DatasetError::Io {
+            path: manifest_path.clone(),
+            source,
+        })?;
+        let old: Manifest =
+            serde_json::from_slice(&bytes).map_err(|source| DatasetError::Json {
+                path: manifest_path.clone(),
+                source,
+            })?;
+        if old != m {
+            return Err(SynthError::Mismatch {
+                path: manifest_path,
+                reason: "generator, seed, configuration or counts differ".to_string(),
+            });
+        }
+    } else {
+        let mut bytes = serde_json::to_vec_pretty(&m).map_err(|source| DatasetError::Json {
+            path: manifest_path.clone(),
+            source,
+        })?;
+        bytes.push(b'\n');
+        write_atomic(&manifest_path, &bytes).map_err(DatasetError::from)?;
+    }
+    let jobs: Vec<(u32, u32)> = (0..options.patients)
+        .flat_map(|p| (0..options.trajectories_per_patient).map(move |t| (p, t)))
+        .collect();
+    let results = jobs
+        .par_iter()
+        .map(|&(p, t)| {
+            let r = trajectory(&generator, frame, options, p, t);
+            progress();
+            r
+        })
+        .collect::<Result<Vec<bool>, SynthError>>()?;
+    let generated = results.iter().filter(|&&g| g).count();
+    Ok(Summary {
+        generated,
+        resumed: results.len() - generated,
+    })
+}
+
+/// Generates one trajectory unless its labels file exists; returns whether it did.
+fn trajectory(
+    generator: &Generator,
+    frame: FrameSize,
+    options: &Options,
+    p: u32,
+    t: u32,
+) -> Result<bool, SynthError> {
+    let id = TrajectoryId {
+        patient: patient_id(p),
+        trajectory: trajectory_id(t),
+    };
+    let dir = options.out.join(&id.patient).join(&id.trajectory);
+    let labels_path = dir.join(labels_file_name(&id));
+    if labels_path.is_file() {
+        return Ok(false);
+    }
+    let clip = generator.clip(p, t);
+    let labels = clip_labels(&clip, frame).map_err(|e| SynthError::Generate {
+        trajectory: id.to_string(),
+        message: e.to_string(),
+    })?;
+    if options.frames == Frames::Png {
+        for l in &labels {
+            let path = dir.join(&l.frame_file);
+            if path.is_file() {
+                continue;
+            }
+            let img = render_image(&clip, l.frame_index.unwrap_or(0)).map_err(|e| {
+                SynthError::Generate {
+                    trajectory: id.to_string(),
+                    message: e.to_string(),
+                }
+            })?;
+            write_png(&path, &img)?;
+        }
+    }
+    write_labels(&labels_path, frame, &labels)?;
+    Ok(true)
+}
+
+/// Writes `n` preview frames with the annotated paths drawn (dense labels green, true tip
+/// path white, keyframes yellow, current tip red) and a contact sheet of them into
+/// `<out>/preview/`; returns the contact sheet's path.
+pub fn preview(options: &Options, n: usize) -> Result<PathBuf, SynthError> {
+    let generator = Generator::new(options.config, options.seed)
+        .map_err(|e| SynthError::Config(e.to_string()))?;
+    let frame = FrameSize::new(options.config.width, options.config.height)
+        .map_err(|e| SynthError::Config(e.to_string()))?;
+    let dir = options.out.join("preview");
+    let total = (options.patients * options.trajectories_per_patient) as usize;
+    let n = n.min(total);
+    let picks: Vec<(u32, u32, usize)> = (0..n)
+        .map(|i| {
+            let k = (i * total / n.max(1)) as u32;
+            (
+                k / options.trajectories_per_patient,
+                k % options.trajectories_per_patient,
+                i,
+            )
+        })
+        .collect();
+    let images = picks
+        .par_iter()
+        .map(|&(p, t, i)| {
+            let clip = generator.clip(p, t);
+            let err = |message: String| SynthError::Generate {
+                trajectory: format!("{}/{}", patient_id(p), trajectory_id(t)),
+                message,
+            };
+            let labels = clip_labels(&clip, frame).map_err(|e| err(e.to_string()))?;
+            // Show a frame a little after the middle keyframe: the needle in the bite.
+            let keys = clip.keyframes();
+            let f = keys[3 + i % 3].frame;
+            let mut img = render_image(&clip, f).map_err(|e| err(e.to_string()))?;
+            let dense: Vec<PixelPoint> = labels
+                .iter()
+                .map(|l| PixelPoint::new(l.x as f64, l.y as f64))
+                .collect();
+            let truth: Vec<PixelPoint> = labels
+                .iter()
+                .filter_map(|l| l.truth.map(|[x, y]| PixelPoint::new(x, y)))
+                .collect();
+            overlay::path(&mut img, &truth, image::Rgb([240, 240, 240]), 1);
+            overlay::path(&mut img, &dense, overlay::TRUTH, 3);
+            for k in &keys {
+                overlay::dot(&mut img, PixelPoint::new(k.x, k.y), overlay::OBSERVED, 6);
+            }
+            if let Some([x, y]) = clip.tip(f) {
+                overlay::dot(&mut img, PixelPoint::new(x, y), overlay::PREDICTION, 4);
+            }
+            write_png(&dir.join(format!("sample-{i:02}.png")), &img)?;
+            Ok(img)
+        })
+        .collect::<Result<Vec<RgbImage>, SynthError>>()?;
+    let cols = 4.min(n.max(1)) as u32;
+    let rows = n.div_ceil(cols as usize).max(1) as u32;
+    let (tw, th) = (frame.width() / 4, frame.height() / 4);
+    let mut sheet = RgbImage::new(cols * tw, rows * th);
+    for (i, img) in images.iter().enumerate() {
+        let small = image::imageops::resize(img, tw, th, image::imageops::FilterType::Triangle);
+        let (c, r) = (i as u32 % cols, i as u32 / cols);
+        image::imageops::replace(&mut sheet, &small, i64::from(c * tw), i64::from(r * th));
+    }
+    let sheet_path = dir.join("contact-sheet.png");
+    write_png(&sheet_path, &sheet)?;
+    Ok(sheet_path)
+}
