@@ -1,5 +1,6 @@
 //! One trajectory (one stitch): its precomputation, annotations and rendering.
 
+use crate::Error;
 use crate::config::SceneConfig;
 use crate::generator::{Handedness, PatientStyle};
 use crate::math::{DEG, V3, add, clamp01, rot2, scale, sub};
@@ -7,7 +8,6 @@ use crate::motion::{Motion, Needle, Tremor};
 use crate::raster::{self, View};
 use crate::rng::Rng;
 use crate::texture::{Texture, Tissue, Wound};
-use crate::Error;
 use alloc::vec::Vec;
 use core::f64::consts::{FRAC_PI_2, TAU};
 
@@ -217,10 +217,7 @@ impl Clip {
         let st = libm::sin(tilt) * tilt_side;
         let e2 = [st * tau[0], st * tau[1], libm::cos(tilt)];
         let centre_dist = radius * libm::cos(0.5 * phi);
-        let grip = style
-            .grip_position
-            .max((phi + 14.0 * DEG) / arc)
-            .min(0.92);
+        let grip = style.grip_position.max((phi + 14.0 * DEG) / arc).min(0.92);
         let needle = Needle {
             c: scale(e2, centre_dist),
             e1,
@@ -244,16 +241,23 @@ impl Clip {
             Handedness::Right => 1.0,
             Handedness::Left => -1.0,
         };
-        let d2 = rot2([tau[0] * side, tau[1] * side], style.driver_yaw_deg * DEG * side);
+        let d2 = rot2(
+            [tau[0] * side, tau[1] * side],
+            style.driver_yaw_deg * DEG * side,
+        );
         let elev = style.driver_elevation_deg * DEG;
         let driver = Driver {
-            dir: [d2[0] * libm::cos(elev), d2[1] * libm::cos(elev), libm::sin(elev)],
+            dir: [
+                d2[0] * libm::cos(elev),
+                d2[1] * libm::cos(elev),
+                libm::sin(elev),
+            ],
             jaw_len: 0.075 * unit,
             tip_ext: 0.012 * unit + needle.wire,
             jaw_r0: 0.008 * unit,
             jaw_r1: 0.013 * unit,
             shaft_r: 0.021 * unit,
-            shadow: rot2([0.22, 0.3], rng.uniform(-0.6, 0.6)),
+            shadow: rot2([0.1, 0.14], rng.uniform(-0.6, 0.6)),
         };
 
         // --- the motion ---------------------------------------------------------------------
@@ -343,7 +347,7 @@ impl Clip {
             wobble: [0.0; 2],
             wobble_cycles: rng.uniform(0.3, 1.0),
             wobble_phase: rng.uniform(0.0, TAU),
-            kh: 0.3,
+            kh: 0.7,
             cx: 0.5 * f64::from(w - 1),
             cy: 0.5 * f64::from(h - 1),
             t_total,
@@ -383,7 +387,10 @@ impl Clip {
             (lo, hi)
         };
         let (lo, hi) = fit(&cam);
-        let avail = [f64::from(w - 1) - 2.0 * margin, f64::from(h - 1) - 2.0 * margin];
+        let avail = [
+            f64::from(w - 1) - 2.0 * margin,
+            f64::from(h - 1) - 2.0 * margin,
+        ];
         for k in 0..2 {
             let ext = hi[k] - lo[k];
             if ext * cam.zoom > avail[k] && ext > 0.0 {
@@ -444,7 +451,10 @@ impl Clip {
             vessel_strength: style.vessel_strength,
             specular: style.specular,
             seed: style.tissue_seed,
-            offset: [rng.uniform(-40.0, 40.0) as f32, rng.uniform(-40.0, 40.0) as f32],
+            offset: [
+                rng.uniform(-40.0, 40.0) as f32,
+                rng.uniform(-40.0, 40.0) as f32,
+            ],
             inv_unit: (1.0 / unit) as f32,
         };
         let texture = Texture::bake(x0, y0, ts, tw, th, &tissue, &wound);
@@ -633,15 +643,16 @@ impl Clip {
         let o = self.cam.offset(t);
         let tex = &self.texture;
         let scale = 1.0 / (self.cam.zoom * tex.ts);
+        let fixed = |v: f64| libm::round(v * 65536.0) as i64;
+        let (fw, fh) = (f64::from(self.width), f64::from(self.height));
         let view = View {
             tex,
-            scale: scale as f32,
-            bx: ((o[0] - tex.x0) / tex.ts - self.cam.cx * scale) as f32,
-            by: ((o[1] - tex.y0) / tex.ts - self.cam.cy * scale) as f32,
+            scale: fixed(scale),
+            bx: fixed((o[0] - tex.x0) / tex.ts - self.cam.cx * scale),
+            by: fixed((o[1] - tex.y0) / tex.ts - self.cam.cy * scale),
             light_c: self.light_c,
-            inv_r2: (4.0 / (f64::from(self.width).powi(2) + f64::from(self.height).powi(2)))
-                as f32,
-            vignette: self.vignette,
+            inv_hw: [(2.0 / fw) as f32, (2.0 / fh) as f32],
+            vignette: 0.6 * self.vignette,
             gain: self.gain,
             noise_key: self.noise_key ^ frame.wrapping_mul(0x9e37_79b9),
             noise_amp: self.style.sensor_noise,
@@ -666,3 +677,7 @@ impl Clip {
         sub(p, scale(self.driver.dir, d))
     }
 }
+
+#[cfg(test)]
+#[path = "clip_tests.rs"]
+mod tests;

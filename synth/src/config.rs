@@ -91,7 +91,7 @@ pub struct SceneConfig {
     pub fps: f64,
     /// Frames per trajectory, `min >= 20`. Default 40..=160.
     pub frames: CountInterval,
-    /// Needle radius (unit). Default 0.065..0.11.
+    /// Needle radius (unit). Default 0.1..0.15.
     pub needle_radius: Interval,
     /// Needle arc lengths to choose from. Default [`ArcChoice::Either`].
     pub needle_arcs: ArcChoice,
@@ -142,7 +142,7 @@ pub struct SceneConfig {
     /// Tissue texture resolution: one texel per this many pixels, 1..=8; larger is
     /// blurrier and faster to prepare. Default 2.
     pub texel_px: f64,
-    /// Half-width of the wound's gap (unit). Default 0.008..0.016.
+    /// Half-width of the wound's gap (unit). Default 0.012..0.022.
     pub wound_width: Interval,
     /// Earlier stitches of the running suture visible along the wound, 0..=12.
     /// Default 1..=4.
@@ -163,7 +163,7 @@ impl Default for SceneConfig {
             height: 902,
             fps: 30.0,
             frames: CountInterval::new(40, 160),
-            needle_radius: Interval::new(0.065, 0.11),
+            needle_radius: Interval::new(0.1, 0.15),
             needle_arcs: ArcChoice::Either,
             needle_tilt_deg: Interval::new(25.0, 60.0),
             bite_depth: Interval::new(0.45, 0.6),
@@ -193,7 +193,7 @@ impl Default for SceneConfig {
             vignette: Interval::new(0.35, 0.6),
             sensor_noise: Interval::new(1.5, 4.0),
             texel_px: 2.0,
-            wound_width: Interval::new(0.008, 0.016),
+            wound_width: Interval::new(0.012, 0.022),
             previous_stitches: CountInterval::new(1, 4),
             stitch_spacing: Interval::new(0.06, 0.09),
             left_handed_fraction: 0.2,
@@ -228,11 +228,13 @@ impl SceneConfig {
         self.needle_tilt_deg.check("needle_tilt_deg", 5.0, 80.0)?;
         self.bite_depth.check("bite_depth", 0.3, 0.62)?;
         self.grip_position.check("grip_position", 0.5, 0.92)?;
-        self.approach_distance.check("approach_distance", 0.0, 0.5)?;
+        self.approach_distance
+            .check("approach_distance", 0.0, 0.5)?;
         self.approach_rotation_deg
             .check("approach_rotation_deg", 0.0, 60.0)?;
         self.pull_distance.check("pull_distance", 0.0, 0.4)?;
-        self.pull_rotation_deg.check("pull_rotation_deg", 0.0, 45.0)?;
+        self.pull_rotation_deg
+            .check("pull_rotation_deg", 0.0, 45.0)?;
         self.speed_variation.check("speed_variation", 0.0, 0.9)?;
         self.pause_fraction.check("pause_fraction", 0.0, 0.1)?;
         self.tremor_px.check("tremor_px", 0.0, 10.0)?;
@@ -265,5 +267,23 @@ impl SceneConfig {
         self.annotation_noise_px
             .check("annotation_noise_px", 0.0, 10.0)?;
         Ok(())
+    }
+}
+
+#[cfg(all(test, feature = "serde"))]
+mod serde_tests {
+    use super::*;
+    use serde::Deserialize;
+    use serde::de::value::{Error as DeError, MapDeserializer};
+
+    #[test]
+    fn partial_configs_take_defaults() {
+        let fields = [("width", 640u32), ("height", 480u32)];
+        let de = MapDeserializer::<_, DeError>::new(fields.into_iter());
+        let cfg = SceneConfig::deserialize(de).unwrap();
+        assert_eq!(cfg.width, 640);
+        assert_eq!(cfg.height, 480);
+        assert_eq!(cfg.frames, SceneConfig::default().frames);
+        assert!(cfg.validate().is_ok());
     }
 }

@@ -47,7 +47,10 @@ impl fmt::Display for Error {
                 write!(f, "config field `{field}`: min > max or non-finite bound")
             }
             Error::OutOfDomain { field } => {
-                write!(f, "config field `{field}`: value outside the supported domain")
+                write!(
+                    f,
+                    "config field `{field}`: value outside the supported domain"
+                )
             }
             Error::FrameIndex { frame, n_frames } => {
                 write!(f, "frame {frame} out of range (clip has {n_frames} frames)")

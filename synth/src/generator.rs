@@ -1,9 +1,9 @@
 //! The generator: configuration + seed, and the per-patient style it draws.
 
+use crate::Error;
 use crate::clip::Clip;
 use crate::config::{ArcChoice, Interval, SceneConfig};
 use crate::rng::{Rng, key};
-use crate::Error;
 
 /// Which hand holds the needle driver; the driver enters from that side of the frame.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]

@@ -28,7 +28,10 @@ impl Needle {
         let (s, c) = (libm::sin(theta), libm::cos(theta));
         add(
             add(self.c, delta),
-            add(scale(self.e1, self.radius * c), scale(self.e2, self.radius * s)),
+            add(
+                scale(self.e1, self.radius * c),
+                scale(self.e2, self.radius * s),
+            ),
         )
     }
 }
@@ -113,7 +116,10 @@ impl Motion {
         } else if t < self.t_rot0 {
             ([0.0; 3], needle.theta_entry)
         } else if t < self.t_rot1 {
-            let s = profile((t - self.t_rot0) / (self.t_rot1 - self.t_rot0), self.warp[1]);
+            let s = profile(
+                (t - self.t_rot0) / (self.t_rot1 - self.t_rot0),
+                self.warp[1],
+            );
             (
                 [0.0; 3],
                 needle.theta_entry + (self.theta_end - needle.theta_entry) * s,
@@ -130,7 +136,12 @@ impl Motion {
             (scale(self.pull, s), self.theta_end + self.beta * s)
         };
         let tr = self.tremor.at(t);
-        (add(delta, [tr[0], tr[1], 0.0]), theta + tr[2])
+        let mut theta = theta + tr[2];
+        if t < self.t_rot0 {
+            // before the bite the tip rests on the tissue at most: it cannot dip in
+            theta = theta.min(needle.theta_entry);
+        }
+        (add(delta, [tr[0], tr[1], 0.0]), theta)
     }
 
     /// Frame time at which the (tremor-free) rotation brings the tip to angle `theta`.

@@ -6,7 +6,7 @@
 //! capsule outside a tile's list provably covers none of its pixels and a capsule with
 //! zero coverage is skipped exactly. So any window gives the same bytes as the full frame.
 
-use crate::rng::pixel_noise;
+use crate::rng::pixel_hash;
 use crate::texture::Texture;
 use alloc::vec::Vec;
 use libm::sqrtf;
@@ -64,7 +64,15 @@ impl Layers {
 
     /// Adds a capsule to object `obj` (the last object started). Non-finite input is
     /// dropped.
-    pub(crate) fn capsule(&mut self, obj: u16, a: [f32; 2], b: [f32; 2], r0: f32, r1: f32, soft: f32) {
+    pub(crate) fn capsule(
+        &mut self,
+        obj: u16,
+        a: [f32; 2],
+        b: [f32; 2],
+        r0: f32,
+        r1: f32,
+        soft: f32,
+    ) {
         let vals = [a[0], a[1], b[0], b[1], r0, r1, soft];
         if vals.iter().any(|v| !v.is_finite()) || soft <= 0.0 || r0 < 0.0 || r1 < 0.0 {
             return;
@@ -91,7 +99,12 @@ impl Layers {
             ln: nv[0] * LIGHT[0] + nv[1] * LIGHT[1],
             hn: nv[0] * HALF[0] + nv[1] * HALF[1],
             obj,
-            bbox: [a[0].min(b[0]) - m, a[1].min(b[1]) - m, a[0].max(b[0]) + m, a[1].max(b[1]) + m],
+            bbox: [
+                a[0].min(b[0]) - m,
+                a[1].min(b[1]) - m,
+                a[0].max(b[0]) + m,
+                a[1].max(b[1]) + m,
+            ],
         });
     }
 }
@@ -99,16 +112,17 @@ impl Layers {
 /// Per-frame constants of the pixel function.
 pub(crate) struct View<'a> {
     pub tex: &'a Texture,
-    /// Texture coordinate `u = x * scale + bx`, `v = y * scale + by`.
-    pub scale: f32,
-    pub bx: f32,
-    pub by: f32,
-    /// Light fall-off centre, `1 / half-diagonal²`, strength, gain.
+    /// Texture coordinates in 16.16 fixed point: `u = x * scale + bx`, `v = y * scale + by`.
+    pub scale: i64,
+    pub bx: i64,
+    pub by: i64,
+    /// Light fall-off centre, `1 / half-size` per axis, strength, gain.
     pub light_c: [f32; 2],
-    pub inv_r2: f32,
+    pub inv_hw: [f32; 2],
     pub vignette: f32,
     pub gain: f32,
     pub noise_key: u32,
+    /// Sensor noise amplitude in 8-bit levels.
     pub noise_amp: f32,
 }
 
@@ -155,15 +169,28 @@ fn composite(c: &mut [f32; 3], best: &Best, mats: &[Material]) {
     let spec = m.spec * s2 * s2;
     let k = m.ambient + m.diffuse * diff;
     let a = best.cov;
-    for ch in 0..3 {
-        let col = m.albedo[ch] * k + spec;
-        c[ch] = c[ch] * (1.0 - a) + col * a;
+    for (ch, albedo) in c.iter_mut().zip(m.albedo) {
+        let col = albedo * k + spec;
+        *ch = *ch * (1.0 - a) + col * a;
     }
 }
 
+/// Mask of the three 11-bit texel lanes (at bits 0, 21, 42).
+const LANES: u64 = 0x7ff | (0x7ff << 21) | (0x7ff << 42);
+
+/// Lerp of three packed lanes with an 8-bit weight `f` (0..=256), truncating.
+#[inline(always)]
+fn lerp_lanes(a: u64, b: u64, f: u64) -> u64 {
+    ((a * (256 - f) + b * f) >> 8) & LANES
+}
+
 /// Renders the window `[wx0, wx0 + ww) × [wy0, wy0 + wh)` of a `fw × fh` frame into
-/// `out` (RGB8, row-major, `ww * wh * 3` bytes, already checked). Pixels outside the
-/// frame are 0.
+/// `out` (RGB8, row-major, `ww * wh * 3` bytes, length checked by the caller). Pixels
+/// outside the frame are 0.
+///
+/// The tissue path is integer arithmetic (packed fixed-point bilinear sampling, fixed-
+/// point light fall-off and noise); pixels that an instrument actually covers take a
+/// float path. Which path a pixel takes depends only on the pixel.
 #[allow(clippy::too_many_arguments)]
 pub(crate) fn render(
     view: &View<'_>,
@@ -177,7 +204,10 @@ pub(crate) fn render(
     out: &mut [u8],
 ) {
     let n = ww as usize * wh as usize * 3;
-    out[..n].fill(0);
+    let Some(out) = out.get_mut(..n) else {
+        return;
+    };
+    out.fill(0);
     // intersection of the window with the frame, in frame coordinates
     let x_lo = wx0.max(0);
     let y_lo = wy0.max(0);
@@ -189,8 +219,18 @@ pub(crate) fn render(
     let (x_lo, y_lo, x_hi, y_hi) = (x_lo as u32, y_lo as u32, x_hi as u32, y_hi as u32);
     let tex = view.tex;
     let tw = tex.w;
-    let umax = (tex.w - 2) as f32 + 0.999;
-    let vmax = (tex.h - 2) as f32 + 0.999;
+    let umax = ((tex.w as i64 - 2) << 16) + 0xffff;
+    let vmax = ((tex.h as i64 - 2) << 16) + 0xffff;
+    // separable light fall-off in 16.16 fixed point, tabulated for the window's columns
+    // (a function of x only)
+    let vx: Vec<i32> = (x_lo..x_hi)
+        .map(|x| {
+            let f = falloff(x as f32, view.light_c[0], view.inv_hw[0], view.vignette);
+            (f * 65536.0 + 0.5) as i32
+        })
+        .collect();
+    // noise amplitude in 16.16 per unit of the triangular term (-255..=255)
+    let amp_l = (view.noise_amp * (65536.0 / 255.0) + 0.5) as i32;
     let mut list: Vec<u16> = Vec::with_capacity(layers.caps.len());
     let mut ty = y_lo;
     while ty < y_hi {
@@ -214,48 +254,66 @@ pub(crate) fn render(
             }
             for y in ty..ty1 {
                 let yf = y as f32;
-                let v = (yf * view.scale + view.by).clamp(0.0, vmax);
-                let iv = v as usize;
-                let fv = v - iv as f32;
+                let v = (i64::from(y) * view.scale + view.by).clamp(0, vmax);
+                let iv = (v >> 16) as usize;
+                let fv = ((v >> 8) & 0xff) as u64;
                 let row0 = iv * tw;
                 let row1 = row0 + tw;
-                let dy = yf - view.light_c[1];
-                let dy2 = dy * dy;
-                let orow = (i64::from(y) - wy0) as usize * ww as usize;
-                for x in tx..tx1 {
-                    let xf = x as f32;
-                    let u = (xf * view.scale + view.bx).clamp(0.0, umax);
-                    let iu = u as usize;
-                    let fu = u - iu as f32;
-                    let (Some(t00), Some(t10), Some(t01), Some(t11)) = (
-                        tex.data.get(row0 + iu),
-                        tex.data.get(row0 + iu + 1),
-                        tex.data.get(row1 + iu),
-                        tex.data.get(row1 + iu + 1),
+                // gain in 1/1024 per texture unit (1/512): 255/512 maps texture units to
+                // 8-bit levels
+                let fy = view.gain
+                    * falloff(yf, view.light_c[1], view.inv_hw[1], view.vignette)
+                    * (255.0 / 512.0);
+                let vy = (fy * 1024.0 + 0.5) as i32;
+                let o0 = ((i64::from(y) - wy0) as usize * ww as usize
+                    + (i64::from(tx) - wx0) as usize)
+                    * 3;
+                let o1 = o0 + (tx1 - tx) as usize * 3;
+                let (Some(orow), Some(vxs)) = (
+                    out.get_mut(o0..o1),
+                    vx.get((tx - x_lo) as usize..(tx1 - x_lo) as usize),
+                ) else {
+                    continue;
+                };
+                for ((x, px), &vxx) in (tx..tx1).zip(orow.chunks_exact_mut(3)).zip(vxs) {
+                    let u = (i64::from(x) * view.scale + view.bx).clamp(0, umax);
+                    let iu = (u >> 16) as usize;
+                    let fu = ((u >> 8) & 0xff) as u64;
+                    let (Some(&[t00, t10]), Some(&[t01, t11])) = (
+                        tex.data.get(row0 + iu..row0 + iu + 2),
+                        tex.data.get(row1 + iu..row1 + iu + 2),
                     ) else {
                         continue;
                     };
-                    let mut c = [0.0f32; 3];
-                    for ch in 0..3 {
-                        let top = t00[ch] + (t10[ch] - t00[ch]) * fu;
-                        let bot = t01[ch] + (t11[ch] - t01[ch]) * fu;
-                        c[ch] = top + (bot - top) * fv;
-                    }
+                    let c = lerp_lanes(lerp_lanes(t00, t10, fu), lerp_lanes(t01, t11, fu), fv);
+                    // light fall-off in SWAR: 10-bit gain per lane (lanes stay below 2^21)
+                    let vig = ((vxx * vy) >> 16) as u64;
+                    let lit = (c * vig + ((1 << 9) | (1 << 30) | (1 << 51))) >> 10;
+                    let h = pixel_hash(x, y, view.noise_key);
+                    let lum = ((h & 0xff) + ((h >> 8) & 0xff)) as i32 - 255;
+                    let noise = lum * amp_l;
                     if !list.is_empty() {
-                        shade_objects(&mut c, xf, yf, &list, layers);
-                    }
-                    let dx = xf - view.light_c[0];
-                    let r2 = (dx * dx + dy2) * view.inv_r2;
-                    let vig = view.gain * (1.0 - view.vignette * r2 * (0.6 + 0.4 * r2)).max(0.05);
-                    let nz = pixel_noise(x, y, view.noise_key);
-                    let o = (orow + (i64::from(x) - wx0) as usize) * 3;
-                    for ch in 0..3 {
-                        let noise = view.noise_amp * (nz[0] + 0.35 * nz[ch]);
-                        let val = (c[ch] * vig * 255.0 + noise).clamp(0.0, 255.0);
-                        if let Some(px) = out.get_mut(o + ch) {
-                            *px = (val + 0.5) as u8;
+                        let mut cf = [
+                            (c & 0x7ff) as f32 * (1.0 / 512.0),
+                            ((c >> 21) & 0x7ff) as f32 * (1.0 / 512.0),
+                            ((c >> 42) & 0x7ff) as f32 * (1.0 / 512.0),
+                        ];
+                        if shade_objects(&mut cf, x as f32, yf, &list, layers) {
+                            let g = vig as f32 * (512.0 / 1024.0);
+                            let nf = noise as f32 * (1.0 / 65536.0);
+                            for ch in 0..3 {
+                                let val = cf[ch] * g + nf;
+                                // round to nearest by IEEE addition of 2^23 (exact)
+                                px[ch] =
+                                    ((val.clamp(0.0, 255.0) + 8_388_608.0).to_bits() & 0xff) as u8;
+                            }
+                            continue;
                         }
                     }
+                    let nz = (noise + 0x8000) >> 16;
+                    px[0] = ((lit & 0x7ff) as i32 + nz).clamp(0, 255) as u8;
+                    px[1] = (((lit >> 21) & 0x7ff) as i32 + nz).clamp(0, 255) as u8;
+                    px[2] = (((lit >> 42) & 0x7ff) as i32 + nz).clamp(0, 255) as u8;
                 }
             }
             tx = tx1;
@@ -264,8 +322,18 @@ pub(crate) fn render(
     }
 }
 
+/// One axis of the endoscope's light fall-off: `1 - k d² (0.6 + 0.4 d²)`, `d` the
+/// distance from the light centre in half-frame units.
+fn falloff(p: f32, centre: f32, inv_half: f32, k: f32) -> f32 {
+    let d = (p - centre) * inv_half;
+    let d2 = d * d;
+    (1.0 - k * d2 * (0.6 + 0.4 * d2)).max(0.05)
+}
+
 #[inline(always)]
-fn shade_objects(c: &mut [f32; 3], xf: f32, yf: f32, list: &[u16], layers: &Layers) {
+/// Composites the instruments over `c`; returns whether any covered the pixel.
+fn shade_objects(c: &mut [f32; 3], xf: f32, yf: f32, list: &[u16], layers: &Layers) -> bool {
+    let mut touched = false;
     let mut best = Best {
         obj: u16::MAX,
         depth: f32::NEG_INFINITY,
@@ -281,6 +349,7 @@ fn shade_objects(c: &mut [f32; 3], xf: f32, yf: f32, list: &[u16], layers: &Laye
         if cap.obj != best.obj {
             if best.cov > 0.0 {
                 composite(c, &best, &layers.mats);
+                touched = true;
             }
             best = Best {
                 obj: cap.obj,
@@ -310,11 +379,17 @@ fn shade_objects(c: &mut [f32; 3], xf: f32, yf: f32, list: &[u16], layers: &Laye
         let s = (px * cap.ba[1] - py * cap.ba[0]) * cap.inv_len;
         best.depth = depth;
         best.cov = cov;
-        best.n = if r > 0.0 { (s / r).clamp(-1.0, 1.0) } else { 0.0 };
+        best.n = if r > 0.0 {
+            (s / r).clamp(-1.0, 1.0)
+        } else {
+            0.0
+        };
         best.ln = cap.ln;
         best.hn = cap.hn;
     }
     if best.cov > 0.0 {
         composite(c, &best, &layers.mats);
+        touched = true;
     }
+    touched
 }

@@ -1,7 +1,6 @@
 //! Seeded randomness and noise: integer hashes only, so every target draws the same bits.
 
 use crate::config::{CountInterval, Interval};
-use libm::floorf;
 
 /// SplitMix64's finaliser: a bijective 64-bit mixer.
 pub(crate) const fn mix64(mut z: u64) -> u64 {
@@ -64,6 +63,14 @@ impl Rng {
     }
 }
 
+/// `floor(x)` as an integer, exact for `|x| < 2^31` (plain IEEE comparisons; saturates
+/// beyond).
+#[inline(always)]
+fn floor_i(x: f32) -> i32 {
+    let i = x as i32;
+    if (i as f32) > x { i.wrapping_sub(1) } else { i }
+}
+
 /// A 32-bit hash of a lattice point.
 #[inline(always)]
 pub(crate) fn hash2(x: i32, y: i32, seed: u32) -> u32 {
@@ -90,10 +97,10 @@ fn fade(t: f32) -> f32 {
 
 /// Value noise in `[0, 1)` with quintic interpolation.
 pub(crate) fn value_noise(x: f32, y: f32, seed: u32) -> f32 {
-    let fx = floorf(x);
-    let fy = floorf(y);
-    let ix = fx as i32;
-    let iy = fy as i32;
+    let ix = floor_i(x);
+    let iy = floor_i(y);
+    let fx = ix as f32;
+    let fy = iy as f32;
     let sx = fade(x - fx);
     let sy = fade(y - fy);
     let a = lattice(ix, iy, seed);
@@ -105,17 +112,50 @@ pub(crate) fn value_noise(x: f32, y: f32, seed: u32) -> f32 {
     ab + (cd - ab) * sy
 }
 
-/// Fractal sum of `octaves` value-noise layers (each rotated, double frequency, half
-/// amplitude), normalised to `[0, 1)`.
+/// Gradient (Perlin-style) noise in `[-1, 1]` with quintic interpolation.
+pub(crate) fn grad_noise(x: f32, y: f32, seed: u32) -> f32 {
+    const D: f32 = core::f32::consts::FRAC_1_SQRT_2;
+    const G: [[f32; 2]; 8] = [
+        [1.0, 0.0],
+        [-1.0, 0.0],
+        [0.0, 1.0],
+        [0.0, -1.0],
+        [D, D],
+        [-D, D],
+        [D, -D],
+        [-D, -D],
+    ];
+    let ix = floor_i(x);
+    let iy = floor_i(y);
+    let fx = ix as f32;
+    let fy = iy as f32;
+    let tx = x - fx;
+    let ty = y - fy;
+    let dot = |cx: i32, cy: i32, dx: f32, dy: f32| {
+        let g = G[(hash2(cx, cy, seed) >> 29) as usize];
+        g[0] * dx + g[1] * dy
+    };
+    let a = dot(ix, iy, tx, ty);
+    let b = dot(ix.wrapping_add(1), iy, tx - 1.0, ty);
+    let c = dot(ix, iy.wrapping_add(1), tx, ty - 1.0);
+    let d = dot(ix.wrapping_add(1), iy.wrapping_add(1), tx - 1.0, ty - 1.0);
+    let sx = fade(tx);
+    let sy = fade(ty);
+    let ab = a + (b - a) * sx;
+    let cd = c + (d - c) * sx;
+    ((ab + (cd - ab) * sy) * core::f32::consts::SQRT_2).clamp(-1.0, 1.0)
+}
+
+/// Fractal sum of `octaves` gradient-noise layers (each rotated, double frequency, half
+/// amplitude), mapped to `[0, 1]`.
 pub(crate) fn fbm(x: f32, y: f32, octaves: u32, seed: u32) -> f32 {
-    // Rotation by ~36.87° (3-4-5 triangle) times 2 per octave: breaks lattice alignment.
     let (mut px, mut py) = (x, y);
     let mut amp = 1.0f32;
     let mut sum = 0.0f32;
     let mut norm = 0.0f32;
     let mut s = seed;
     for _ in 0..octaves {
-        sum += amp * value_noise(px, py, s);
+        sum += amp * grad_noise(px, py, s);
         norm += amp;
         amp *= 0.5;
         let nx = 1.6 * px - 1.2 * py + 17.3;
@@ -124,17 +164,16 @@ pub(crate) fn fbm(x: f32, y: f32, octaves: u32, seed: u32) -> f32 {
         py = ny;
         s = s.wrapping_add(0x9e37_79b9);
     }
-    sum / norm
+    (0.5 + 0.75 * sum / norm).clamp(0.0, 1.0)
 }
 
-/// Symmetric noise in `[-1, 1]` from a pixel's coordinates, frame and clip key
-/// (triangular distribution: sum of two uniforms). Returns luminance and two chroma terms.
+/// A cheap 32-bit hash of a pixel and a per-frame key, for sensor noise.
 #[inline(always)]
-pub(crate) fn pixel_noise(x: u32, y: u32, frame_key: u32) -> [f32; 3] {
-    let h1 = hash2(x as i32, y as i32, frame_key);
-    let h2 = hash2(y as i32, x as i32, frame_key ^ 0x68e3_1da4);
-    let tri = |a: u32, b: u32| ((a & 0x3ff) as f32 + (b & 0x3ff) as f32) * (1.0 / 1023.0) - 1.0;
-    [tri(h1, h2), tri(h1 >> 10, h2 >> 10), tri(h1 >> 20, h2 >> 20)]
+pub(crate) fn pixel_hash(x: u32, y: u32, frame_key: u32) -> u32 {
+    let mut h = x.wrapping_mul(0x9e37_79b1) ^ y.wrapping_mul(0x85eb_ca77) ^ frame_key;
+    h ^= h >> 15;
+    h = h.wrapping_mul(0x2c1b_3c6d);
+    h ^ (h >> 13)
 }
 
 #[cfg(test)]
@@ -165,9 +204,9 @@ mod tests {
             let v = value_noise(x, y, 3);
             assert!((0.0..1.0).contains(&v));
             let f = fbm(x, y, 5, 9);
-            assert!((0.0..1.0).contains(&f));
-            let n = pixel_noise(i, i * 3, 11);
-            assert!(n.iter().all(|c| (-1.0..=1.0).contains(c)));
+            assert!((0.0..=1.0).contains(&f));
+            let g = grad_noise(x, y, 9);
+            assert!((-1.0..=1.0).contains(&g));
         }
     }
 }

@@ -3,7 +3,7 @@
 //! scene's mild blur).
 
 use crate::math::{mix32, smoothstep32};
-use crate::rng::{fbm, value_noise};
+use crate::rng::{fbm, grad_noise, value_noise};
 use alloc::vec::Vec;
 use libm::{fabsf, sqrtf};
 
@@ -30,7 +30,8 @@ impl Wound {
     pub(crate) fn f(&self, a: f64) -> f64 {
         let sp = libm::sin(self.phase);
         let cp = libm::cos(self.phase);
-        self.kappa * a * a + self.amp * (libm::sin(self.omega * a + self.phase) - sp - self.omega * a * cp)
+        self.kappa * a * a
+            + self.amp * (libm::sin(self.omega * a + self.phase) - sp - self.omega * a * cp)
     }
 
     /// World point at `a` along the wound, offset `b` across it.
@@ -61,39 +62,50 @@ impl Tissue {
         let px = gx * self.inv_unit + self.offset[0];
         let py = gy * self.inv_unit + self.offset[1];
         let s = self.seed;
-        let base = fbm(px * 3.0, py * 3.0, 5, s);
-        let t = smoothstep32(0.25, 0.75, base);
+        let base = fbm(px * 1.8, py * 1.8, 5, s);
+        let t = smoothstep32(0.2, 0.8, base);
         let mut c = mix32(self.dark, self.light, t);
+        // folds: shade a low-frequency height field by its slope toward the light
+        let e = 0.004;
+        let hh = fbm(px * 5.0, py * 5.0, 3, s ^ 0x50);
+        let hx = fbm((px + e) * 5.0, py * 5.0, 3, s ^ 0x50) - hh;
+        let hy = fbm(px * 5.0, (py + e) * 5.0, 3, s ^ 0x50) - hh;
+        let slope = (-0.45 * hx - 0.89 * hy) * (1.0 / e);
+        let fold = 1.0 + (0.05 * slope).clamp(-0.25, 0.25);
         // fine mucosal mottling
         let m = value_noise(px * 45.0, py * 45.0, s ^ 0x11);
         let m2 = value_noise(px * 14.0, py * 14.0, s ^ 0x12);
-        let k = 0.9 + 0.12 * m + 0.08 * m2;
+        let k = fold * (0.91 + 0.09 * m + 0.07 * m2);
         c = [c[0] * k, c[1] * k, c[2] * k];
-        // vessel-like ridges: contour lines of domain-warped noise
-        let wx = fbm(px * 2.0, py * 2.0, 2, s ^ 0x21) - 0.5;
-        let wy = fbm(px * 2.0 + 5.2, py * 2.0 - 1.3, 2, s ^ 0x22) - 0.5;
-        let qx = px * 4.0 + wx * 1.8;
-        let qy = py * 4.0 + wy * 1.8;
-        let r1 = 1.0 - fabsf(2.0 * value_noise(qx, qy, s ^ 0x31) - 1.0);
-        let r2 = 1.0 - fabsf(2.0 * value_noise(qx * 2.6 + 3.1, qy * 2.6 - 1.7, s ^ 0x32) - 1.0);
-        let p1 = pow16(r1);
-        let p2 = pow16(r2);
-        let v = (p1 * (0.6 + 0.4 * m2)).max(0.65 * p2 * p2) * self.vessel_strength;
+        // vessel-like ridges: zero lines of domain-warped gradient noise, in patches
+        let wx = fbm(px * 1.5, py * 1.5, 2, s ^ 0x21) - 0.5;
+        let wy = fbm(px * 1.5 + 5.2, py * 1.5 - 1.3, 2, s ^ 0x22) - 0.5;
+        let qx = px * 2.2 + wx * 2.4;
+        let qy = py * 2.2 + wy * 2.4;
+        let r1 = 1.0 - fabsf(grad_noise(qx, qy, s ^ 0x31));
+        let r2 = 1.0 - fabsf(grad_noise(qx * 3.1 + 3.1, qy * 3.1 - 1.7, s ^ 0x32));
+        let thick = 0.5 + 0.5 * fbm(px * 4.0, py * 4.0, 1, s ^ 0x33);
+        let p1 = pow8(r1);
+        let v1 = smoothstep32(0.75 - 0.35 * thick, 0.95, p1 * p1);
+        let v2 = pow8(r2) * pow8(r2);
+        let patch = smoothstep32(0.35, 0.65, fbm(px * 1.2, py * 1.2, 2, s ^ 0x60));
+        let v = (v1 * (0.3 + 0.7 * patch)).max(0.45 * v2 * patch) * self.vessel_strength;
         c = mix32(c, self.vessel, v.min(1.0));
-        // moist specular glints, clustered
-        let g = value_noise(px * 26.0, py * 26.0, s ^ 0x41)
-            * (0.45 + 0.55 * value_noise(px * 6.0, py * 6.0, s ^ 0x42));
-        let sp = smoothstep32(0.5, 0.72, g) * self.specular;
+        // moist specular glints: small, clustered on wet patches and fold crests
+        let g = fbm(px * 26.0, py * 26.0, 2, s ^ 0x41);
+        let wet = smoothstep32(0.4, 0.7, fbm(px * 3.0, py * 3.0, 2, s ^ 0x42));
+        let gl = g + 0.15 * (fold - 1.0) + 0.08 * wet;
+        let halo = smoothstep32(0.8, 0.93, gl);
+        let sp = (0.35 * halo + 0.65 * halo * halo * halo) * self.specular * wet;
         let sp = sp * (0.8 + 0.4 * t);
         [c[0] + sp, c[1] + 0.95 * sp, c[2] + 0.95 * sp]
     }
 }
 
-fn pow16(x: f32) -> f32 {
+fn pow8(x: f32) -> f32 {
     let x2 = x * x;
     let x4 = x2 * x2;
-    let x8 = x4 * x4;
-    x8 * x8
+    x4 * x4
 }
 
 /// Precomputed wound constants in f32 for the texel loop.
@@ -142,7 +154,8 @@ impl WoundF {
             return c;
         }
         let wa = self.omega * a + self.phase;
-        let f = self.kappa * a * a + self.amp * (libm::sinf(wa) - self.sp - self.omega * a * self.cp);
+        let f =
+            self.kappa * a * a + self.amp * (libm::sinf(wa) - self.sp - self.omega * a * self.cp);
         let fp = 2.0 * self.kappa * a + self.amp * self.omega * (libm::cosf(wa) - self.cp);
         let dist = (b - f) / sqrtf(1.0 + fp * fp);
         // stitched part of the wound is pulled closed
@@ -196,7 +209,8 @@ pub(crate) struct Texture {
     pub ts: f64,
     pub w: usize,
     pub h: usize,
-    pub data: Vec<[f32; 3]>,
+    /// RGB texels in units of 1/512, 11 bits per channel, packed at bits 0, 21 and 42.
+    pub data: Vec<u64>,
 }
 
 impl Texture {
@@ -216,8 +230,9 @@ impl Texture {
             let gy = (y0 + j as f64 * ts) as f32;
             for i in 0..w {
                 let gx = (x0 + i as f64 * ts) as f32;
-                let c = tissue.color(gx, gy);
-                data.push(wf.apply(gx, gy, c, tissue));
+                let c = wf.apply(gx, gy, tissue.color(gx, gy), tissue);
+                let q = |v: f32| (v.clamp(0.0, 2047.0 / 512.0) * 512.0 + 0.5) as u64;
+                data.push(q(c[0]) | (q(c[1]) << 21) | (q(c[2]) << 42));
             }
         }
         Self {
