@@ -57,8 +57,12 @@ enum Command {
     /// Generate a synthetic suturing dataset in the reference layout.
     Synth {
         /// Output root.
+        #[arg(long, required_unless_present = "print_config")]
+        out: Option<PathBuf>,
+        /// Print the scene distribution (the defaults, or --config's) as TOML and exit: a
+        /// starting point for new distributions.
         #[arg(long)]
-        out: PathBuf,
+        print_config: bool,
         /// Number of patients (each with its own tissue, needle and surgeon style).
         #[arg(long, default_value_t = 50)]
         patients: u32,
@@ -197,6 +201,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         }
         Command::Synth {
             out,
+            print_config,
             patients,
             trajectories_per_patient,
             seed,
@@ -207,6 +212,13 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             let config = match config {
                 Some(path) => synth::read_config(&path)?,
                 None => sutureformer_synth::SceneConfig::default(),
+            };
+            if print_config {
+                print!("{}", toml::to_string(&config)?);
+                return Ok(());
+            }
+            let Some(out) = out else {
+                return Err("--out is required".into());
             };
             let options = synth::Options {
                 out: out.clone(),

@@ -236,3 +236,22 @@ fn cli_reads_toml_configs_and_writes_previews() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("scene.toml"));
 }
+
+#[test]
+fn documented_defaults_match_the_code() {
+    // docs/scene-default.toml is `sutureformer synth --print-config > docs/scene-default.toml`.
+    let doc = Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/scene-default.toml");
+    let text = std::fs::read_to_string(&doc).unwrap();
+    let out = Command::cargo_bin("sutureformer")
+        .unwrap()
+        .args(["synth", "--print-config"])
+        .output()
+        .unwrap();
+    assert!(out.status.success());
+    assert_eq!(
+        String::from_utf8(out.stdout).unwrap(),
+        text,
+        "regenerate docs/scene-default.toml"
+    );
+    assert_eq!(synth::read_config(&doc).unwrap(), SceneConfig::default());
+}
