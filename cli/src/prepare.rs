@@ -482,7 +482,12 @@ pub fn write_shard(path: &Path, meta: &ShardMeta, records: &[Record]) -> Result<
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).map_err(|e| shard_err(e.to_string()))?;
     }
-    safetensors::serialize_to_file(views, Some(info), path).map_err(|e| shard_err(e.to_string()))
+    safetensors::serialize_to_file(views, Some(info), path)
+        .map_err(|e| shard_err(e.to_string()))?;
+    // The crate writes through a temporary file (owner-only permissions) and renames it.
+    std::fs::File::open(path)
+        .and_then(|f| crate::atomic::publish(&f))
+        .map_err(|e| shard_err(e.to_string()))
 }
 
 /// Reads the metadata of an existing shard (only its header), or `None` if it cannot.
