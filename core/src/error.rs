@@ -2,6 +2,8 @@
 
 use core::fmt;
 
+use crate::model::Name;
+
 /// Everything that can go wrong in the core. Every variant says what was wrong and where
 /// (which input, which index), so a caller can report it without guessing.
 #[non_exhaustive]
@@ -78,6 +80,21 @@ pub enum Error {
         /// What kind of name was expected.
         what: &'static str,
     },
+    /// A weights file (safetensors) is malformed or does not match the architecture.
+    InvalidWeights {
+        /// What is wrong.
+        what: &'static str,
+        /// The tensor or architecture key concerned (empty when none; long names are
+        /// truncated).
+        name: Name,
+        /// Byte offset in the file where the problem was found.
+        offset: usize,
+    },
+    /// A valid request this runtime does not support (an architecture choice, a mode).
+    Unsupported {
+        /// What is not supported.
+        what: &'static str,
+    },
 }
 
 /// Shorthand for results whose error is [`Error`].
@@ -124,6 +141,14 @@ impl fmt::Display for Error {
                 requested,
             } => write!(f, "{what}: {requested} exceeds the capacity {capacity}"),
             Error::UnknownName { what } => write!(f, "unknown {what}"),
+            Error::InvalidWeights { what, name, offset } => {
+                if name.as_str().is_empty() {
+                    write!(f, "invalid weights at byte {offset}: {what}")
+                } else {
+                    write!(f, "invalid weights at byte {offset}: {what} ({name})")
+                }
+            }
+            Error::Unsupported { what } => write!(f, "unsupported: {what}"),
         }
     }
 }

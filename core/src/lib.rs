@@ -14,6 +14,9 @@
 //! | [`metrics`] | ADE, FDE, discrete Fréchet distance, the two protocols, aggregation |
 //! | [`observe`] | the crop and the guidance channel of an observed frame |
 //! | [`reward`] | expert transitions, rewards and done flags for training |
+//! | [`nn`] | native kernels: convolution, linear, LayerNorm, GELU, softmax, attention, coordinate features |
+//! | [`model`] | the SutureFormer family on those kernels: zero-copy safetensors weights, encode, stream, policy step |
+//! | [`rollout`] | the prediction loop, generic over a backend (encode + policy step) |
 //!
 //! ```
 //! use sutureformer_core::geometry::{FrameSize, PixelPoint};
@@ -35,8 +38,11 @@ mod error;
 pub mod extrapolate;
 pub mod geometry;
 pub mod metrics;
+pub mod model;
+pub mod nn;
 pub mod observe;
 pub mod reward;
+pub mod rollout;
 pub mod split;
 
 pub use error::{Error, Result};

@@ -1,0 +1,705 @@
+//! The SutureFormer family on the native kernels of [`crate::nn`]: any size, weights
+//! borrowed zero-copy from `weights.safetensors`, scratch memory from the caller, no
+//! allocation and no panic on any input.
+//!
+//! - Loading: [`Model::from_safetensors`] reads the architecture from the file's
+//!   `__metadata__` ([`Model::with_architecture`] takes it from the caller) and validates
+//!   the whole file: header syntax, the exact set of tensor names of `models/train/WEIGHTS.md`
+//!   (see [`Architecture::tensor`]), dtype `F32`, shapes, data offsets inside the file,
+//!   non-overlapping and covering the data section, and every weight finite. `δ_max`
+//!   comes from the model's manifest and is a required argument.
+//! - Encoding: [`Model::encode`] maps `T` observed frames (`[T, 4, S, S]` CHW `f32`, the
+//!   crops of [`crate::observe`]) and their coordinates to `z_ctx` (`D` values). Pass only
+//!   the valid frames: with the causal mask trailing padding cannot change them, so this
+//!   is the contract's `mask`. `T` above the position table is an error.
+//! - Streaming: [`Stream`] takes the frames of a `causal`-guidance model one at a time,
+//!   caching per-frame CNN features and per-layer keys and values; each frame costs one
+//!   CNN pass plus `O(T)` attention and gives exactly (bit for bit) the `z_ctx` of a full
+//!   recompute, because [`Model::encode`] runs the same per-frame code.
+//! - Policy: [`Model::step`] gives the 9 direction logits and the magnitude for one
+//!   state.
+//! - [`Runtime`] pairs a model with its scratch buffer and implements the backend traits
+//!   of [`crate::rollout`].
+//!
+//! Scratch: [`Model::scratch_len`]`(max_t)` `f32`s serve every call for up to `max_t`
+//! frames (for the reference teacher at `T = 16` about 1.1 M values, 4.4 MB; most of it
+//! is two CNN activation buffers).
+//!
+//! ```no_run
+//! use sutureformer_core::geometry::Point;
+//! use sutureformer_core::model::Model;
+//! # fn run(bytes: &[u8], images: &[f32], coords: &[Point]) -> sutureformer_core::Result<()> {
+//! let model = Model::from_safetensors(bytes, 0.05)?; // δ_max from model.json
+//! let mut scratch = vec![0.0; model.scratch_len(coords.len())];
+//! let mut z = vec![0.0; model.d_model()];
+//! model.encode(images, coords, &mut scratch, &mut z)?;
+//! let out = model.step(&z, coords[coords.len() - 1], Point::new(0.5, 0.5), 0.0, &mut scratch)?;
+//! # let _ = out; Ok(()) }
+//! ```
+
+mod arch;
+mod json;
+mod stream;
+
+use core::fmt;
+
+pub use arch::{
+    Architecture, Dims, MAX_CONVS, MAX_DIM, MAX_FREQS, MAX_HIDDEN, MAX_LAYERS, MAX_RANK,
+    MAX_TENSORS, Shape, TensorSpec,
+};
+pub use stream::Stream;
+
+use arch::slot;
+use json::{Header, MAX_ARCH_JSON, unescape};
+
+use crate::geometry::{N_ACTIONS, Point};
+use crate::nn::{self, Conv3x3, Linear, Tensor};
+use crate::observe::{CROP, MAX_CROP};
+use crate::rollout::{Encode, Policy, PolicyOutput};
+use crate::{Error, Result};
+
+/// The most bytes a [`Name`] keeps.
+pub const NAME_CAP: usize = 47;
+
+/// A short name (of a tensor or an architecture key) carried by errors: fixed capacity,
+/// longer names are truncated.
+#[derive(Clone, Copy, PartialEq, Eq)]
+pub struct Name {
+    len: u8,
+    bytes: [u8; NAME_CAP],
+}
+
+impl Name {
+    /// The empty name.
+    pub const EMPTY: Name = Name {
+        len: 0,
+        bytes: [0; NAME_CAP],
+    };
+
+    /// A name from bytes (truncated to [`NAME_CAP`]).
+    pub fn from_bytes(b: &[u8]) -> Self {
+        let mut n = Self::EMPTY;
+        n.push(b);
+        n
+    }
+
+    fn push(&mut self, b: &[u8]) {
+        let len = usize::from(self.len);
+        let k = b.len().min(NAME_CAP - len);
+        self.bytes[len..len + k].copy_from_slice(&b[..k]);
+        self.len = (len + k) as u8;
+    }
+
+    /// The name as text (the longest valid UTF-8 prefix).
+    pub fn as_str(&self) -> &str {
+        let b = &self.bytes[..usize::from(self.len)];
+        match core::str::from_utf8(b) {
+            Ok(s) => s,
+            Err(e) => core::str::from_utf8(&b[..e.valid_up_to()]).unwrap_or(""),
+        }
+    }
+}
+
+impl From<&str> for Name {
+    fn from(s: &str) -> Self {
+        Self::from_bytes(s.as_bytes())
+    }
+}
+
+impl fmt::Write for Name {
+    fn write_str(&mut self, s: &str) -> fmt::Result {
+        self.push(s.as_bytes());
+        Ok(())
+    }
+}
+
+impl fmt::Debug for Name {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        fmt::Debug::fmt(self.as_str(), f)
+    }
+}
+
+impl fmt::Display for Name {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        f.write_str(self.as_str())
+    }
+}
+
+/// Splits `n` values off the front of `buf`, or reports the buffer too small.
+fn take<'b>(
+    buf: &'b mut [f32],
+    n: usize,
+    what: &'static str,
+) -> Result<(&'b mut [f32], &'b mut [f32])> {
+    let available = buf.len();
+    buf.split_at_mut_checked(n).ok_or(Error::BufferTooSmall {
+        what,
+        needed: n,
+        available,
+    })
+}
+
+fn check_finite(what: &'static str, v: &[f32]) -> Result<()> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(index) => Err(Error::NonFinite { what, index }),
+        None => Ok(()),
+    }
+}
+
+fn check_point(what: &'static str, p: Point) -> Result<()> {
+    if !p.is_finite() {
+        return Err(Error::NonFinite { what, index: 0 });
+    }
+    Ok(())
+}
+
+/// A member of the SutureFormer family with its weights borrowed from a safetensors file.
+#[derive(Debug, Clone)]
+pub struct Model<'a> {
+    arch: Architecture,
+    crop: usize,
+    delta_max: f32,
+    tensors: [Tensor<'a>; MAX_TENSORS],
+}
+
+impl<'a> Model<'a> {
+    /// A model from `weights.safetensors` bytes; the architecture comes from the file's
+    /// `__metadata__`, `delta_max` (normalised units, `0 < δ_max <= 1`) from the model's
+    /// manifest. Crops are [`CROP`] pixels square (see [`with_crop`](Self::with_crop)).
+    pub fn from_safetensors(bytes: &'a [u8], delta_max: f32) -> Result<Self> {
+        Self::load(bytes, None, delta_max)
+    }
+
+    /// Like [`from_safetensors`](Self::from_safetensors) with the architecture given by
+    /// the caller; when the file states one too, the two must be equal.
+    pub fn with_architecture(
+        bytes: &'a [u8],
+        architecture: &Architecture,
+        delta_max: f32,
+    ) -> Result<Self> {
+        Self::load(bytes, Some(architecture), delta_max)
+    }
+
+    /// The same model on crops of `crop` pixels (even, `2..=1024`).
+    pub fn with_crop(mut self, crop: usize) -> Result<Self> {
+        if crop < 2 || !crop.is_multiple_of(2) || crop > MAX_CROP {
+            return Err(Error::OutOfRange {
+                what: "crop size (even, 2..=1024)",
+                index: 0,
+                value: crop as f64,
+            });
+        }
+        self.crop = crop;
+        Ok(self)
+    }
+
+    fn load(bytes: &'a [u8], given: Option<&Architecture>, delta_max: f32) -> Result<Self> {
+        if !(delta_max.is_finite() && delta_max > 0.0 && delta_max <= 1.0) {
+            return Err(Error::OutOfRange {
+                what: "delta_max (0 < δ_max <= 1)",
+                index: 0,
+                value: f64::from(delta_max),
+            });
+        }
+        let header = Header::parse(bytes)?;
+        let stated = match header.meta.architecture {
+            Some((raw, at)) => {
+                let mut buf = [0u8; MAX_ARCH_JSON];
+                let n = unescape(raw, at, &mut buf)?;
+                Some((Architecture::from_json(&buf[..n], at)?, at))
+            }
+            None => None,
+        };
+        let arch = match (given, stated) {
+            (Some(g), Some((s, at))) if *g != s => {
+                return Err(Error::InvalidWeights {
+                    what: "the architecture in __metadata__ differs from the one given",
+                    name: Name::from("architecture"),
+                    offset: at,
+                });
+            }
+            (Some(g), _) => *g,
+            (None, Some((s, _))) => s,
+            (None, None) => {
+                return Err(Error::InvalidWeights {
+                    what: "no architecture in __metadata__",
+                    name: Name::from("architecture"),
+                    offset: 8,
+                });
+            }
+        };
+        arch.validate()?;
+        let count = arch.tensor_count();
+        if count > MAX_TENSORS {
+            return Err(Error::CapacityExceeded {
+                what: "tensors",
+                capacity: MAX_TENSORS,
+                requested: count,
+            });
+        }
+        let data = header.data;
+        let data_start = bytes.len() - data.len();
+        let mut tensors = [Tensor::default(); MAX_TENSORS];
+        header.entries(&mut |e| {
+            let bad = |what| Error::InvalidWeights {
+                what,
+                name: Name::from_bytes(e.name),
+                offset: e.at,
+            };
+            let (slot, spec) = arch
+                .slot_of(e.name)
+                .and_then(|k| Some((k, arch.tensor(k)?)))
+                .filter(|(_, s)| s.name.as_str().as_bytes() == e.name)
+                .ok_or_else(|| bad("unexpected tensor name"))?;
+            if !tensors[slot].is_empty() {
+                return Err(bad("duplicate tensor"));
+            }
+            if e.dtype != b"F32" {
+                return Err(bad("dtype is not F32"));
+            }
+            if e.shape != spec.shape {
+                return Err(bad("shape does not match the architecture"));
+            }
+            if e.begin > e.end || e.end > data.len() {
+                return Err(bad("data offsets outside the data section"));
+            }
+            if e.end - e.begin != spec.shape.numel().saturating_mul(4) {
+                return Err(bad("data size does not match the shape"));
+            }
+            tensors[slot] = Tensor::from_le_bytes(&data[e.begin..e.end])?;
+            Ok(())
+        })?;
+        // Every tensor present (each was bound at most once above) ...
+        let mut total = 0usize;
+        for (k, t) in tensors[..count].iter().enumerate() {
+            if t.is_empty() {
+                let name = arch.tensor(k).map_or(Name::EMPTY, |s| s.name);
+                return Err(Error::InvalidWeights {
+                    what: "missing tensor",
+                    name,
+                    offset: 8,
+                });
+            }
+            total += t.as_bytes().len();
+        }
+        // ... pairwise disjoint ...
+        let begin = |t: &Tensor<'_>| t.as_bytes().as_ptr() as usize - data.as_ptr() as usize;
+        for (k, a) in tensors[..count].iter().enumerate() {
+            let (a0, a1) = (begin(a), begin(a) + a.as_bytes().len());
+            for b in &tensors[k + 1..count] {
+                let (b0, b1) = (begin(b), begin(b) + b.as_bytes().len());
+                if a0 < b1 && b0 < a1 {
+                    return Err(Error::InvalidWeights {
+                        what: "tensors overlap",
+                        name: arch.tensor(k).map_or(Name::EMPTY, |s| s.name),
+                        offset: data_start + a0,
+                    });
+                }
+            }
+        }
+        // ... covering the data section (safetensors allows no holes) ...
+        if total != data.len() {
+            return Err(Error::InvalidWeights {
+                what: "the data section has bytes no tensor uses",
+                name: Name::EMPTY,
+                offset: data_start,
+            });
+        }
+        // ... and finite.
+        for (k, t) in tensors[..count].iter().enumerate() {
+            if let Some(i) = t.iter().position(|v| !v.is_finite()) {
+                return Err(Error::InvalidWeights {
+                    what: "non-finite weight",
+                    name: arch.tensor(k).map_or(Name::EMPTY, |s| s.name),
+                    offset: data_start + begin(t) + 4 * i,
+                });
+            }
+        }
+        Ok(Self {
+            arch,
+            crop: CROP,
+            delta_max,
+            tensors,
+        })
+    }
+
+    /// The architecture.
+    pub fn architecture(&self) -> &Architecture {
+        &self.arch
+    }
+
+    /// The crop size `S`.
+    pub fn crop(&self) -> usize {
+        self.crop
+    }
+
+    /// `δ_max`, the largest step (normalised units).
+    pub fn delta_max(&self) -> f32 {
+        self.delta_max
+    }
+
+    /// `D`, the length of `z_ctx`.
+    pub fn d_model(&self) -> usize {
+        self.arch.d_model
+    }
+
+    /// Values of one observed frame, `4 S²`.
+    pub fn frame_len(&self) -> usize {
+        4 * self.crop * self.crop
+    }
+
+    /// Multiply-accumulates of the convolutions of one frame.
+    pub fn conv_macs(&self) -> u64 {
+        let ch = self.arch.cnn_channels.as_slice();
+        let mut h = self.crop as u64;
+        let mut macs = 0u64;
+        for (i, &s) in self.arch.cnn_strides.as_slice().iter().enumerate() {
+            h = (h - 1) / s as u64 + 1;
+            macs += h * h * ch[i] as u64 * ch[i + 1] as u64 * 9;
+        }
+        macs
+    }
+
+    /// The `f32` count of the scratch buffer that [`encode`](Self::encode) (up to `max_t`
+    /// frames), [`step`](Self::step) and [`frame_features`](Self::frame_features) need
+    /// (saturates at `usize::MAX` for impossible sizes).
+    pub fn scratch_len(&self, max_t: usize) -> usize {
+        self.stream_len(max_t).max(self.step_len())
+    }
+
+    /// The `f32` count of the memory of a [`Stream`] of up to `max_t` frames.
+    pub fn stream_len(&self, max_t: usize) -> usize {
+        self.state_len(max_t).saturating_add(self.work_len(max_t))
+    }
+
+    /// Persistent part of a stream: keys/values `[L, T, 2D]`, features `[T, F]`, outputs
+    /// `[T, D]`.
+    fn state_len(&self, max_t: usize) -> usize {
+        let a = &self.arch;
+        let kv = a
+            .n_layers
+            .saturating_mul(max_t)
+            .saturating_mul(2 * a.d_model);
+        kv.saturating_add(max_t.saturating_mul(a.cnn_feat + a.d_model))
+    }
+
+    /// CNN sizes: (largest activation, largest convolution work buffer).
+    fn cnn_sizes(&self) -> (usize, usize) {
+        let ch = self.arch.cnn_channels.as_slice();
+        let (mut h, mut act, mut work) = (self.crop, 0usize, 0usize);
+        for (i, &s) in self.arch.cnn_strides.as_slice().iter().enumerate() {
+            let ho = (h - 1) / s + 1;
+            act = act.max(ch[i + 1].saturating_mul(ho).saturating_mul(ho));
+            work = work.max(
+                ch[i]
+                    .saturating_mul(3)
+                    .saturating_mul(h + 2)
+                    .saturating_add(8 * ho),
+            );
+            h = ho;
+        }
+        (act, work)
+    }
+
+    fn cnn_len(&self) -> usize {
+        let (act, work) = self.cnn_sizes();
+        let last = self.arch.cnn_channels.as_slice()[self.arch.n_convs()];
+        act.saturating_mul(2)
+            .saturating_add(work)
+            .saturating_add(last)
+    }
+
+    /// Transient part of a stream's memory.
+    fn work_len(&self, max_t: usize) -> usize {
+        let a = &self.arch;
+        let emb = a.cnn_feat + a.coord_out + a.coord_in() + a.coord_hidden;
+        let tf = (5 * a.d_model + a.d_ff).saturating_add(max_t);
+        self.cnn_len().max(a.d_model.saturating_add(emb.max(tf)))
+    }
+
+    fn head_width(&self) -> usize {
+        let a = &self.arch;
+        a.dir_hidden
+            .as_slice()
+            .iter()
+            .chain(a.mag_hidden.as_slice())
+            .fold(N_ACTIONS, |m, &h| m.max(h))
+    }
+
+    fn step_len(&self) -> usize {
+        let a = &self.arch;
+        a.d_state() + a.coord_in() + a.coord_hidden + 2 * self.head_width()
+    }
+
+    fn linear(&self, slot: usize, n_in: usize, n_out: usize) -> Result<Linear<'a>> {
+        Linear::new(self.tensors[slot], self.tensors[slot + 1], n_in, n_out)
+    }
+
+    fn norm(&self, slot: usize, x: &mut [f32]) -> Result<()> {
+        nn::layer_norm(x, self.tensors[slot], self.tensors[slot + 1])
+    }
+
+    /// The per-frame CNN feature (`F` values, after `cnn_proj`) of one observed frame
+    /// (`4 S²` values, CHW). `scratch` as for [`scratch_len`](Self::scratch_len) (any `T`).
+    pub fn frame_features(
+        &self,
+        image: &[f32],
+        scratch: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        if image.len() != self.frame_len() {
+            return Err(Error::LengthMismatch {
+                what: "frame values vs 4 S²",
+                expected: self.frame_len(),
+                found: image.len(),
+            });
+        }
+        check_finite("frame", image)?;
+        if out.len() != self.arch.cnn_feat {
+            return Err(Error::LengthMismatch {
+                what: "CNN feature vs cnn_feat",
+                expected: self.arch.cnn_feat,
+                found: out.len(),
+            });
+        }
+        self.cnn(image, scratch, out)
+    }
+
+    /// The CNN on a checked frame.
+    fn cnn(&self, image: &[f32], work: &mut [f32], out: &mut [f32]) -> Result<()> {
+        let ch = self.arch.cnn_channels.as_slice();
+        let (act, conv_work) = self.cnn_sizes();
+        let (a, rest) = take(work, act, "CNN activations")?;
+        let (b, rest) = take(rest, act, "CNN activations")?;
+        let (cw, rest) = take(rest, conv_work, "convolution work")?;
+        let n = self.arch.n_convs();
+        let (pooled, _) = take(rest, ch[n], "pooled CNN feature")?;
+        let mut h = self.crop;
+        for (i, &s) in self.arch.cnn_strides.as_slice().iter().enumerate() {
+            let k = self.arch.conv_slot(i);
+            let conv = Conv3x3::new(self.tensors[k], self.tensors[k + 1], ch[i], ch[i + 1], s)?;
+            let len_in = ch[i] * h * h;
+            let (src, dst): (&[f32], &mut [f32]) = if i == 0 {
+                (image, &mut *a)
+            } else if i % 2 == 1 {
+                (&a[..len_in], &mut *b)
+            } else {
+                (&b[..len_in], &mut *a)
+            };
+            conv.forward(src, h, h, true, cw, dst)?;
+            h = conv.out_size(h);
+        }
+        let last = if n % 2 == 1 { &*a } else { &*b };
+        nn::mean_pool(&last[..ch[n] * h * h], ch[n], h * h, pooled)?;
+        let proj = self.arch.after_convs() + slot::PROJ;
+        self.linear(proj, ch[n], self.arch.cnn_feat)?
+            .forward(pooled, out)
+    }
+
+    /// A coordinate encoder (slots `base..base + 4`): features, Linear, ReLU, Linear.
+    fn coord(&self, base: usize, p: Point, work: &mut [f32], out: &mut [f32]) -> Result<()> {
+        let a = &self.arch;
+        let (f, rest) = take(work, a.coord_in(), "coordinate features")?;
+        let (h, _) = take(rest, a.coord_hidden, "coordinate hidden")?;
+        nn::coord_features(p, f)?;
+        self.linear(base, a.coord_in(), a.coord_hidden)?
+            .forward(f, h)?;
+        nn::relu(h);
+        self.linear(base + 2, a.coord_hidden, a.coord_out)?
+            .forward(h, out)
+    }
+
+    /// `z_ctx` (`D` values) of `T = coords.len()` observed frames `images` (`[T, 4, S, S]`
+    /// CHW, RGB / 255 and guidance per the model's mode) with normalised coordinates
+    /// `coords`. Never allocates; `scratch` holds at least
+    /// [`scratch_len(T)`](Self::scratch_len) values.
+    pub fn encode(
+        &self,
+        images: &[f32],
+        coords: &[Point],
+        scratch: &mut [f32],
+        z_ctx: &mut [f32],
+    ) -> Result<()> {
+        let t = coords.len();
+        if t == 0 {
+            return Err(Error::TooFew {
+                what: "observed frames",
+                needed: 1,
+                found: 0,
+            });
+        }
+        let fl = self.frame_len();
+        if images.len() != t.saturating_mul(fl) {
+            return Err(Error::LengthMismatch {
+                what: "images vs T * 4 S²",
+                expected: t.saturating_mul(fl),
+                found: images.len(),
+            });
+        }
+        if z_ctx.len() != self.d_model() {
+            return Err(Error::LengthMismatch {
+                what: "z_ctx vs d_model",
+                expected: self.d_model(),
+                found: z_ctx.len(),
+            });
+        }
+        let mut s = Stream::open(self, t, scratch)?;
+        for (image, &c) in images.chunks_exact(fl).zip(coords) {
+            s.push(image, c)?;
+        }
+        let z = s.z_ctx().ok_or(Error::TooFew {
+            what: "observed frames",
+            needed: 1,
+            found: 0,
+        })?;
+        z_ctx.copy_from_slice(z);
+        Ok(())
+    }
+
+    /// One policy step: the 9 direction logits (action order of
+    /// [`crate::geometry::ACTIONS`]) and the magnitude `sigmoid(·) δ_max` for state
+    /// `(z_ctx, pos, goal, step_ratio)`. Never allocates.
+    pub fn step(
+        &self,
+        z_ctx: &[f32],
+        pos: Point,
+        goal: Point,
+        step_ratio: f32,
+        scratch: &mut [f32],
+    ) -> Result<PolicyOutput> {
+        let a = &self.arch;
+        let d = a.d_model;
+        if z_ctx.len() != d {
+            return Err(Error::LengthMismatch {
+                what: "z_ctx vs d_model",
+                expected: d,
+                found: z_ctx.len(),
+            });
+        }
+        check_finite("z_ctx", z_ctx)?;
+        check_point("position", pos)?;
+        check_point("goal", goal)?;
+        if !step_ratio.is_finite() {
+            return Err(Error::NonFinite {
+                what: "step ratio",
+                index: 0,
+            });
+        }
+        let hw = self.head_width();
+        let (state, rest) = take(scratch, a.d_state(), "policy state")?;
+        let (cw, rest) = take(rest, a.coord_in() + a.coord_hidden, "coordinate work")?;
+        let (b1, rest) = take(rest, hw, "head activations")?;
+        let (b2, _) = take(rest, hw, "head activations")?;
+        let tail = a.after_layers();
+        let (z, rest) = state.split_at_mut(d);
+        z.copy_from_slice(z_ctx);
+        let (e_pos, rest) = rest.split_at_mut(a.coord_out);
+        let (e_guid, rest) = rest.split_at_mut(a.coord_out);
+        let (e_rel, e_step) = rest.split_at_mut(a.coord_out);
+        self.coord(tail + slot::COORD_POS, pos, cw, e_pos)?;
+        self.coord(tail + slot::COORD_GUID, goal, cw, e_guid)?;
+        self.coord(tail + slot::COORD_REL, goal - pos, cw, e_rel)?;
+        let (w, b) = (
+            self.tensors[tail + slot::STEP],
+            self.tensors[tail + slot::STEP + 1],
+        );
+        for ((e, w), b) in e_step.iter_mut().zip(w.iter()).zip(b.iter()) {
+            *e = (step_ratio * w + b).max(0.0);
+        }
+        let mut logits = [0.0f32; N_ACTIONS];
+        self.head(
+            a.dir_slot(),
+            a.dir_hidden.as_slice(),
+            state,
+            b1,
+            b2,
+            &mut logits,
+        )?;
+        let mut m = [0.0f32; 1];
+        self.head(a.mag_slot(), a.mag_hidden.as_slice(), state, b1, b2, &mut m)?;
+        let magnitude = nn::sigmoid(m[0]) * self.delta_max;
+        check_finite("logits", &logits)?;
+        check_finite("magnitude", &[magnitude])?;
+        Ok(PolicyOutput { logits, magnitude })
+    }
+
+    /// A policy head: Linear layers with ReLU between them, `state` to `out`.
+    fn head(
+        &self,
+        base: usize,
+        hidden: &[usize],
+        state: &[f32],
+        b1: &mut [f32],
+        b2: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        let ds = self.arch.d_state();
+        let Some((&first, _)) = hidden.split_first() else {
+            return self.linear(base, ds, out.len())?.forward(state, out);
+        };
+        self.linear(base, ds, first)?
+            .forward(state, &mut b1[..first])?;
+        nn::relu(&mut b1[..first]);
+        for i in 1..hidden.len() {
+            let (n_in, n_out) = (hidden[i - 1], hidden[i]);
+            let (src, dst): (&[f32], &mut [f32]) = if i % 2 == 1 {
+                (&b1[..n_in], &mut b2[..n_out])
+            } else {
+                (&b2[..n_in], &mut b1[..n_out])
+            };
+            self.linear(base + 2 * i, n_in, n_out)?.forward(src, dst)?;
+            nn::relu(dst);
+        }
+        let n = hidden.len();
+        let last = hidden[n - 1];
+        let src = if n % 2 == 1 { &b1[..last] } else { &b2[..last] };
+        self.linear(base + 2 * n, last, out.len())?
+            .forward(src, out)
+    }
+}
+
+/// A [`Model`] with its scratch buffer: the native backend of [`crate::rollout`].
+#[derive(Debug)]
+pub struct Runtime<'m, 'a, 's> {
+    model: &'m Model<'a>,
+    scratch: &'s mut [f32],
+}
+
+impl<'m, 'a, 's> Runtime<'m, 'a, 's> {
+    /// A runtime over `scratch` (at least [`Model::scratch_len`] of the longest
+    /// observation it will encode).
+    pub fn new(model: &'m Model<'a>, scratch: &'s mut [f32]) -> Self {
+        Self { model, scratch }
+    }
+
+    /// The model.
+    pub fn model(&self) -> &Model<'a> {
+        self.model
+    }
+}
+
+impl Encode for Runtime<'_, '_, '_> {
+    type Error = Error;
+
+    fn z_len(&self) -> usize {
+        self.model.d_model()
+    }
+
+    fn encode(&mut self, images: &[f32], coords: &[Point], z_ctx: &mut [f32]) -> Result<()> {
+        self.model.encode(images, coords, self.scratch, z_ctx)
+    }
+}
+
+impl Policy for Runtime<'_, '_, '_> {
+    type Error = Error;
+
+    fn step(
+        &mut self,
+        z_ctx: &[f32],
+        pos: Point,
+        goal: Point,
+        step_ratio: f32,
+    ) -> Result<PolicyOutput> {
+        self.model.step(z_ctx, pos, goal, step_ratio, self.scratch)
+    }
+}

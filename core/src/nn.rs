@@ -1,0 +1,836 @@
+//! Native kernels of the SutureFormer runtime (method.md §5, `models/train/WEIGHTS.md`):
+//! 3×3 convolution, mean pool, linear layers, LayerNorm, ReLU, exact GELU, softmax,
+//! multi-head attention over a causal prefix and the sinusoidal coordinate features.
+//!
+//! Determinism: every reduction has one fixed order, written out in the code, and nothing
+//! is fused into a multiply-add (Rust never contracts `a * b + c`). Dot products and sums
+//! use eight explicit partial sums (lane `i mod 8`) combined as a fixed tree, then the
+//! tail in order; a compiler may vectorise that, but cannot reorder it, so x86-64, wasm32
+//! and ARM produce the same bits. The convolution accumulates each output element as
+//! `bias`, then input channels in order, then the 9 taps row-major; it vectorises across
+//! output channels and columns only, never across the reduction. Transcendentals go
+//! through [`libm`].
+//!
+//! Weights are [`Tensor`]s: little-endian `f32` bytes borrowed from the weights file,
+//! decoded on the fly with `f32::from_le_bytes` (no alignment requirement, no copy).
+//! Every kernel checks its slice lengths and returns an [`Error`] instead of panicking.
+//!
+//! ```
+//! use sutureformer_core::nn::{Linear, Tensor};
+//! let w: Vec<u8> = [1.0f32, 2.0, 3.0, 4.0].iter().flat_map(|v| v.to_le_bytes()).collect();
+//! let b: Vec<u8> = [0.5f32, -0.5].iter().flat_map(|v| v.to_le_bytes()).collect();
+//! let lin = Linear::new(Tensor::from_le_bytes(&w)?, Tensor::from_le_bytes(&b)?, 2, 2)?;
+//! let mut y = [0.0; 2];
+//! lin.forward(&[1.0, 1.0], &mut y)?;
+//! assert_eq!(y, [3.5, 6.5]);
+//! # Ok::<(), sutureformer_core::Error>(())
+//! ```
+
+use crate::geometry::Point;
+use crate::{Error, Result};
+
+/// The LayerNorm epsilon of the family (`norm_eps`).
+pub const NORM_EPS: f32 = 1e-5;
+
+/// Output channels a convolution computes together (its accumulator block).
+const CONV_BLOCK: usize = 8;
+
+/// A borrowed row-major tensor of little-endian `f32` values (zero-copy view of weight
+/// bytes; any alignment).
+#[derive(Debug, Clone, Copy, Default, PartialEq)]
+pub struct Tensor<'a> {
+    bytes: &'a [u8],
+}
+
+impl<'a> Tensor<'a> {
+    /// A view of `bytes` as little-endian `f32` values; the length must be a multiple of 4.
+    pub fn from_le_bytes(bytes: &'a [u8]) -> Result<Self> {
+        if !bytes.len().is_multiple_of(4) {
+            return Err(Error::LengthMismatch {
+                what: "tensor bytes (multiple of 4)",
+                expected: bytes.len() / 4 * 4,
+                found: bytes.len(),
+            });
+        }
+        Ok(Self { bytes })
+    }
+
+    /// Number of `f32` values.
+    pub fn len(self) -> usize {
+        self.bytes.len() / 4
+    }
+
+    /// Whether the tensor holds no value.
+    pub fn is_empty(self) -> bool {
+        self.bytes.is_empty()
+    }
+
+    /// The underlying bytes.
+    pub fn as_bytes(self) -> &'a [u8] {
+        self.bytes
+    }
+
+    /// Value `i`, or `None` past the end.
+    pub fn get(self, i: usize) -> Option<f32> {
+        let b = self
+            .bytes
+            .get(i.checked_mul(4)?..i.checked_mul(4)?.checked_add(4)?)?;
+        Some(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    /// All values in order.
+    pub fn iter(self) -> impl Iterator<Item = f32> + 'a {
+        self.bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+    }
+
+    /// Values `start .. start + len`, or `None` if that range is not inside the tensor.
+    pub fn slice(self, start: usize, len: usize) -> Option<Tensor<'a>> {
+        let lo = start.checked_mul(4)?;
+        let hi = start.checked_add(len)?.checked_mul(4)?;
+        Some(Tensor {
+            bytes: self.bytes.get(lo..hi)?,
+        })
+    }
+
+    /// Value `i` (crate-internal: callers have validated the shape).
+    fn at(self, i: usize) -> f32 {
+        let b = &self.bytes[4 * i..4 * i + 4];
+        f32::from_le_bytes([b[0], b[1], b[2], b[3]])
+    }
+}
+
+fn le(b: &[u8]) -> f32 {
+    f32::from_le_bytes([b[0], b[1], b[2], b[3]])
+}
+
+/// The fixed combination of eight partial sums.
+fn combine(a: [f32; 8]) -> f32 {
+    ((a[0] + a[1]) + (a[2] + a[3])) + ((a[4] + a[5]) + (a[6] + a[7]))
+}
+
+/// `Σ w_i x_i` with `w` as little-endian bytes (`w.len() == 4 x.len()`, checked by callers).
+fn dot_le(w: &[u8], x: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let wc = w.chunks_exact(32);
+    let xc = x.chunks_exact(8);
+    let (wr, xr) = (wc.remainder(), xc.remainder());
+    for (wb, xb) in wc.zip(xc) {
+        for l in 0..8 {
+            acc[l] += le(&wb[4 * l..4 * l + 4]) * xb[l];
+        }
+    }
+    let mut tail = 0.0f32;
+    for (wb, &xv) in wr.chunks_exact(4).zip(xr) {
+        tail += le(wb) * xv;
+    }
+    combine(acc) + tail
+}
+
+/// `Σ a_i b_i` over two equally long `f32` slices, in the fixed order of this module.
+pub fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let n = a.len().min(b.len());
+    let (a, b) = (&a[..n], &b[..n]);
+    let mut acc = [0.0f32; 8];
+    let ac = a.chunks_exact(8);
+    let bc = b.chunks_exact(8);
+    let (ar, br) = (ac.remainder(), bc.remainder());
+    for (x, y) in ac.zip(bc) {
+        for l in 0..8 {
+            acc[l] += x[l] * y[l];
+        }
+    }
+    let mut tail = 0.0f32;
+    for (&x, &y) in ar.iter().zip(br) {
+        tail += x * y;
+    }
+    combine(acc) + tail
+}
+
+/// `Σ x_i` in the fixed order of this module.
+pub fn sum(x: &[f32]) -> f32 {
+    let mut acc = [0.0f32; 8];
+    let c = x.chunks_exact(8);
+    let r = c.remainder();
+    for v in c {
+        for l in 0..8 {
+            acc[l] += v[l];
+        }
+    }
+    let mut tail = 0.0f32;
+    for &v in r {
+        tail += v;
+    }
+    combine(acc) + tail
+}
+
+fn check_eq(what: &'static str, expected: usize, found: usize) -> Result<()> {
+    if expected != found {
+        return Err(Error::LengthMismatch {
+            what,
+            expected,
+            found,
+        });
+    }
+    Ok(())
+}
+
+fn check_room(what: &'static str, needed: usize, available: usize) -> Result<()> {
+    if available < needed {
+        return Err(Error::BufferTooSmall {
+            what,
+            needed,
+            available,
+        });
+    }
+    Ok(())
+}
+
+/// A fully connected layer in PyTorch's layout: `weight [n_out, n_in]`, `y = W x + b`.
+#[derive(Debug, Clone, Copy)]
+pub struct Linear<'a> {
+    weight: Tensor<'a>,
+    bias: Tensor<'a>,
+    n_in: usize,
+    n_out: usize,
+}
+
+impl<'a> Linear<'a> {
+    /// A layer from its weight (`n_out × n_in`) and bias (`n_out`).
+    pub fn new(weight: Tensor<'a>, bias: Tensor<'a>, n_in: usize, n_out: usize) -> Result<Self> {
+        check_eq(
+            "linear weight (n_out * n_in)",
+            n_in.saturating_mul(n_out),
+            weight.len(),
+        )?;
+        check_eq("linear bias (n_out)", n_out, bias.len())?;
+        Ok(Self {
+            weight,
+            bias,
+            n_in,
+            n_out,
+        })
+    }
+
+    /// Input width.
+    pub fn n_in(&self) -> usize {
+        self.n_in
+    }
+
+    /// Output width.
+    pub fn n_out(&self) -> usize {
+        self.n_out
+    }
+
+    /// `out[o] = Σ_i W[o, i] x[i] + b[o]`; `x` has `n_in` values, `out` `n_out`.
+    pub fn forward(&self, x: &[f32], out: &mut [f32]) -> Result<()> {
+        check_eq("linear input", self.n_in, x.len())?;
+        check_eq("linear output", self.n_out, out.len())?;
+        let row_bytes = 4 * self.n_in;
+        let rows = self.weight.bytes.chunks_exact(row_bytes.max(1));
+        for (o, (y, w)) in out.iter_mut().zip(rows).enumerate() {
+            *y = dot_le(w, x) + self.bias.at(o);
+        }
+        if self.n_in == 0 {
+            for (o, y) in out.iter_mut().enumerate() {
+                *y = self.bias.at(o);
+            }
+        }
+        Ok(())
+    }
+}
+
+/// A 3×3 convolution with padding 1, stride 1 or 2 and a bias, PyTorch's
+/// cross-correlation: `y[o,r,c] = b[o] + Σ_{i,kr,kc} w[o,i,kr,kc] x[i, s r + kr - 1, s c + kc - 1]`
+/// with zeros outside the input. Weight layout `[c_out, c_in, 3, 3]`.
+#[derive(Debug, Clone, Copy)]
+pub struct Conv3x3<'a> {
+    weight: Tensor<'a>,
+    bias: Tensor<'a>,
+    c_in: usize,
+    c_out: usize,
+    stride: usize,
+}
+
+impl<'a> Conv3x3<'a> {
+    /// A convolution from its weight (`c_out × c_in × 3 × 3`), bias (`c_out`) and stride.
+    pub fn new(
+        weight: Tensor<'a>,
+        bias: Tensor<'a>,
+        c_in: usize,
+        c_out: usize,
+        stride: usize,
+    ) -> Result<Self> {
+        if stride != 1 && stride != 2 {
+            return Err(Error::Unsupported {
+                what: "convolution stride other than 1 or 2",
+            });
+        }
+        check_eq(
+            "convolution weight (c_out * c_in * 9)",
+            c_out.saturating_mul(c_in).saturating_mul(9),
+            weight.len(),
+        )?;
+        check_eq("convolution bias (c_out)", c_out, bias.len())?;
+        Ok(Self {
+            weight,
+            bias,
+            c_in,
+            c_out,
+            stride,
+        })
+    }
+
+    /// Output size along one axis for an input of `n`: `(n - 1) / stride + 1` (0 for 0).
+    pub fn out_size(&self, n: usize) -> usize {
+        if n == 0 { 0 } else { (n - 1) / self.stride + 1 }
+    }
+
+    /// The `f32` count of the `work` buffer [`forward`](Self::forward) needs for inputs
+    /// `width` columns wide.
+    pub fn work_len(&self, width: usize) -> usize {
+        let rows = self
+            .c_in
+            .saturating_mul(3)
+            .saturating_mul(width.saturating_add(2));
+        rows.saturating_add(CONV_BLOCK.saturating_mul(self.out_size(width)))
+    }
+
+    /// Convolves `input` (`c_in × height × width`, CHW) into the first
+    /// `c_out × out_size(height) × out_size(width)` values of `out`, applying ReLU when
+    /// `relu` is set. `work` holds at least [`work_len(width)`](Self::work_len) values.
+    pub fn forward(
+        &self,
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        check_eq(
+            "convolution input (c_in * height * width)",
+            self.c_in.saturating_mul(height).saturating_mul(width),
+            input.len(),
+        )?;
+        let (ho, wo) = (self.out_size(height), self.out_size(width));
+        let plane_out = ho * wo;
+        check_room(
+            "convolution output",
+            self.c_out.saturating_mul(plane_out),
+            out.len(),
+        )?;
+        check_room("convolution work", self.work_len(width), work.len())?;
+        if plane_out == 0 {
+            return Ok(());
+        }
+        let pw = width + 2;
+        let (rows, acc) = work.split_at_mut(self.c_in * 3 * pw);
+        let acc = &mut acc[..CONV_BLOCK * wo];
+        let plane_in = height * width;
+        for r in 0..ho {
+            // The three (zero-padded) input rows of every input channel for output row r;
+            // for stride 2 each padded row is split into its even and odd columns so that
+            // every tap reads a contiguous run.
+            for ci in 0..self.c_in {
+                for kr in 0..3 {
+                    let dst = &mut rows[(ci * 3 + kr) * pw..][..pw];
+                    let ir = self.stride * r + kr;
+                    if ir == 0 || ir > height {
+                        dst.fill(0.0);
+                        continue;
+                    }
+                    let src = &input[ci * plane_in + (ir - 1) * width..][..width];
+                    if self.stride == 1 {
+                        dst[0] = 0.0;
+                        dst[1..=width].copy_from_slice(src);
+                        dst[width + 1] = 0.0;
+                    } else {
+                        let n_even = pw.div_ceil(2);
+                        for j in 0..pw {
+                            let v = if j == 0 || j > width { 0.0 } else { src[j - 1] };
+                            if j % 2 == 0 {
+                                dst[j / 2] = v;
+                            } else {
+                                dst[n_even + j / 2] = v;
+                            }
+                        }
+                    }
+                }
+            }
+            let mut o = 0;
+            while o + CONV_BLOCK <= self.c_out {
+                self.block::<CONV_BLOCK>(o, r, wo, rows, acc, relu, plane_out, out);
+                o += CONV_BLOCK;
+            }
+            while o + 4 <= self.c_out {
+                self.block::<4>(o, r, wo, rows, acc, relu, plane_out, out);
+                o += 4;
+            }
+            while o < self.c_out {
+                self.block::<1>(o, r, wo, rows, acc, relu, plane_out, out);
+                o += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Output row `r` of output channels `o0 .. o0 + N`. Accumulators are interleaved,
+    /// `acc[c * N + n]`, so the `N` channels of one column form one vector.
+    #[allow(clippy::too_many_arguments)]
+    fn block<const N: usize>(
+        &self,
+        o0: usize,
+        r: usize,
+        wo: usize,
+        rows: &[f32],
+        acc: &mut [f32],
+        relu: bool,
+        plane_out: usize,
+        out: &mut [f32],
+    ) {
+        let pw = rows.len() / (3 * self.c_in);
+        let acc = &mut acc[..N * wo];
+        let mut b = [0.0f32; N];
+        for (n, bn) in b.iter_mut().enumerate() {
+            *bn = self.bias.at(o0 + n);
+        }
+        for col in acc.chunks_exact_mut(N) {
+            col.copy_from_slice(&b);
+        }
+        for ci in 0..self.c_in {
+            // w[k][n]: tap k (row-major over the 3×3 window) of output channel o0 + n.
+            let mut w = [[0.0f32; N]; 9];
+            for n in 0..N {
+                let base = ((o0 + n) * self.c_in + ci) * 9;
+                for (k, wk) in w.iter_mut().enumerate() {
+                    wk[n] = self.weight.at(base + k);
+                }
+            }
+            let row = |kr: usize| &rows[(ci * 3 + kr) * pw..][..pw];
+            let (r0, r1, r2) = (row(0), row(1), row(2));
+            let [t0, t1, t2] = taps(r0, self.stride, wo);
+            let [t3, t4, t5] = taps(r1, self.stride, wo);
+            let [t6, t7, t8] = taps(r2, self.stride, wo);
+            for (c, a) in acc.chunks_exact_mut(N).enumerate() {
+                let x = [
+                    t0[c], t1[c], t2[c], t3[c], t4[c], t5[c], t6[c], t7[c], t8[c],
+                ];
+                let mut s = [0.0f32; N];
+                s.copy_from_slice(a);
+                for k in 0..9 {
+                    for n in 0..N {
+                        s[n] += w[k][n] * x[k];
+                    }
+                }
+                a.copy_from_slice(&s);
+            }
+        }
+        for n in 0..N {
+            let dst = &mut out[(o0 + n) * plane_out + r * wo..][..wo];
+            for (d, a) in dst.iter_mut().zip(acc.chunks_exact(N)) {
+                let v = a[n];
+                *d = if relu && v < 0.0 { 0.0 } else { v };
+            }
+        }
+    }
+}
+
+/// The three horizontal taps of one padded input row, each `wo` long: columns
+/// `c, c+1, c+2` of the padded row for stride 1; for stride 2 the row is stored as its
+/// even then its odd columns and the taps are `even[c], odd[c], even[c+1]`.
+fn taps(p: &[f32], stride: usize, wo: usize) -> [&[f32]; 3] {
+    if stride == 1 {
+        [&p[..wo], &p[1..wo + 1], &p[2..wo + 2]]
+    } else {
+        let (even, odd) = p.split_at(p.len().div_ceil(2));
+        [&even[..wo], &odd[..wo], &even[1..wo + 1]]
+    }
+}
+
+/// Global average pool: `out[c] = (Σ x[c, ·]) / plane` for `channels` planes of `plane`
+/// values each.
+pub fn mean_pool(x: &[f32], channels: usize, plane: usize, out: &mut [f32]) -> Result<()> {
+    check_eq(
+        "mean pool input (channels * plane)",
+        channels.saturating_mul(plane),
+        x.len(),
+    )?;
+    check_eq("mean pool output (channels)", channels, out.len())?;
+    if plane == 0 {
+        return Err(Error::TooFew {
+            what: "mean pool plane",
+            needed: 1,
+            found: 0,
+        });
+    }
+    let n = plane as f32;
+    for (o, p) in out.iter_mut().zip(x.chunks_exact(plane)) {
+        *o = sum(p) / n;
+    }
+    Ok(())
+}
+
+/// In-place LayerNorm over the whole slice: `(x - mean) / sqrt(var + 1e-5) · weight + bias`
+/// with the biased variance.
+pub fn layer_norm(x: &mut [f32], weight: Tensor<'_>, bias: Tensor<'_>) -> Result<()> {
+    check_eq("layer norm weight", x.len(), weight.len())?;
+    check_eq("layer norm bias", x.len(), bias.len())?;
+    if x.is_empty() {
+        return Ok(());
+    }
+    let n = x.len() as f32;
+    let mean = sum(x) / n;
+    let mut acc = [0.0f32; 8];
+    let c = x.chunks_exact(8);
+    let r = c.remainder();
+    for v in c {
+        for l in 0..8 {
+            let d = v[l] - mean;
+            acc[l] += d * d;
+        }
+    }
+    let mut tail = 0.0f32;
+    for &v in r {
+        let d = v - mean;
+        tail += d * d;
+    }
+    let var = (combine(acc) + tail) / n;
+    let inv = 1.0 / libm::sqrtf(var + NORM_EPS);
+    for (i, v) in x.iter_mut().enumerate() {
+        *v = (*v - mean) * inv * weight.at(i) + bias.at(i);
+    }
+    Ok(())
+}
+
+/// In-place ReLU.
+pub fn relu(x: &mut [f32]) {
+    for v in x {
+        if *v < 0.0 {
+            *v = 0.0;
+        }
+    }
+}
+
+/// In-place exact GELU, `x · 0.5 · (1 + erf(x / √2))` (erf from libm).
+pub fn gelu(x: &mut [f32]) {
+    for v in x {
+        *v = *v * 0.5 * (1.0 + libm::erff(*v * core::f32::consts::FRAC_1_SQRT_2));
+    }
+}
+
+/// `1 / (1 + exp(-x))`.
+pub fn sigmoid(x: f32) -> f32 {
+    1.0 / (1.0 + libm::expf(-x))
+}
+
+/// In-place numerically stable softmax (exp through libm, sum in order). Every value
+/// must be finite and the slice non-empty.
+pub fn softmax(x: &mut [f32]) -> Result<()> {
+    if x.is_empty() {
+        return Err(Error::TooFew {
+            what: "softmax input",
+            needed: 1,
+            found: 0,
+        });
+    }
+    let mut max = f32::NEG_INFINITY;
+    for (i, &v) in x.iter().enumerate() {
+        if !v.is_finite() {
+            return Err(Error::NonFinite {
+                what: "softmax input",
+                index: i,
+            });
+        }
+        max = max.max(v);
+    }
+    let mut total = 0.0f32;
+    for v in x.iter_mut() {
+        *v = libm::expf(*v - max);
+        total += *v;
+    }
+    for v in x.iter_mut() {
+        *v /= total;
+    }
+    Ok(())
+}
+
+/// Multi-head attention of one query over a causal prefix of cached keys and values.
+///
+/// `q` is the query row (`D = n_heads · d_head` values); `kv` holds the `n` visible keys'
+/// rows `[k (D) | v (D)]`, i.e. frames `0..=i` for query frame `i` (the causal mask) and
+/// only valid frames (the padding mask: valid frames come first, so trailing padding is
+/// simply absent). Per head, `score_j = (q · k_j) · (1/√d_head)`, `a = softmax(score)`,
+/// `out = Σ_j a_j v_j`; heads are concatenated in order. `scores` holds at least `n`
+/// values.
+pub fn attend(
+    q: &[f32],
+    kv: &[f32],
+    n_heads: usize,
+    scores: &mut [f32],
+    out: &mut [f32],
+) -> Result<()> {
+    let d = q.len();
+    if n_heads == 0 || !d.is_multiple_of(n_heads) {
+        return Err(Error::LengthMismatch {
+            what: "attention query vs a multiple of n_heads",
+            expected: d / n_heads.max(1) * n_heads.max(1),
+            found: d,
+        });
+    }
+    check_eq("attention output", d, out.len())?;
+    let row = 2 * d;
+    if row == 0 || !kv.len().is_multiple_of(row) || kv.is_empty() {
+        return Err(Error::LengthMismatch {
+            what: "attention keys/values (a positive multiple of 2 D)",
+            expected: row,
+            found: kv.len(),
+        });
+    }
+    let n = kv.len() / row;
+    check_room("attention scores", n, scores.len())?;
+    let scores = &mut scores[..n];
+    let dh = d / n_heads;
+    let scale = (1.0 / libm::sqrt(dh as f64)) as f32;
+    for h in 0..n_heads {
+        let qh = &q[h * dh..][..dh];
+        for (s, kvj) in scores.iter_mut().zip(kv.chunks_exact(row)) {
+            *s = dot(qh, &kvj[h * dh..][..dh]) * scale;
+        }
+        softmax(scores)?;
+        let oh = &mut out[h * dh..][..dh];
+        oh.fill(0.0);
+        for (&a, kvj) in scores.iter().zip(kv.chunks_exact(row)) {
+            let vh = &kvj[d + h * dh..][..dh];
+            for (o, &v) in oh.iter_mut().zip(vh) {
+                *o += a * v;
+            }
+        }
+    }
+    Ok(())
+}
+
+/// The sinusoidal coordinate features of `p` with `Q = out.len() / 4` frequencies:
+/// `[sin(2^j x) j<Q, cos(2^j x) j<Q, sin(2^j y) j<Q, cos(2^j y) j<Q]`, no π factor; `2^j x`
+/// is the exact `f32` product, as in the PyTorch code. `out.len()` must be a multiple of
+/// 4 and `Q <= 64`.
+pub fn coord_features(p: Point, out: &mut [f32]) -> Result<()> {
+    let q = out.len() / 4;
+    if !out.len().is_multiple_of(4) || q > 64 {
+        return Err(Error::LengthMismatch {
+            what: "coordinate features (4 Q, Q <= 64)",
+            expected: q.min(64) * 4,
+            found: out.len(),
+        });
+    }
+    let (sx, rest) = out.split_at_mut(q);
+    let (cx, rest) = rest.split_at_mut(q);
+    let (sy, cy) = rest.split_at_mut(q);
+    for j in 0..q {
+        // 2^j exactly (j <= 64 keeps the exponent in range).
+        let f = f32::from_bits((127 + j as u32) << 23);
+        let (x, y) = (p.x * f, p.y * f);
+        sx[j] = libm::sinf(x);
+        cx[j] = libm::cosf(x);
+        sy[j] = libm::sinf(y);
+        cy[j] = libm::cosf(y);
+    }
+    Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    extern crate std;
+    use std::vec;
+    use std::vec::Vec;
+
+    fn bytes(v: &[f32]) -> Vec<u8> {
+        v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    /// Straightforward reference convolution.
+    #[allow(clippy::too_many_arguments)]
+    fn conv_ref(
+        x: &[f32],
+        ci: usize,
+        h: usize,
+        w: usize,
+        wt: &[f32],
+        b: &[f32],
+        co: usize,
+        s: usize,
+    ) -> Vec<f32> {
+        let (ho, wo) = ((h - 1) / s + 1, (w - 1) / s + 1);
+        let mut y = vec![0.0f32; co * ho * wo];
+        for o in 0..co {
+            for r in 0..ho {
+                for c in 0..wo {
+                    let mut acc = b[o];
+                    for i in 0..ci {
+                        for kr in 0..3 {
+                            for kc in 0..3 {
+                                let ir = (s * r + kr) as isize - 1;
+                                let ic = (s * c + kc) as isize - 1;
+                                let v = if ir < 0 || ic < 0 || ir >= h as isize || ic >= w as isize
+                                {
+                                    0.0
+                                } else {
+                                    x[i * h * w + ir as usize * w + ic as usize]
+                                };
+                                acc += wt[((o * ci + i) * 3 + kr) * 3 + kc] * v;
+                            }
+                        }
+                    }
+                    y[(o * ho + r) * wo + c] = acc;
+                }
+            }
+        }
+        y
+    }
+
+    fn pseudo(n: usize, seed: u32) -> Vec<f32> {
+        let mut s = seed.wrapping_mul(2654435761).wrapping_add(1);
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 17;
+                s ^= s << 5;
+                (s % 2001) as f32 / 1000.0 - 1.0
+            })
+            .collect()
+    }
+
+    #[test]
+    fn convolution_matches_the_definition_bit_for_bit() {
+        // Same per-element order as the reference (bias, channels, taps row-major).
+        for &(ci, co, h, w, s) in &[
+            (4, 8, 9, 7, 1),
+            (3, 13, 8, 8, 2),
+            (2, 5, 7, 9, 2),
+            (1, 1, 1, 1, 1),
+            (5, 12, 6, 5, 1),
+        ] {
+            let x = pseudo(ci * h * w, 1);
+            let wt = pseudo(co * ci * 9, 2);
+            let b = pseudo(co, 3);
+            let (wb, bb) = (bytes(&wt), bytes(&b));
+            let conv = Conv3x3::new(
+                Tensor::from_le_bytes(&wb).unwrap(),
+                Tensor::from_le_bytes(&bb).unwrap(),
+                ci,
+                co,
+                s,
+            )
+            .unwrap();
+            let mut work = vec![0.0; conv.work_len(w)];
+            let (ho, wo) = (conv.out_size(h), conv.out_size(w));
+            let mut y = vec![0.0; co * ho * wo];
+            conv.forward(&x, h, w, false, &mut work, &mut y).unwrap();
+            let want = conv_ref(&x, ci, h, w, &wt, &b, co, s);
+            assert_eq!(y, want, "ci {ci} co {co} {h}x{w} stride {s}");
+            conv.forward(&x, h, w, true, &mut work, &mut y).unwrap();
+            for (a, b) in y.iter().zip(&want) {
+                assert_eq!(*a, b.max(0.0));
+            }
+        }
+    }
+
+    #[test]
+    fn kernels_reject_bad_lengths() {
+        let wb = bytes(&[0.0; 9]);
+        let bb = bytes(&[0.0]);
+        let conv = Conv3x3::new(
+            Tensor::from_le_bytes(&wb).unwrap(),
+            Tensor::from_le_bytes(&bb).unwrap(),
+            1,
+            1,
+            1,
+        )
+        .unwrap();
+        let mut work = vec![0.0; conv.work_len(4)];
+        let mut y = vec![0.0; 15];
+        assert!(
+            conv.forward(&[0.0; 16], 4, 4, true, &mut work, &mut y)
+                .is_err()
+        );
+        assert!(
+            conv.forward(&[0.0; 15], 4, 4, true, &mut work, &mut y)
+                .is_err()
+        );
+        assert!(
+            Conv3x3::new(
+                Tensor::from_le_bytes(&wb).unwrap(),
+                Tensor::from_le_bytes(&bb).unwrap(),
+                1,
+                1,
+                3
+            )
+            .is_err()
+        );
+        assert!(Tensor::from_le_bytes(&[0, 0, 0]).is_err());
+        let b3 = bytes(&[0.0; 3]);
+        let lin = Linear::new(
+            Tensor::from_le_bytes(&wb).unwrap(),
+            Tensor::from_le_bytes(&b3).unwrap(),
+            3,
+            3,
+        )
+        .unwrap();
+        assert!(lin.forward(&[0.0; 2], &mut [0.0; 3]).is_err());
+        assert!(lin.forward(&[0.0; 3], &mut [0.0; 4]).is_err());
+        assert!(softmax(&mut []).is_err());
+        assert!(softmax(&mut [0.0, f32::NAN]).is_err());
+        assert!(attend(&[0.0; 4], &[0.0; 7], 2, &mut [0.0; 1], &mut [0.0; 4]).is_err());
+        assert!(attend(&[0.0; 4], &[0.0; 16], 2, &mut [0.0; 1], &mut [0.0; 4]).is_err());
+        assert!(coord_features(Point::new(0.0, 0.0), &mut [0.0; 6]).is_err());
+    }
+
+    #[test]
+    fn small_kernels() {
+        let x = pseudo(37, 7);
+        let want: f32 = x.iter().zip(&x).map(|(a, b)| a * b).sum();
+        assert!((dot(&x, &x) - want).abs() < 1e-4);
+        assert!((sum(&x) - x.iter().sum::<f32>()).abs() < 1e-4);
+        let mut g = [-1.0f32, 0.0, 1.0];
+        gelu(&mut g);
+        assert!((g[0] + 0.158_655_26).abs() < 1e-6);
+        assert_eq!(g[1], 0.0);
+        assert!((g[2] - 0.841_344_7).abs() < 1e-6);
+        let ones = bytes(&[1.0; 4]);
+        let zeros = bytes(&[0.0; 4]);
+        let mut v = [1.0f32, 2.0, 3.0, 4.0];
+        layer_norm(
+            &mut v,
+            Tensor::from_le_bytes(&ones).unwrap(),
+            Tensor::from_le_bytes(&zeros).unwrap(),
+        )
+        .unwrap();
+        assert!((sum(&v)).abs() < 1e-6);
+        assert!((v[3] - 1.341_636).abs() < 1e-5);
+        let mut f = [0.0f32; 8];
+        coord_features(Point::new(0.25, 1.0), &mut f).unwrap();
+        assert_eq!(f[0], libm::sinf(0.25));
+        assert_eq!(f[1], libm::sinf(0.5));
+        assert_eq!(f[2], libm::cosf(0.25));
+        assert_eq!(f[7], libm::cosf(2.0));
+        let mut p = [0.0f32; 3];
+        mean_pool(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], 3, 2, &mut p).unwrap();
+        assert_eq!(p, [1.5, 3.5, 5.5]);
+    }
+
+    #[test]
+    fn attention_weights_only_the_given_prefix() {
+        // One head of 2: query (1, 0); keys (1, 0) and (0, 0); values 1 and 3.
+        let kv = [1.0, 0.0, 1.0, 1.0, 0.0, 0.0, 3.0, 3.0];
+        let mut out = [0.0; 2];
+        let mut scores = [0.0; 2];
+        attend(&[1.0, 0.0], &kv, 1, &mut scores, &mut out).unwrap();
+        let s = libm::expf(1.0 / libm::sqrtf(2.0));
+        let a0 = s / (s + 1.0);
+        assert!((out[0] - (a0 + 3.0 * (1.0 - a0))).abs() < 1e-6);
+        attend(&[1.0, 0.0], &kv[..4], 1, &mut scores, &mut out).unwrap();
+        assert_eq!(out, [1.0, 1.0]);
+    }
+}

@@ -1,0 +1,148 @@
+//! The prediction loop (method.md §6), generic over a backend.
+//!
+//! A backend provides two operations, one trait each: [`Encode`] (observation → `z_ctx`)
+//! and [`Policy`] (one state → direction logits and magnitude). The native runtime
+//! ([`crate::model::Runtime`]) implements both; so can any other runtime (the tract
+//! backend). The loop itself is the same code for all:
+//!
+//! 1. `z_ctx` from the encoder;
+//! 2. goals `g_0..g_{P-1}` from the test-time extrapolator (the model's manifest names
+//!    it);
+//! 3. `p_0` = the last observed coordinate;
+//! 4. for `k = 0..P-1`: `(logits, m_k) = policy(z_ctx, p_k, g_k, k / P)`,
+//!    `π = softmax(logits)`, `p_{k+1} = clamp(p_k + m_k Σ_a π_a u_a, 0, 1)`; the
+//!    prediction for frame `s+1+k` is `p_{k+1}`.
+//!
+//! ```
+//! use sutureformer_core::extrapolate::Extrapolator;
+//! use sutureformer_core::geometry::{FrameSize, Point};
+//! use sutureformer_core::rollout::{Policy, PolicyOutput, rollout};
+//!
+//! /// A policy that always moves right by 0.01.
+//! struct Right;
+//! impl Policy for Right {
+//!     type Error = sutureformer_core::Error;
+//!     fn step(&mut self, _: &[f32], _: Point, _: Point, _: f32) -> Result<PolicyOutput, Self::Error> {
+//!         let mut logits = [-100.0; 9];
+//!         logits[2] = 100.0;
+//!         Ok(PolicyOutput { logits, magnitude: 0.01 })
+//!     }
+//! }
+//! let observed = [Point::new(0.5, 0.5)];
+//! let (mut goals, mut path) = ([Point::default(); 3], [Point::default(); 3]);
+//! let frame = FrameSize::new(101, 101)?;
+//! rollout(&mut Right, &[], &observed, frame, Extrapolator::Hold, &mut goals, &mut path)?;
+//! assert!((path[2].x - 0.53).abs() < 1e-6);
+//! # Ok::<(), sutureformer_core::Error>(())
+//! ```
+
+use crate::Error;
+use crate::extrapolate::Extrapolator;
+use crate::geometry::{self, FrameSize, N_ACTIONS, Point};
+
+/// What one policy step returns.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct PolicyOutput {
+    /// Direction logits in the action order of [`crate::geometry::ACTIONS`].
+    pub logits: [f32; N_ACTIONS],
+    /// Step length in normalised units (`sigmoid(·) δ_max`).
+    pub magnitude: f32,
+}
+
+/// A backend's observation encoder.
+pub trait Encode {
+    /// The backend's error; core errors (bad inputs) convert into it.
+    type Error: From<Error>;
+
+    /// Length of `z_ctx`.
+    fn z_len(&self) -> usize;
+
+    /// `z_ctx` of `T = coords.len()` observed frames `images` (`[T, 4, S, S]` CHW `f32`)
+    /// at normalised coordinates `coords`, written to `z_ctx` ([`z_len`](Self::z_len)
+    /// values).
+    fn encode(
+        &mut self,
+        images: &[f32],
+        coords: &[Point],
+        z_ctx: &mut [f32],
+    ) -> core::result::Result<(), Self::Error>;
+}
+
+/// A backend's policy: one step of the heads.
+pub trait Policy {
+    /// The backend's error; core errors (bad inputs) convert into it.
+    type Error: From<Error>;
+
+    /// Logits and magnitude for state `(z_ctx, pos, goal, step_ratio)`.
+    fn step(
+        &mut self,
+        z_ctx: &[f32],
+        pos: Point,
+        goal: Point,
+        step_ratio: f32,
+    ) -> core::result::Result<PolicyOutput, Self::Error>;
+}
+
+/// Rolls `policy` out from `z_ctx` (method.md §6 steps 2–4): `goals` receives the
+/// extrapolated guidance and `positions` the predictions `p_1..p_P`, `P = positions.len()`
+/// (= `goals.len()`). `observed` are the observation's normalised coordinates in time
+/// order; `frame` is the clip's frame size (for the circle extrapolator).
+pub fn rollout<P: Policy + ?Sized>(
+    policy: &mut P,
+    z_ctx: &[f32],
+    observed: &[Point],
+    frame: FrameSize,
+    extrapolator: Extrapolator,
+    goals: &mut [Point],
+    positions: &mut [Point],
+) -> core::result::Result<(), P::Error> {
+    let n = positions.len();
+    if goals.len() != n {
+        return Err(Error::LengthMismatch {
+            what: "goals vs positions",
+            expected: n,
+            found: goals.len(),
+        }
+        .into());
+    }
+    extrapolator.extrapolate(observed, frame, goals)?;
+    // `extrapolate` has checked that `observed` is non-empty and finite.
+    let mut p = observed[observed.len() - 1];
+    let n_pred = n as f32;
+    for (k, (out, &goal)) in positions.iter_mut().zip(goals.iter()).enumerate() {
+        let step = policy.step(z_ctx, p, goal, k as f32 / n_pred)?;
+        let probs = geometry::softmax(&step.logits)?;
+        p = geometry::step(p, &probs, step.magnitude)?;
+        *out = p;
+    }
+    Ok(())
+}
+
+/// The whole prediction (method.md §6): encodes the observation (`images`, `observed`
+/// as for [`Encode::encode`]) into `z_ctx` ([`Encode::z_len`] values), then
+/// [`rollout`]s.
+#[allow(clippy::too_many_arguments)]
+pub fn predict<B>(
+    backend: &mut B,
+    images: &[f32],
+    observed: &[Point],
+    frame: FrameSize,
+    extrapolator: Extrapolator,
+    z_ctx: &mut [f32],
+    goals: &mut [Point],
+    positions: &mut [Point],
+) -> core::result::Result<(), <B as Policy>::Error>
+where
+    B: Encode<Error = <B as Policy>::Error> + Policy + ?Sized,
+{
+    backend.encode(images, observed, z_ctx)?;
+    rollout(
+        backend,
+        z_ctx,
+        observed,
+        frame,
+        extrapolator,
+        goals,
+        positions,
+    )
+}
