@@ -3,6 +3,8 @@
 
 pub mod atomic;
 pub mod baseline;
+pub mod bench;
+pub mod bundle;
 pub mod dataset;
 pub mod densify;
 pub mod overlay;

@@ -5,6 +5,8 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use sutureformer::baseline;
+use sutureformer::bench;
+use sutureformer::bundle::Bundle;
 use sutureformer::dataset::Dataset;
 use sutureformer::prepare;
 use sutureformer::score::{self, Format};
@@ -114,6 +116,24 @@ enum Command {
         #[arg(long, value_enum, default_value_t = FrameInput::Auto)]
         frames: FrameInput,
     },
+    /// Time the native runtime against tract on one bundle (median latencies, ratios).
+    Bench {
+        /// Model bundle folder (model.json, weights.safetensors, encoder.onnx, policy.onnx).
+        #[arg(long)]
+        model: PathBuf,
+        /// Observed frames T per clip.
+        #[arg(long, default_value_t = 16)]
+        frames: usize,
+        /// Predicted steps P of the whole-clip prediction.
+        #[arg(long, default_value_t = 16)]
+        predict: usize,
+        /// Timed runs per figure.
+        #[arg(long, default_value_t = 9)]
+        repeats: usize,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = BenchFormat::Table)]
+        format: BenchFormat,
+    },
     /// Score predictions on a dataset: ADE, FDE and discrete Fréchet distance in pixels.
     Score {
         /// Dataset root in the reference layout.
@@ -139,6 +159,15 @@ enum Command {
         #[arg(long, value_enum, default_value_t = Format::Table)]
         format: Format,
     },
+}
+
+/// Output formats of `bench`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+enum BenchFormat {
+    /// A Markdown table.
+    Table,
+    /// One JSON object.
+    Json,
 }
 
 /// Where `prepare` takes its crops from.
@@ -299,6 +328,27 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                     index.predicted_frames,
                     index.shards.len()
                 );
+            }
+        }
+        Command::Bench {
+            model,
+            frames,
+            predict,
+            repeats,
+            format,
+        } => {
+            let bundle = Bundle::open(&model)?;
+            let report = bench::run(
+                &bundle,
+                bench::Options {
+                    frames,
+                    predict,
+                    repeats,
+                },
+            )?;
+            match format {
+                BenchFormat::Table => print!("{}", report.table()),
+                BenchFormat::Json => println!("{}", serde_json::to_string(&report)?),
             }
         }
         Command::Score {

@@ -485,3 +485,46 @@ fn baselines_extrapolate_the_observation() {
     assert!(pred.get("002/021").is_none());
     assert_eq!(pred.as_object().unwrap().len(), 3);
 }
+
+#[test]
+fn bench_reports_both_backends_on_a_golden_bundle() {
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden/student-causal");
+    let out = Command::cargo_bin("sutureformer")
+        .unwrap()
+        .args([
+            "bench",
+            "--frames",
+            "4",
+            "--predict",
+            "3",
+            "--repeats",
+            "1",
+            "--format",
+            "json",
+            "--model",
+        ])
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    for key in [
+        "native_ms_per_clip",
+        "onnx_ms_per_clip",
+        "native_ms_per_frame",
+        "onnx_ms_per_frame",
+        "ratio",
+        "native_conv_gflops",
+        "peak_gflops",
+    ] {
+        assert!(r[key].as_f64().unwrap() > 0.0, "{key}: {r}");
+    }
+    let ratio = r["onnx_ms_per_clip"].as_f64().unwrap() / r["native_ms_per_clip"].as_f64().unwrap();
+    assert!((r["ratio"].as_f64().unwrap() - ratio).abs() < 1e-9);
+    assert_eq!(r["guidance"], "causal");
+    assert!(r["stream"]["ratio"].as_f64().unwrap() > 0.0);
+}

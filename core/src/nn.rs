@@ -34,6 +34,8 @@ pub const NORM_EPS: f32 = 1e-5;
 
 /// Output channels a convolution computes together (its accumulator block).
 const CONV_BLOCK: usize = 8;
+/// The widest block of output channels any code path computes at once (AVX-512: 16).
+const MAX_CONV_BLOCK: usize = 16;
 
 /// A borrowed row-major tensor of little-endian `f32` values (zero-copy view of weight
 /// bytes; any alignment).
@@ -95,6 +97,7 @@ impl<'a> Tensor<'a> {
     }
 
     /// Value `i` (crate-internal: callers have validated the shape).
+    #[inline(always)]
     fn at(self, i: usize) -> f32 {
         let b = &self.bytes[4 * i..4 * i + 4];
         f32::from_le_bytes([b[0], b[1], b[2], b[3]])
@@ -290,17 +293,89 @@ impl<'a> Conv3x3<'a> {
     /// The `f32` count of the `work` buffer [`forward`](Self::forward) needs for inputs
     /// `width` columns wide.
     pub fn work_len(&self, width: usize) -> usize {
-        let rows = self
-            .c_in
+        Self::work_len_for(self.c_in, self.stride, width)
+    }
+
+    /// [`work_len`](Self::work_len) of a convolution with `c_in` input channels and
+    /// `stride` on inputs `width` columns wide, before its weights exist.
+    pub fn work_len_for(c_in: usize, stride: usize, width: usize) -> usize {
+        let rows = c_in
             .saturating_mul(3)
             .saturating_mul(width.saturating_add(2));
-        rows.saturating_add(CONV_BLOCK.saturating_mul(self.out_size(width)))
+        let out = if width == 0 {
+            0
+        } else {
+            (width - 1) / stride.max(1) + 1
+        };
+        rows.saturating_add(MAX_CONV_BLOCK.saturating_mul(out))
     }
 
     /// Convolves `input` (`c_in × height × width`, CHW) into the first
     /// `c_out × out_size(height) × out_size(width)` values of `out`, applying ReLU when
     /// `relu` is set. `work` holds at least [`work_len(width)`](Self::work_len) values.
+    ///
+    /// Under `std` on x86-64 the same code is also compiled for AVX2 and AVX-512F and
+    /// chosen at run time. Wider vectors only compute more output channels side by side:
+    /// every output still sums bias, input channels and taps in the same order with
+    /// separate multiplies and adds (no FMA), so every path gives the same bits (the
+    /// golden hash tests compare them with wasm32).
     pub fn forward(
+        &self,
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        {
+            if std::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports AVX-512F, checked just above.
+                return unsafe { self.forward_avx512(input, height, width, relu, work, out) };
+            }
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                return unsafe { self.forward_avx2(input, height, width, relu, work, out) };
+            }
+        }
+        self.forward_with::<CONV_BLOCK>(input, height, width, relu, work, out)
+    }
+
+    /// [`forward`](Self::forward) compiled for AVX-512F, 16 output channels at a time.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx512f")]
+    fn forward_avx512(
+        &self,
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        self.forward_with::<16>(input, height, width, relu, work, out)
+    }
+
+    /// [`forward`](Self::forward) compiled for AVX2, 8 output channels at a time.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx2")]
+    fn forward_avx2(
+        &self,
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        self.forward_with::<8>(input, height, width, relu, work, out)
+    }
+
+    /// The convolution with blocks of `BLOCK` output channels (then 8, 4 and 1 for the
+    /// rest); inlined into each target-specific wrapper.
+    #[inline(always)]
+    fn forward_with<const BLOCK: usize>(
         &self,
         input: &[f32],
         height: usize,
@@ -327,7 +402,7 @@ impl<'a> Conv3x3<'a> {
         }
         let pw = width + 2;
         let (rows, acc) = work.split_at_mut(self.c_in * 3 * pw);
-        let acc = &mut acc[..CONV_BLOCK * wo];
+        let acc = &mut acc[..MAX_CONV_BLOCK * wo];
         let plane_in = height * width;
         for r in 0..ho {
             // The three (zero-padded) input rows of every input channel for output row r;
@@ -360,9 +435,13 @@ impl<'a> Conv3x3<'a> {
                 }
             }
             let mut o = 0;
-            while o + CONV_BLOCK <= self.c_out {
-                self.block::<CONV_BLOCK>(o, r, wo, rows, acc, relu, plane_out, out);
-                o += CONV_BLOCK;
+            while o + BLOCK <= self.c_out {
+                self.block::<BLOCK>(o, r, wo, rows, acc, relu, plane_out, out);
+                o += BLOCK;
+            }
+            while o + 8 <= self.c_out {
+                self.block::<8>(o, r, wo, rows, acc, relu, plane_out, out);
+                o += 8;
             }
             while o + 4 <= self.c_out {
                 self.block::<4>(o, r, wo, rows, acc, relu, plane_out, out);
@@ -379,6 +458,7 @@ impl<'a> Conv3x3<'a> {
     /// Output row `r` of output channels `o0 .. o0 + N`. Accumulators are interleaved,
     /// `acc[c * N + n]`, so the `N` channels of one column form one vector.
     #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
     fn block<const N: usize>(
         &self,
         o0: usize,
@@ -440,6 +520,7 @@ impl<'a> Conv3x3<'a> {
 /// The three horizontal taps of one padded input row, each `wo` long: columns
 /// `c, c+1, c+2` of the padded row for stride 1; for stride 2 the row is stored as its
 /// even then its odd columns and the taps are `even[c], odd[c], even[c+1]`.
+#[inline(always)]
 fn taps(p: &[f32], stride: usize, wo: usize) -> [&[f32]; 3] {
     if stride == 1 {
         [&p[..wo], &p[1..wo + 1], &p[2..wo + 2]]

@@ -1,0 +1,357 @@
+//! `sutureformer bench`: the native runtime against tract on the same bundle, in one run.
+//!
+//! Every figure is the median of `repeats` timed runs after one warm-up, on one thread:
+//!
+//! - per clip: encoding a clip of `T` frames;
+//! - per frame: the cost of a new frame arriving in a live clip of `T` frames — for the
+//!   native runtime on a `causal` model one [`Stream`] push (one CNN pass plus attention
+//!   over the cached keys and values); for `window` models, and for tract (the ONNX
+//!   contract has no cache), a full re-encode of the `T` frames;
+//! - policy step, and whole-clip prediction (encode plus a rollout of `P` steps);
+//! - native convolution throughput: `2 × MACs` of the CNN over the time of one frame's
+//!   CNN features, against this core's mul+add peak measured by [`peak_gflops`].
+
+use std::hint::black_box;
+use std::time::Instant;
+
+use serde::Serialize;
+use sutureformer_core::geometry::{FrameSize, Point};
+use sutureformer_core::model::{Model, Runtime, Stream};
+use sutureformer_core::observe::GuidanceMode;
+use sutureformer_core::rollout::{Encode, Policy, predict};
+
+use crate::bundle::{Bundle, BundleError};
+
+/// Options of a bench run.
+#[derive(Debug, Clone, Copy)]
+pub struct Options {
+    /// Observed frames `T` per clip.
+    pub frames: usize,
+    /// Predicted steps `P` of the whole-clip prediction.
+    pub predict: usize,
+    /// Timed runs per figure (the median is reported).
+    pub repeats: usize,
+}
+
+/// Streamed per-frame cost at two clip lengths (causal models only).
+#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
+pub struct StreamScaling {
+    /// Native ms per pushed frame with 7 frames already cached.
+    pub ms_per_frame_at_8: f64,
+    /// Native ms per pushed frame with 255 frames already cached.
+    pub ms_per_frame_at_256: f64,
+    /// `ms_per_frame_at_256 / ms_per_frame_at_8`.
+    pub ratio: f64,
+}
+
+/// What `bench` measured.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct Report {
+    /// The bundle's name.
+    pub model: String,
+    /// Its guidance mode.
+    pub guidance: String,
+    /// `T`.
+    pub frames: usize,
+    /// `P`.
+    pub predict: usize,
+    /// Native encode of a `T`-frame clip, ms.
+    pub native_ms_per_clip: f64,
+    /// tract encode of a `T`-frame clip, ms.
+    pub onnx_ms_per_clip: f64,
+    /// Native cost of one new frame, ms.
+    pub native_ms_per_frame: f64,
+    /// tract cost of one new frame (a full re-encode), ms.
+    pub onnx_ms_per_frame: f64,
+    /// Native policy step, ms.
+    pub native_ms_per_step: f64,
+    /// tract policy step, ms.
+    pub onnx_ms_per_step: f64,
+    /// Native whole-clip prediction, ms.
+    pub native_ms_per_prediction: f64,
+    /// tract whole-clip prediction, ms.
+    pub onnx_ms_per_prediction: f64,
+    /// `onnx_ms_per_clip / native_ms_per_clip` (above 1: native is faster).
+    pub ratio: f64,
+    /// `onnx_ms_per_frame / native_ms_per_frame`.
+    pub ratio_per_frame: f64,
+    /// `onnx_ms_per_prediction / native_ms_per_prediction`.
+    pub ratio_per_prediction: f64,
+    /// Native CNN time of one frame, ms.
+    pub native_cnn_ms_per_frame: f64,
+    /// Native convolution throughput, GFLOP/s (2 per multiply-add).
+    pub native_conv_gflops: f64,
+    /// This core's measured mul+add peak, GFLOP/s.
+    pub peak_gflops: f64,
+    /// `native_conv_gflops / peak_gflops`.
+    pub conv_fraction_of_peak: f64,
+    /// Streamed per-frame scaling with clip length (causal models).
+    pub stream: Option<StreamScaling>,
+}
+
+/// Median wall time in ms of `repeats` runs of `f` after one warm-up run.
+fn median_ms<E>(repeats: usize, mut f: impl FnMut() -> Result<(), E>) -> Result<f64, E> {
+    f()?;
+    let mut times = Vec::with_capacity(repeats.max(1));
+    for _ in 0..repeats.max(1) {
+        let start = Instant::now();
+        f()?;
+        times.push(start.elapsed().as_secs_f64() * 1e3);
+    }
+    times.sort_by(f64::total_cmp);
+    Ok(times[times.len() / 2])
+}
+
+/// Deterministic inputs: `T` frames of values in `[0, 1)` and coordinates on a diagonal.
+fn inputs(model: &Model<'_>, t: usize) -> (Vec<f32>, Vec<Point>) {
+    let mut state = 0x2545_f491_4f6c_dd1du64;
+    let images = (0..t * model.frame_len())
+        .map(|_| {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 40) as f32 / (1u64 << 24) as f32
+        })
+        .collect();
+    let coords = (0..t)
+        .map(|i| Point::new(0.3 + 0.002 * i as f32, 0.4 + 0.001 * i as f32))
+        .collect();
+    (images, coords)
+}
+
+/// This core's f32 mul+add peak in GFLOP/s, measured with register-resident independent
+/// `acc = acc * m + a` chains (separate multiply and add, as the runtime computes them).
+/// The chains are compiled for the baseline target and, on x86-64, for AVX2 and AVX-512F
+/// (the code paths the runtime's convolution dispatches to); the best of a few chain
+/// counts and vector widths the CPU supports is reported.
+pub fn peak_gflops() -> f64 {
+    let mut best = chains::<4, 8>()
+        .max(chains::<4, 12>())
+        .max(chains::<4, 16>());
+    #[cfg(target_arch = "x86_64")]
+    {
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            best = best.max(unsafe { peak_avx2() });
+        }
+        if std::is_x86_feature_detected!("avx512f") {
+            // SAFETY: the CPU supports AVX-512F, checked just above.
+            best = best.max(unsafe { peak_avx512() });
+        }
+    }
+    best
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx2")]
+fn peak_avx2() -> f64 {
+    chains::<8, 8>().max(chains::<8, 12>())
+}
+
+#[cfg(target_arch = "x86_64")]
+#[target_feature(enable = "avx512f")]
+fn peak_avx512() -> f64 {
+    chains::<16, 8>()
+        .max(chains::<16, 16>())
+        .max(chains::<16, 24>())
+}
+
+/// GFLOP/s of `N` independent chains of `L` lanes, run in rounds until 0.2 s have passed.
+#[inline(always)]
+fn chains<const L: usize, const N: usize>() -> f64 {
+    let mut acc = [[0.0f32; L]; N];
+    for (i, r) in acc.iter_mut().enumerate() {
+        *r = [i as f32 * 1e-3; L];
+    }
+    let (m, a) = (black_box(0.999_99f32), black_box(1e-6f32));
+    let round = 100_000;
+    let (start, mut iters) = (Instant::now(), 0usize);
+    while start.elapsed().as_secs_f64() < 0.2 {
+        for _ in 0..round {
+            for r in acc.iter_mut() {
+                for v in r.iter_mut() {
+                    *v = *v * m + a;
+                }
+            }
+        }
+        black_box(&mut acc);
+        iters += round;
+    }
+    let secs = start.elapsed().as_secs_f64();
+    black_box(acc);
+    (2 * L * N * iters) as f64 / secs / 1e9
+}
+
+/// Runs every measurement on `bundle`.
+pub fn run(bundle: &Bundle, options: Options) -> Result<Report, BundleError> {
+    let model = bundle.native()?;
+    let mut onnx = bundle.onnx()?;
+    let (t, p, n) = (
+        options.frames.max(1),
+        options.predict.max(1),
+        options.repeats,
+    );
+    let core_err = |source| BundleError::Weights {
+        path: "weights.safetensors".into(),
+        source,
+    };
+    let (images, coords) = inputs(&model, t);
+    let frame = FrameSize::new(1264, 902).map_err(core_err)?;
+    let d = model.d_model();
+    let mut scratch = vec![0.0; model.scratch_len(t)];
+    let mut z = vec![0.0; d];
+
+    let native_clip =
+        median_ms(n, || model.encode(&images, &coords, &mut scratch, &mut z)).map_err(core_err)?;
+    let onnx_clip = median_ms(n, || onnx.encode(&images, &coords, &mut z))?;
+
+    let causal = bundle.guidance() == GuidanceMode::Causal;
+    let frame_len = model.frame_len();
+    let push_ms = |len: usize| -> Result<f64, sutureformer_core::Error> {
+        let (imgs, pts) = inputs(&model, len);
+        let mut memory = vec![0.0; model.stream_len(len)];
+        let mut stream = Stream::new(&model, GuidanceMode::Causal, len, &mut memory)?;
+        for (i, pt) in pts.iter().enumerate().take(len - 1) {
+            stream.push(&imgs[i * frame_len..(i + 1) * frame_len], *pt)?;
+        }
+        median_ms(n, || {
+            stream.rewind(len - 1)?;
+            stream.push(&imgs[(len - 1) * frame_len..], pts[len - 1])
+        })
+    };
+    let native_frame = if causal {
+        push_ms(t).map_err(core_err)?
+    } else {
+        native_clip
+    };
+    let stream = if causal && model.architecture().max_len >= 256 {
+        let (a, b) = (
+            push_ms(8).map_err(core_err)?,
+            push_ms(256).map_err(core_err)?,
+        );
+        Some(StreamScaling {
+            ms_per_frame_at_8: a,
+            ms_per_frame_at_256: b,
+            ratio: b / a,
+        })
+    } else {
+        None
+    };
+
+    let (pos, goal) = (Point::new(0.4, 0.5), Point::new(0.45, 0.52));
+    model
+        .encode(&images, &coords, &mut scratch, &mut z)
+        .map_err(core_err)?;
+    let native_step = median_ms(n, || model.step(&z, pos, goal, 0.5, &mut scratch).map(drop))
+        .map_err(core_err)?;
+    let onnx_step = median_ms(n, || onnx.step(&z, pos, goal, 0.5).map(drop))?;
+
+    let extrapolator = bundle.extrapolator();
+    let (mut goals, mut path) = (vec![Point::default(); p], vec![Point::default(); p]);
+    let mut runtime = Runtime::new(&model, &mut scratch);
+    let native_pred = median_ms(n, || {
+        predict(
+            &mut runtime,
+            &images,
+            &coords,
+            frame,
+            extrapolator,
+            &mut z,
+            &mut goals,
+            &mut path,
+        )
+    })
+    .map_err(core_err)?;
+    let onnx_pred = median_ms(n, || {
+        predict(
+            &mut onnx,
+            &images,
+            &coords,
+            frame,
+            extrapolator,
+            &mut z,
+            &mut goals,
+            &mut path,
+        )
+    })?;
+
+    let mut feature = vec![0.0; model.architecture().cnn_feat];
+    let mut cnn_scratch = vec![0.0; model.scratch_len(1)];
+    let cnn = median_ms(n, || {
+        model.frame_features(&images[..frame_len], &mut cnn_scratch, &mut feature)
+    })
+    .map_err(core_err)?;
+    let conv_gflops = 2.0 * model.conv_macs() as f64 / (cnn * 1e-3) / 1e9;
+    let peak = peak_gflops();
+    Ok(Report {
+        model: bundle.manifest().name.clone(),
+        guidance: bundle.guidance().to_string(),
+        frames: t,
+        predict: p,
+        native_ms_per_clip: native_clip,
+        onnx_ms_per_clip: onnx_clip,
+        native_ms_per_frame: native_frame,
+        onnx_ms_per_frame: onnx_clip,
+        native_ms_per_step: native_step,
+        onnx_ms_per_step: onnx_step,
+        native_ms_per_prediction: native_pred,
+        onnx_ms_per_prediction: onnx_pred,
+        ratio: onnx_clip / native_clip,
+        ratio_per_frame: onnx_clip / native_frame,
+        ratio_per_prediction: onnx_pred / native_pred,
+        native_cnn_ms_per_frame: cnn,
+        native_conv_gflops: conv_gflops,
+        peak_gflops: peak,
+        conv_fraction_of_peak: conv_gflops / peak,
+        stream,
+    })
+}
+
+impl Report {
+    /// A Markdown table for people.
+    pub fn table(&self) -> String {
+        let mut out = format!(
+            "model {} ({} guidance), T = {}, P = {}; median ms, one thread\n\n",
+            self.model, self.guidance, self.frames, self.predict
+        );
+        out.push_str("| measure | native | tract | tract / native |\n|---|---:|---:|---:|\n");
+        for (name, a, b) in [
+            (
+                "encode clip",
+                self.native_ms_per_clip,
+                self.onnx_ms_per_clip,
+            ),
+            (
+                "new frame",
+                self.native_ms_per_frame,
+                self.onnx_ms_per_frame,
+            ),
+            (
+                "policy step",
+                self.native_ms_per_step,
+                self.onnx_ms_per_step,
+            ),
+            (
+                "whole prediction",
+                self.native_ms_per_prediction,
+                self.onnx_ms_per_prediction,
+            ),
+        ] {
+            out.push_str(&format!("| {name} | {a:.3} | {b:.3} | {:.2} |\n", b / a));
+        }
+        out.push_str(&format!(
+            "\nnative CNN: {:.3} ms per frame, {:.1} GFLOP/s = {:.0} % of the measured mul+add peak {:.1} GFLOP/s\n",
+            self.native_cnn_ms_per_frame,
+            self.native_conv_gflops,
+            100.0 * self.conv_fraction_of_peak,
+            self.peak_gflops
+        ));
+        if let Some(s) = self.stream {
+            out.push_str(&format!(
+                "streamed frame: {:.3} ms at T = 8, {:.3} ms at T = 256 (x{:.2})\n",
+                s.ms_per_frame_at_8, s.ms_per_frame_at_256, s.ratio
+            ));
+        }
+        out
+    }
+}
