@@ -34,8 +34,8 @@ pub const NORM_EPS: f32 = 1e-5;
 
 /// Output channels a convolution computes together (its accumulator block).
 const CONV_BLOCK: usize = 8;
-/// The widest block of output channels any code path computes at once (AVX-512: 16).
-const MAX_CONV_BLOCK: usize = 16;
+/// The widest block of output channels any code path computes at once (AVX-512: 32).
+const MAX_CONV_BLOCK: usize = 32;
 
 /// A borrowed row-major tensor of little-endian `f32` values (zero-copy view of weight
 /// bytes; any alignment).
@@ -293,12 +293,15 @@ impl<'a> Conv3x3<'a> {
     /// The `f32` count of the `work` buffer [`forward`](Self::forward) needs for inputs
     /// `width` columns wide.
     pub fn work_len(&self, width: usize) -> usize {
-        Self::work_len_for(self.c_in, self.stride, width)
+        Self::work_len_for(self.c_in, self.c_out, self.stride, width)
     }
 
-    /// [`work_len`](Self::work_len) of a convolution with `c_in` input channels and
-    /// `stride` on inputs `width` columns wide, before its weights exist.
-    pub fn work_len_for(c_in: usize, stride: usize, width: usize) -> usize {
+    /// [`work_len`](Self::work_len) of a convolution from `c_in` to `c_out` channels with
+    /// `stride` on inputs `width` columns wide, before its weights exist: the weights
+    /// repacked with output channels innermost, three padded input rows per input
+    /// channel, and the accumulators of one block of output channels.
+    pub fn work_len_for(c_in: usize, c_out: usize, stride: usize, width: usize) -> usize {
+        let packed = c_in.saturating_mul(9).saturating_mul(c_out);
         let rows = c_in
             .saturating_mul(3)
             .saturating_mul(width.saturating_add(2));
@@ -307,7 +310,9 @@ impl<'a> Conv3x3<'a> {
         } else {
             (width - 1) / stride.max(1) + 1
         };
-        rows.saturating_add(MAX_CONV_BLOCK.saturating_mul(out))
+        packed
+            .saturating_add(rows)
+            .saturating_add(MAX_CONV_BLOCK.saturating_mul(out))
     }
 
     /// Convolves `input` (`c_in × height × width`, CHW) into the first
@@ -342,7 +347,7 @@ impl<'a> Conv3x3<'a> {
         self.forward_with::<CONV_BLOCK>(input, height, width, relu, work, out)
     }
 
-    /// [`forward`](Self::forward) compiled for AVX-512F, 16 output channels at a time.
+    /// [`forward`](Self::forward) compiled for AVX-512F, 32 output channels at a time.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx512f")]
     fn forward_avx512(
@@ -354,7 +359,7 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
-        self.forward_with::<16>(input, height, width, relu, work, out)
+        self.forward_with::<32>(input, height, width, relu, work, out)
     }
 
     /// [`forward`](Self::forward) compiled for AVX2, 8 output channels at a time.
@@ -372,7 +377,7 @@ impl<'a> Conv3x3<'a> {
         self.forward_with::<8>(input, height, width, relu, work, out)
     }
 
-    /// The convolution with blocks of `BLOCK` output channels (then 8, 4 and 1 for the
+    /// The convolution with blocks of `BLOCK` output channels (then 16, 8, 4 and 1 for the
     /// rest); inlined into each target-specific wrapper.
     #[inline(always)]
     fn forward_with<const BLOCK: usize>(
@@ -401,6 +406,18 @@ impl<'a> Conv3x3<'a> {
             return Ok(());
         }
         let pw = width + 2;
+        // Weights repacked once per call as packed[(ci * 9 + k) * c_out + o], so a block
+        // of output channels reads each tap's weights as one contiguous run.
+        let (packed, work) = work.split_at_mut(self.c_in * 9 * self.c_out);
+        for o in 0..self.c_out {
+            for ci in 0..self.c_in {
+                for k in 0..9 {
+                    packed[(ci * 9 + k) * self.c_out + o] =
+                        self.weight.at((o * self.c_in + ci) * 9 + k);
+                }
+            }
+        }
+        let packed = &*packed;
         let (rows, acc) = work.split_at_mut(self.c_in * 3 * pw);
         let acc = &mut acc[..MAX_CONV_BLOCK * wo];
         let plane_in = height * width;
@@ -436,19 +453,23 @@ impl<'a> Conv3x3<'a> {
             }
             let mut o = 0;
             while o + BLOCK <= self.c_out {
-                self.block::<BLOCK>(o, r, wo, rows, acc, relu, plane_out, out);
+                self.block::<BLOCK>(o, r, wo, packed, rows, acc, relu, plane_out, out);
                 o += BLOCK;
             }
+            while o + 16 <= self.c_out {
+                self.block::<16>(o, r, wo, packed, rows, acc, relu, plane_out, out);
+                o += 16;
+            }
             while o + 8 <= self.c_out {
-                self.block::<8>(o, r, wo, rows, acc, relu, plane_out, out);
+                self.block::<8>(o, r, wo, packed, rows, acc, relu, plane_out, out);
                 o += 8;
             }
             while o + 4 <= self.c_out {
-                self.block::<4>(o, r, wo, rows, acc, relu, plane_out, out);
+                self.block::<4>(o, r, wo, packed, rows, acc, relu, plane_out, out);
                 o += 4;
             }
             while o < self.c_out {
-                self.block::<1>(o, r, wo, rows, acc, relu, plane_out, out);
+                self.block::<1>(o, r, wo, packed, rows, acc, relu, plane_out, out);
                 o += 1;
             }
         }
@@ -464,6 +485,7 @@ impl<'a> Conv3x3<'a> {
         o0: usize,
         r: usize,
         wo: usize,
+        packed: &[f32],
         rows: &[f32],
         acc: &mut [f32],
         relu: bool,
@@ -482,11 +504,8 @@ impl<'a> Conv3x3<'a> {
         for ci in 0..self.c_in {
             // w[k][n]: tap k (row-major over the 3×3 window) of output channel o0 + n.
             let mut w = [[0.0f32; N]; 9];
-            for n in 0..N {
-                let base = ((o0 + n) * self.c_in + ci) * 9;
-                for (k, wk) in w.iter_mut().enumerate() {
-                    wk[n] = self.weight.at(base + k);
-                }
+            for (k, wk) in w.iter_mut().enumerate() {
+                wk.copy_from_slice(&packed[(ci * 9 + k) * self.c_out + o0..][..N]);
             }
             let row = |kr: usize| &rows[(ci * 3 + kr) * pw..][..pw];
             let (r0, r1, r2) = (row(0), row(1), row(2));
