@@ -8,8 +8,7 @@ use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::Point;
 use sutureformer_core::split::Setting;
 
-use crate::atomic::write_atomic;
-use crate::dataset::{Dataset, DatasetError};
+use crate::dataset::{Dataset, DatasetError, write_json};
 
 /// What a baseline run produced.
 #[derive(Debug, Clone, PartialEq)]
@@ -65,16 +64,10 @@ pub fn predict(
     Ok(out)
 }
 
-/// Writes predictions (atomically) as `{"<patient>/<trajectory>": [[x, y], ...]}`.
+/// Writes predictions (atomically, pretty JSON) as `{"<patient>/<trajectory>": [[x, y], ...]}`.
 pub fn write_predictions(
     path: &Path,
     predictions: &BTreeMap<String, Vec<[f64; 2]>>,
 ) -> Result<(), DatasetError> {
-    let mut bytes = serde_json::to_vec(predictions).map_err(|source| DatasetError::Json {
-        path: path.to_path_buf(),
-        source,
-    })?;
-    bytes.push(b'\n');
-    write_atomic(path, &bytes)?;
-    Ok(())
+    write_json(path, predictions)
 }

@@ -664,7 +664,12 @@ pub fn write_labels(path: &Path, frame: FrameSize, labels: &[Label]) -> Result<(
             })
             .collect(),
     };
-    let mut bytes = serde_json::to_vec_pretty(&file).map_err(|source| DatasetError::Json {
+    write_json(path, &file)
+}
+
+/// Writes `value` as pretty JSON with a final newline, atomically.
+pub fn write_json<T: Serialize + ?Sized>(path: &Path, value: &T) -> Result<(), DatasetError> {
+    let mut bytes = serde_json::to_vec_pretty(value).map_err(|source| DatasetError::Json {
         path: path.to_path_buf(),
         source,
     })?;

@@ -29,8 +29,7 @@ use sutureformer_core::reward::{Transition, expert_transitions};
 use sutureformer_core::split::Setting;
 use sutureformer_synth::{Clip, Generator};
 
-use crate::atomic::write_atomic;
-use crate::dataset::{Dataset, DatasetError, Trajectory, TrajectoryRef};
+use crate::dataset::{Dataset, DatasetError, Trajectory, TrajectoryRef, write_json};
 use crate::synth;
 
 /// A failed `prepare` run.
@@ -621,11 +620,6 @@ pub fn prepare_split(
         }
         index.shards.push(name);
     }
-    let mut bytes = serde_json::to_vec_pretty(&index).map_err(|e| PrepareError::Shard {
-        path: dir.join("index.json"),
-        message: e.to_string(),
-    })?;
-    bytes.push(b'\n');
-    write_atomic(&dir.join("index.json"), &bytes).map_err(DatasetError::from)?;
+    write_json(&dir.join("index.json"), &index)?;
     Ok(index)
 }

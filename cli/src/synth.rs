@@ -22,7 +22,8 @@ use sutureformer_synth::{Clip, Generator, SceneConfig};
 
 use crate::atomic::write_atomic;
 use crate::dataset::{
-    DatasetError, Label, MANIFEST, Manifest, Splits, TrajectoryId, labels_file_name, write_labels,
+    DatasetError, Label, MANIFEST, Manifest, Splits, TrajectoryId, labels_file_name, write_json,
+    write_labels,
 };
 use crate::densify::densify_labels;
 use crate::overlay;
@@ -294,12 +295,7 @@ pub fn generate(options: &Options, progress: &(dyn Fn() + Sync)) -> Result<Summa
             });
         }
     } else {
-        let mut bytes = serde_json::to_vec_pretty(&m).map_err(|source| DatasetError::Json {
-            path: manifest_path.clone(),
-            source,
-        })?;
-        bytes.push(b'\n');
-        write_atomic(&manifest_path, &bytes).map_err(DatasetError::from)?;
+        write_json(&manifest_path, &m)?;
     }
     let jobs: Vec<(u32, u32)> = (0..options.patients)
         .flat_map(|p| (0..options.trajectories_per_patient).map(move |t| (p, t)))

@@ -237,25 +237,14 @@ fn first_argmax(values: &[f32]) -> usize {
 ///
 /// Every logit must be finite.
 pub fn softmax(logits: &[f32; N_ACTIONS]) -> Result<[f32; N_ACTIONS]> {
-    let mut max = f32::NEG_INFINITY;
-    for (i, &l) in logits.iter().enumerate() {
-        if !l.is_finite() {
-            return Err(Error::NonFinite {
-                what: "logits",
-                index: i,
-            });
-        }
-        max = max.max(l);
-    }
-    let mut out = [0.0; N_ACTIONS];
-    let mut sum = 0.0;
-    for (o, &l) in out.iter_mut().zip(logits) {
-        *o = libm::expf(l - max);
-        sum += *o;
-    }
-    for o in &mut out {
-        *o /= sum;
-    }
+    let mut out = *logits;
+    crate::nn::softmax(&mut out).map_err(|e| match e {
+        Error::NonFinite { index, .. } => Error::NonFinite {
+            what: "logits",
+            index,
+        },
+        other => other,
+    })?;
     Ok(out)
 }
 
