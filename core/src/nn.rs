@@ -439,14 +439,15 @@ impl<'a> Conv3x3<'a> {
                         dst[1..=width].copy_from_slice(src);
                         dst[width + 1] = 0.0;
                     } else {
-                        let n_even = pw.div_ceil(2);
-                        for j in 0..pw {
-                            let v = if j == 0 || j > width { 0.0 } else { src[j - 1] };
-                            if j % 2 == 0 {
-                                dst[j / 2] = v;
-                            } else {
-                                dst[n_even + j / 2] = v;
-                            }
+                        // Padded column j holds src[j - 1] (zero at 0 and width + 1):
+                        // even[i] = src[2i - 1] for i >= 1, odd[i] = src[2i].
+                        dst.fill(0.0);
+                        let (even, odd) = dst.split_at_mut(pw.div_ceil(2));
+                        for (e, v) in even[1..].iter_mut().zip(src[1..].iter().step_by(2)) {
+                            *e = *v;
+                        }
+                        for (o, v) in odd.iter_mut().zip(src.iter().step_by(2)) {
+                            *o = *v;
                         }
                     }
                 }
@@ -526,11 +527,17 @@ impl<'a> Conv3x3<'a> {
                 a.copy_from_slice(&s);
             }
         }
+        if relu {
+            for v in acc.iter_mut() {
+                if *v < 0.0 {
+                    *v = 0.0;
+                }
+            }
+        }
         for n in 0..N {
             let dst = &mut out[(o0 + n) * plane_out + r * wo..][..wo];
             for (d, a) in dst.iter_mut().zip(acc.chunks_exact(N)) {
-                let v = a[n];
-                *d = if relu && v < 0.0 { 0.0 } else { v };
+                *d = a[n];
             }
         }
     }
