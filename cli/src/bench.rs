@@ -1,6 +1,7 @@
 //! `sutureformer bench`: the native runtime against tract on the same bundle, in one run.
 //!
-//! Every figure is the median of `repeats` timed runs after one warm-up, on one thread:
+//! Every figure is the median of `repeats` timed runs after 0.2 s of warm-up, on one
+//! thread:
 //!
 //! - per clip: encoding a clip of `T` frames;
 //! - per frame: the cost of a new frame arriving in a live clip of `T` frames — for the
@@ -89,9 +90,13 @@ pub struct Report {
     pub stream: Option<StreamScaling>,
 }
 
-/// Median wall time in ms of `repeats` runs of `f` after one warm-up run.
+/// Median wall time in ms of `repeats` runs of `f`, after warming up (caches, page
+/// faults, the CPU's clock) by running it for at least 0.2 s.
 fn median_ms<E>(repeats: usize, mut f: impl FnMut() -> Result<(), E>) -> Result<f64, E> {
-    f()?;
+    let warm = Instant::now();
+    while warm.elapsed().as_secs_f64() < 0.2 {
+        f()?;
+    }
     let mut times = Vec::with_capacity(repeats.max(1));
     for _ in 0..repeats.max(1) {
         let start = Instant::now();

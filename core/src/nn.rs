@@ -290,20 +290,26 @@ impl<'a> Conv3x3<'a> {
         if n == 0 { 0 } else { (n - 1) / self.stride + 1 }
     }
 
-    /// The `f32` count of the `work` buffer [`forward`](Self::forward) needs for inputs
-    /// `width` columns wide.
-    pub fn work_len(&self, width: usize) -> usize {
-        Self::work_len_for(self.c_in, self.c_out, self.stride, width)
+    /// The `f32` count of the `work` buffer [`forward`](Self::forward) needs for inputs of
+    /// `height × width`.
+    pub fn work_len(&self, height: usize, width: usize) -> usize {
+        Self::work_len_for(self.c_in, self.c_out, self.stride, height, width)
     }
 
     /// [`work_len`](Self::work_len) of a convolution from `c_in` to `c_out` channels with
-    /// `stride` on inputs `width` columns wide, before its weights exist: the weights
-    /// repacked with output channels innermost, three padded input rows per input
-    /// channel, and the accumulators of one block of output channels.
-    pub fn work_len_for(c_in: usize, c_out: usize, stride: usize, width: usize) -> usize {
+    /// `stride` on `height × width` inputs, before its weights exist: the weights repacked
+    /// with output channels innermost, the zero-padded input planes, and the
+    /// accumulators of one block of output channels.
+    pub fn work_len_for(
+        c_in: usize,
+        c_out: usize,
+        stride: usize,
+        height: usize,
+        width: usize,
+    ) -> usize {
         let packed = c_in.saturating_mul(9).saturating_mul(c_out);
-        let rows = c_in
-            .saturating_mul(3)
+        let planes = c_in
+            .saturating_mul(height.saturating_add(2))
             .saturating_mul(width.saturating_add(2));
         let out = if width == 0 {
             0
@@ -311,13 +317,14 @@ impl<'a> Conv3x3<'a> {
             (width - 1) / stride.max(1) + 1
         };
         packed
-            .saturating_add(rows)
+            .saturating_add(planes)
             .saturating_add(MAX_CONV_BLOCK.saturating_mul(out))
     }
 
     /// Convolves `input` (`c_in × height × width`, CHW) into the first
     /// `c_out × out_size(height) × out_size(width)` values of `out`, applying ReLU when
-    /// `relu` is set. `work` holds at least [`work_len(width)`](Self::work_len) values.
+    /// `relu` is set. `work` holds at least [`work_len(height, width)`](Self::work_len)
+    /// values.
     ///
     /// Under `std` on x86-64 the same code is also compiled for AVX2 and AVX-512F and
     /// chosen at run time. Wider vectors only compute more output channels side by side:
@@ -401,7 +408,7 @@ impl<'a> Conv3x3<'a> {
             self.c_out.saturating_mul(plane_out),
             out.len(),
         )?;
-        check_room("convolution work", self.work_len(width), work.len())?;
+        check_room("convolution work", self.work_len(height, width), work.len())?;
         if plane_out == 0 {
             return Ok(());
         }
@@ -418,59 +425,57 @@ impl<'a> Conv3x3<'a> {
             }
         }
         let packed = &*packed;
-        let (rows, acc) = work.split_at_mut(self.c_in * 3 * pw);
+        // Every input plane once, zero-padded to (height + 2) × (width + 2); for stride 2
+        // each padded row is stored as its even then its odd columns, so that every tap
+        // of every output row reads a contiguous run.
+        let ph = height + 2;
+        let (planes, acc) = work.split_at_mut(self.c_in * ph * pw);
         let acc = &mut acc[..MAX_CONV_BLOCK * wo];
         let plane_in = height * width;
-        for r in 0..ho {
-            // The three (zero-padded) input rows of every input channel for output row r;
-            // for stride 2 each padded row is split into its even and odd columns so that
-            // every tap reads a contiguous run.
-            for ci in 0..self.c_in {
-                for kr in 0..3 {
-                    let dst = &mut rows[(ci * 3 + kr) * pw..][..pw];
-                    let ir = self.stride * r + kr;
-                    if ir == 0 || ir > height {
-                        dst.fill(0.0);
-                        continue;
+        for ci in 0..self.c_in {
+            for ir in 0..ph {
+                let dst = &mut planes[(ci * ph + ir) * pw..][..pw];
+                dst.fill(0.0);
+                if ir == 0 || ir > height {
+                    continue;
+                }
+                let src = &input[ci * plane_in + (ir - 1) * width..][..width];
+                if self.stride == 1 {
+                    dst[1..=width].copy_from_slice(src);
+                } else {
+                    // Padded column j holds src[j - 1] (zero at 0 and width + 1):
+                    // even[i] = src[2i - 1] for i >= 1, odd[i] = src[2i].
+                    let (even, odd) = dst.split_at_mut(pw.div_ceil(2));
+                    for (e, v) in even[1..].iter_mut().zip(src[1..].iter().step_by(2)) {
+                        *e = *v;
                     }
-                    let src = &input[ci * plane_in + (ir - 1) * width..][..width];
-                    if self.stride == 1 {
-                        dst[0] = 0.0;
-                        dst[1..=width].copy_from_slice(src);
-                        dst[width + 1] = 0.0;
-                    } else {
-                        // Padded column j holds src[j - 1] (zero at 0 and width + 1):
-                        // even[i] = src[2i - 1] for i >= 1, odd[i] = src[2i].
-                        dst.fill(0.0);
-                        let (even, odd) = dst.split_at_mut(pw.div_ceil(2));
-                        for (e, v) in even[1..].iter_mut().zip(src[1..].iter().step_by(2)) {
-                            *e = *v;
-                        }
-                        for (o, v) in odd.iter_mut().zip(src.iter().step_by(2)) {
-                            *o = *v;
-                        }
+                    for (o, v) in odd.iter_mut().zip(src.iter().step_by(2)) {
+                        *o = *v;
                     }
                 }
             }
+        }
+        let planes = &*planes;
+        for r in 0..ho {
             let mut o = 0;
             while o + BLOCK <= self.c_out {
-                self.block::<BLOCK>(o, r, wo, packed, rows, acc, relu, plane_out, out);
+                self.block::<BLOCK>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
                 o += BLOCK;
             }
             while o + 16 <= self.c_out {
-                self.block::<16>(o, r, wo, packed, rows, acc, relu, plane_out, out);
+                self.block::<16>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
                 o += 16;
             }
             while o + 8 <= self.c_out {
-                self.block::<8>(o, r, wo, packed, rows, acc, relu, plane_out, out);
+                self.block::<8>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
                 o += 8;
             }
             while o + 4 <= self.c_out {
-                self.block::<4>(o, r, wo, packed, rows, acc, relu, plane_out, out);
+                self.block::<4>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
                 o += 4;
             }
             while o < self.c_out {
-                self.block::<1>(o, r, wo, packed, rows, acc, relu, plane_out, out);
+                self.block::<1>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
                 o += 1;
             }
         }
@@ -487,13 +492,14 @@ impl<'a> Conv3x3<'a> {
         r: usize,
         wo: usize,
         packed: &[f32],
-        rows: &[f32],
+        planes: &[f32],
+        ph: usize,
         acc: &mut [f32],
         relu: bool,
         plane_out: usize,
         out: &mut [f32],
     ) {
-        let pw = rows.len() / (3 * self.c_in);
+        let pw = planes.len() / (ph * self.c_in);
         let acc = &mut acc[..N * wo];
         let mut b = [0.0f32; N];
         for (n, bn) in b.iter_mut().enumerate() {
@@ -508,7 +514,7 @@ impl<'a> Conv3x3<'a> {
             for (k, wk) in w.iter_mut().enumerate() {
                 wk.copy_from_slice(&packed[(ci * 9 + k) * self.c_out + o0..][..N]);
             }
-            let row = |kr: usize| &rows[(ci * 3 + kr) * pw..][..pw];
+            let row = |kr: usize| &planes[(ci * ph + self.stride * r + kr) * pw..][..pw];
             let (r0, r1, r2) = (row(0), row(1), row(2));
             let [t0, t1, t2] = taps(r0, self.stride, wo);
             let [t3, t4, t5] = taps(r1, self.stride, wo);
@@ -831,7 +837,7 @@ mod tests {
                 s,
             )
             .unwrap();
-            let mut work = vec![0.0; conv.work_len(w)];
+            let mut work = vec![0.0; conv.work_len(h, w)];
             let (ho, wo) = (conv.out_size(h), conv.out_size(w));
             let mut y = vec![0.0; co * ho * wo];
             conv.forward(&x, h, w, false, &mut work, &mut y).unwrap();
@@ -856,7 +862,7 @@ mod tests {
             1,
         )
         .unwrap();
-        let mut work = vec![0.0; conv.work_len(4)];
+        let mut work = vec![0.0; conv.work_len(4, 4)];
         let mut y = vec![0.0; 15];
         assert!(
             conv.forward(&[0.0; 16], 4, 4, true, &mut work, &mut y)

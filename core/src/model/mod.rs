@@ -390,7 +390,7 @@ impl<'a> Model<'a> {
         for (i, &s) in self.arch.cnn_strides.as_slice().iter().enumerate() {
             let ho = (h - 1) / s + 1;
             act = act.max(ch[i + 1].saturating_mul(ho).saturating_mul(ho));
-            work = work.max(nn::Conv3x3::work_len_for(ch[i], ch[i + 1], s, h));
+            work = work.max(nn::Conv3x3::work_len_for(ch[i], ch[i + 1], s, h, h));
             h = ho;
         }
         (act, work)
