@@ -291,23 +291,27 @@ impl<'a> Conv3x3<'a> {
     }
 
     /// The `f32` count of the `work` buffer [`forward`](Self::forward) needs for inputs of
-    /// `height × width`.
+    /// `height × width`: the repacked weights ([`packed_len`](Self::packed_len)) and
+    /// [`packed_work_len`](Self::packed_work_len).
     pub fn work_len(&self, height: usize, width: usize) -> usize {
-        Self::work_len_for(self.c_in, self.c_out, self.stride, height, width)
+        self.packed_len()
+            .saturating_add(self.packed_work_len(height, width))
     }
 
-    /// [`work_len`](Self::work_len) of a convolution from `c_in` to `c_out` channels with
-    /// `stride` on `height × width` inputs, before its weights exist: the weights repacked
-    /// with output channels innermost, the zero-padded input planes, and the
-    /// accumulators of one block of output channels.
-    pub fn work_len_for(
-        c_in: usize,
-        c_out: usize,
-        stride: usize,
-        height: usize,
-        width: usize,
-    ) -> usize {
-        let packed = c_in.saturating_mul(9).saturating_mul(c_out);
+    /// The `f32` count of the weights repacked by [`pack`](Self::pack): `c_in · 9 · c_out`.
+    pub fn packed_len(&self) -> usize {
+        self.c_in.saturating_mul(9).saturating_mul(self.c_out)
+    }
+
+    /// The `f32` count of the `work` buffer [`forward_packed`](Self::forward_packed) needs.
+    pub fn packed_work_len(&self, height: usize, width: usize) -> usize {
+        Self::packed_work_len_for(self.c_in, self.stride, height, width)
+    }
+
+    /// [`packed_work_len`](Self::packed_work_len) of a convolution with `c_in` input
+    /// channels and `stride` on `height × width` inputs, before its weights exist: the
+    /// zero-padded input planes and the accumulators of one block of output channels.
+    pub fn packed_work_len_for(c_in: usize, stride: usize, height: usize, width: usize) -> usize {
         let planes = c_in
             .saturating_mul(height.saturating_add(2))
             .saturating_mul(width.saturating_add(2));
@@ -316,9 +320,27 @@ impl<'a> Conv3x3<'a> {
         } else {
             (width - 1) / stride.max(1) + 1
         };
-        packed
-            .saturating_add(planes)
-            .saturating_add(MAX_CONV_BLOCK.saturating_mul(out))
+        planes.saturating_add(MAX_CONV_BLOCK.saturating_mul(out))
+    }
+
+    /// Writes the weights with output channels innermost, `packed[(ci · 9 + k) · c_out + o]
+    /// = w[o, ci, k]`, so that a block of output channels reads each tap's weights as one
+    /// contiguous run. `packed` holds at least [`packed_len`](Self::packed_len) values.
+    pub fn pack(&self, packed: &mut [f32]) -> Result<()> {
+        check_room(
+            "packed convolution weights",
+            self.packed_len(),
+            packed.len(),
+        )?;
+        for o in 0..self.c_out {
+            for ci in 0..self.c_in {
+                for k in 0..9 {
+                    packed[(ci * 9 + k) * self.c_out + o] =
+                        self.weight.at((o * self.c_in + ci) * 9 + k);
+                }
+            }
+        }
+        Ok(())
     }
 
     /// Convolves `input` (`c_in × height × width`, CHW) into the first
@@ -340,25 +362,54 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
+        check_room("convolution work", self.work_len(height, width), work.len())?;
+        let (packed, work) = work.split_at_mut(self.packed_len());
+        self.pack(packed)?;
+        self.forward_packed(packed, input, height, width, relu, work, out)
+    }
+
+    /// [`forward`](Self::forward) with weights already repacked by [`pack`](Self::pack)
+    /// (a caller that runs the convolution on many frames packs once); `work` holds at
+    /// least [`packed_work_len(height, width)`](Self::packed_work_len) values.
+    #[allow(clippy::too_many_arguments)]
+    pub fn forward_packed(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        check_room(
+            "packed convolution weights",
+            self.packed_len(),
+            packed.len(),
+        )?;
         #[cfg(all(feature = "std", target_arch = "x86_64"))]
         {
             if std::is_x86_feature_detected!("avx512f") {
                 // SAFETY: the CPU supports AVX-512F, checked just above.
-                return unsafe { self.forward_avx512(input, height, width, relu, work, out) };
+                return unsafe {
+                    self.forward_avx512(packed, input, height, width, relu, work, out)
+                };
             }
             if std::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2, checked just above.
-                return unsafe { self.forward_avx2(input, height, width, relu, work, out) };
+                return unsafe { self.forward_avx2(packed, input, height, width, relu, work, out) };
             }
         }
-        self.forward_with::<CONV_BLOCK>(input, height, width, relu, work, out)
+        self.forward_with::<CONV_BLOCK>(packed, input, height, width, relu, work, out)
     }
 
     /// [`forward`](Self::forward) compiled for AVX-512F, 32 output channels at a time.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
     fn forward_avx512(
         &self,
+        packed: &[f32],
         input: &[f32],
         height: usize,
         width: usize,
@@ -366,14 +417,16 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
-        self.forward_with::<32>(input, height, width, relu, work, out)
+        self.forward_with::<32>(packed, input, height, width, relu, work, out)
     }
 
     /// [`forward`](Self::forward) compiled for AVX2, 8 output channels at a time.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
     fn forward_avx2(
         &self,
+        packed: &[f32],
         input: &[f32],
         height: usize,
         width: usize,
@@ -381,14 +434,16 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
-        self.forward_with::<8>(input, height, width, relu, work, out)
+        self.forward_with::<8>(packed, input, height, width, relu, work, out)
     }
 
     /// The convolution with blocks of `BLOCK` output channels (then 16, 8, 4 and 1 for the
     /// rest); inlined into each target-specific wrapper.
     #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
     fn forward_with<const BLOCK: usize>(
         &self,
+        packed: &[f32],
         input: &[f32],
         height: usize,
         width: usize,
@@ -408,23 +463,16 @@ impl<'a> Conv3x3<'a> {
             self.c_out.saturating_mul(plane_out),
             out.len(),
         )?;
-        check_room("convolution work", self.work_len(height, width), work.len())?;
+        check_room(
+            "convolution work",
+            self.packed_work_len(height, width),
+            work.len(),
+        )?;
         if plane_out == 0 {
             return Ok(());
         }
         let pw = width + 2;
-        // Weights repacked once per call as packed[(ci * 9 + k) * c_out + o], so a block
-        // of output channels reads each tap's weights as one contiguous run.
-        let (packed, work) = work.split_at_mut(self.c_in * 9 * self.c_out);
-        for o in 0..self.c_out {
-            for ci in 0..self.c_in {
-                for k in 0..9 {
-                    packed[(ci * 9 + k) * self.c_out + o] =
-                        self.weight.at((o * self.c_in + ci) * 9 + k);
-                }
-            }
-        }
-        let packed = &*packed;
+        let packed = &packed[..self.packed_len()];
         // Every input plane once, zero-padded to (height + 2) × (width + 2); for stride 2
         // each padded row is stored as its even then its odd columns, so that every tap
         // of every output row reads a contiguous run.

@@ -381,6 +381,42 @@ impl<'a> Model<'a> {
             .saturating_mul(max_t)
             .saturating_mul(2 * a.d_model);
         kv.saturating_add(max_t.saturating_mul(a.cnn_feat + a.d_model))
+            .saturating_add(self.packed_len())
+    }
+
+    /// The `f32` count of every convolution's repacked weights ([`Conv3x3::pack`]), which
+    /// a stream keeps so that each frame's CNN pass reads them ready-made.
+    pub(crate) fn packed_len(&self) -> usize {
+        let ch = self.arch.cnn_channels.as_slice();
+        (0..self.arch.n_convs()).fold(0usize, |n, i| {
+            n.saturating_add(ch[i].saturating_mul(9).saturating_mul(ch[i + 1]))
+        })
+    }
+
+    /// Convolution `i` of the CNN.
+    fn conv(&self, i: usize) -> Result<Conv3x3<'a>> {
+        let ch = self.arch.cnn_channels.as_slice();
+        let k = self.arch.conv_slot(i);
+        Conv3x3::new(
+            self.tensors[k],
+            self.tensors[k + 1],
+            ch[i],
+            ch[i + 1],
+            self.arch.cnn_strides.as_slice()[i],
+        )
+    }
+
+    /// Repacks every convolution's weights into `packed` ([`packed_len`](Self::packed_len)
+    /// values), layer after layer.
+    pub(crate) fn pack_convs(&self, packed: &mut [f32]) -> Result<()> {
+        let mut rest = packed;
+        for i in 0..self.arch.n_convs() {
+            let conv = self.conv(i)?;
+            let (mine, tail) = take(rest, conv.packed_len(), "packed convolution weights")?;
+            conv.pack(mine)?;
+            rest = tail;
+        }
+        Ok(())
     }
 
     /// CNN sizes: (largest activation, largest convolution work buffer).
@@ -390,7 +426,7 @@ impl<'a> Model<'a> {
         for (i, &s) in self.arch.cnn_strides.as_slice().iter().enumerate() {
             let ho = (h - 1) / s + 1;
             act = act.max(ch[i + 1].saturating_mul(ho).saturating_mul(ho));
-            work = work.max(nn::Conv3x3::work_len_for(ch[i], ch[i + 1], s, h, h));
+            work = work.max(nn::Conv3x3::packed_work_len_for(ch[i], s, h, h));
             h = ho;
         }
         (act, work)
@@ -457,11 +493,13 @@ impl<'a> Model<'a> {
                 found: out.len(),
             });
         }
-        self.cnn(image, scratch, out)
+        let (packed, work) = take(scratch, self.packed_len(), "packed convolution weights")?;
+        self.pack_convs(packed)?;
+        self.cnn(image, packed, work, out)
     }
 
     /// The CNN on a checked frame.
-    fn cnn(&self, image: &[f32], work: &mut [f32], out: &mut [f32]) -> Result<()> {
+    fn cnn(&self, image: &[f32], packed: &[f32], work: &mut [f32], out: &mut [f32]) -> Result<()> {
         let ch = self.arch.cnn_channels.as_slice();
         let (act, conv_work) = self.cnn_sizes();
         let (a, rest) = take(work, act, "CNN activations")?;
@@ -470,10 +508,10 @@ impl<'a> Model<'a> {
         let n = self.arch.n_convs();
         let (pooled, _) = take(rest, ch[n], "pooled CNN feature")?;
         let mut h = self.crop;
-        for (i, &s) in self.arch.cnn_strides.as_slice().iter().enumerate() {
-            let k = self.arch.conv_slot(i);
-            let conv = Conv3x3::new(self.tensors[k], self.tensors[k + 1], ch[i], ch[i + 1], s)?;
-            let len_in = ch[i] * h * h;
+        let mut offset = 0;
+        for (i, &c_in) in ch[..n].iter().enumerate() {
+            let conv = self.conv(i)?;
+            let len_in = c_in * h * h;
             let (src, dst): (&[f32], &mut [f32]) = if i == 0 {
                 (image, &mut *a)
             } else if i % 2 == 1 {
@@ -481,7 +519,16 @@ impl<'a> Model<'a> {
             } else {
                 (&b[..len_in], &mut *a)
             };
-            conv.forward(src, h, h, true, cw, dst)?;
+            let weights =
+                packed
+                    .get(offset..offset + conv.packed_len())
+                    .ok_or(Error::BufferTooSmall {
+                        what: "packed convolution weights",
+                        needed: offset + conv.packed_len(),
+                        available: packed.len(),
+                    })?;
+            conv.forward_packed(weights, src, h, h, true, cw, dst)?;
+            offset += conv.packed_len();
             h = conv.out_size(h);
         }
         let last = if n % 2 == 1 { &*a } else { &*b };

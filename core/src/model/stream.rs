@@ -73,12 +73,15 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
                 available: memory.len(),
             });
         }
-        Ok(Self {
+        let stream = Self {
             model,
             memory,
             capacity,
             len: 0,
-        })
+        };
+        let (start, len) = stream.packed_range();
+        model.pack_convs(&mut stream.memory[start..start + len])?;
+        Ok(stream)
     }
 
     /// Frames pushed so far.
@@ -107,6 +110,14 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
         }
         self.len = len;
         Ok(())
+    }
+
+    /// Where the repacked convolution weights live: after keys/values, features and
+    /// outputs (packed once when the stream opens).
+    fn packed_range(&self) -> (usize, usize) {
+        let a = &self.model.arch;
+        let start = self.kv_len() + self.capacity * (a.cnn_feat + a.d_model);
+        (start, self.model.packed_len())
     }
 
     fn kv_len(&self) -> usize {
@@ -161,9 +172,10 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
         let cap = self.capacity;
         let (kv, rest) = self.memory.split_at_mut(self.kv_len());
         let (feats, rest) = rest.split_at_mut(cap * f);
-        let (outs, work) = rest.split_at_mut(cap * d);
+        let (outs, rest) = rest.split_at_mut(cap * d);
+        let (packed, work) = rest.split_at_mut(m.packed_len());
         let feat = &mut feats[t * f..][..f];
-        m.cnn(image, work, feat)?;
+        m.cnn(image, packed, work, feat)?;
 
         let after = a.after_convs();
         let (h, rest) = take(work, d, "hidden row")?;
