@@ -10,7 +10,9 @@
 //!   contract has no cache), a full re-encode of the `T` frames;
 //! - policy step, and whole-clip prediction (encode plus a rollout of `P` steps);
 //! - native convolution throughput: `2 × MACs` of the CNN over the time of one frame's
-//!   CNN features, against this core's mul+add peak measured by [`peak_gflops`].
+//!   CNN features (`Model::frame_features`, which also repacks the weights, a cost a
+//!   stream pays once — so the figure is a slight underestimate), against this core's
+//!   mul+add peak measured by [`peak_gflops`].
 
 use std::hint::black_box;
 use std::time::Instant;

@@ -281,6 +281,19 @@ pub fn guidance_u8(
     )
 }
 
+/// Checks the sizes of an observation and splits `out` into its RGB and guidance parts.
+fn split_observation<'o, T>(
+    rgb_chw: &[u8],
+    crop: usize,
+    out: &'o mut [T],
+) -> Result<(&'o mut [T], &'o mut [T])> {
+    check_crop(crop)?;
+    let plane = crop * crop;
+    check_len("RGB crop", rgb_chw.len(), 3 * plane)?;
+    check_len("observation", out.len(), 4 * plane)?;
+    Ok(out[..4 * plane].split_at_mut(3 * plane))
+}
+
 /// The full `f32` input (`4×S×S`, CHW, RGB / 255 then guidance) of observed frame `t`
 /// from its RGB crop (`3×S×S` CHW bytes, from [`crop_rgb`] or [`window_to_chw`]).
 pub fn observation(
@@ -291,13 +304,9 @@ pub fn observation(
     crop: usize,
     out: &mut [f32],
 ) -> Result<()> {
-    check_crop(crop)?;
-    let plane = crop * crop;
-    check_len("RGB crop", rgb_chw.len(), 3 * plane)?;
-    check_len("observation", out.len(), 4 * plane)?;
-    let (rgb, g) = out[..4 * plane].split_at_mut(3 * plane);
+    let (rgb, g) = split_observation(rgb_chw, crop, out)?;
     guidance(track, t, mode, crop, g)?;
-    for (o, &b) in rgb.iter_mut().zip(&rgb_chw[..3 * plane]) {
+    for (o, &b) in rgb.iter_mut().zip(rgb_chw) {
         *o = f32::from(b) / 255.0;
     }
     Ok(())
@@ -313,12 +322,9 @@ pub fn observation_u8(
     crop: usize,
     out: &mut [u8],
 ) -> Result<()> {
-    check_crop(crop)?;
-    let plane = crop * crop;
-    check_len("RGB crop", rgb_chw.len(), 3 * plane)?;
-    check_len("observation", out.len(), 4 * plane)?;
-    let (rgb, g) = out[..4 * plane].split_at_mut(3 * plane);
-    rgb.copy_from_slice(&rgb_chw[..3 * plane]);
+    let (rgb, g) = split_observation(rgb_chw, crop, out)?;
+    let n = rgb.len();
+    rgb.copy_from_slice(&rgb_chw[..n]);
     guidance_u8(track, t, mode, crop, g)
 }
 
