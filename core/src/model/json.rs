@@ -12,18 +12,43 @@ use crate::{Error, Result};
 pub(crate) const MAX_ARCH_JSON: usize = 4096;
 
 /// A position in a JSON text; `base` is the text's offset in the file (for errors).
-pub(crate) struct Cursor<'a> {
+///
+/// Public (as [`JsonCursor`](super::JsonCursor)) so that other allocation-free readers,
+/// e.g. of `model.json` or of a safetensors header with tensors of any rank, share this
+/// strict syntax. Errors are [`Error::InvalidWeights`] carrying the byte offset.
+///
+/// ```
+/// use sutureformer_core::model::JsonCursor;
+/// let mut c = JsonCursor::new(br#"{"a": [1, {"b": null}], "c": 0.5}"#, 0);
+/// let mut c_raw = &b""[..];
+/// c.object(|c, key, _| {
+///     let raw = c.value()?;
+///     if key == b"c" {
+///         c_raw = raw;
+///     }
+///     Ok(())
+/// })?;
+/// c.end()?;
+/// assert_eq!(c_raw, b"0.5");
+/// # Ok::<(), sutureformer_core::Error>(())
+/// ```
+pub struct Cursor<'a> {
     s: &'a [u8],
     i: usize,
     base: usize,
 }
 
+/// The deepest nesting of arrays and objects that [`Cursor::value`] accepts.
+pub const MAX_DEPTH: usize = 64;
+
 impl<'a> Cursor<'a> {
-    pub(crate) fn new(s: &'a [u8], base: usize) -> Self {
+    /// A cursor at the start of `s`, whose first byte is at offset `base` of its file.
+    pub fn new(s: &'a [u8], base: usize) -> Self {
         Self { s, i: 0, base }
     }
 
-    pub(crate) fn offset(&self) -> usize {
+    /// The file offset of the cursor.
+    pub fn offset(&self) -> usize {
         self.base + self.i
     }
 
@@ -59,7 +84,7 @@ impl<'a> Cursor<'a> {
     }
 
     /// A string; returns its raw content (escapes validated, not decoded).
-    pub(crate) fn string(&mut self) -> Result<&'a [u8]> {
+    pub fn string(&mut self) -> Result<&'a [u8]> {
         self.expect(b'"', "JSON: expected a string")?;
         let start = self.i;
         loop {
@@ -94,7 +119,7 @@ impl<'a> Cursor<'a> {
     }
 
     /// A non-negative integer that fits `usize` (no sign, fraction or exponent).
-    pub(crate) fn size(&mut self) -> Result<usize> {
+    pub fn size(&mut self) -> Result<usize> {
         self.ws();
         let start = self.i;
         let mut v: usize = 0;
@@ -121,7 +146,7 @@ impl<'a> Cursor<'a> {
 
     /// Any JSON number, as `f64` (decimal digits scaled by a power of ten; enough to
     /// compare a stated constant).
-    pub(crate) fn number(&mut self) -> Result<f64> {
+    pub fn number(&mut self) -> Result<f64> {
         self.ws();
         let bad = |c: &Self| c.err("JSON: expected a number");
         let mut neg = false;
@@ -175,7 +200,7 @@ impl<'a> Cursor<'a> {
     }
 
     /// An array of sizes into `out`; returns how many. More than `out.len()` is an error.
-    pub(crate) fn size_array(&mut self, out: &mut [usize]) -> Result<usize> {
+    pub fn size_array(&mut self, out: &mut [usize]) -> Result<usize> {
         self.expect(b'[', "JSON: expected an array")?;
         let mut n = 0;
         if self.peek() == Some(b']') {
@@ -201,7 +226,7 @@ impl<'a> Cursor<'a> {
     }
 
     /// Walks an object: `member(cursor, raw key, key offset)` must consume the value.
-    pub(crate) fn object(
+    pub fn object(
         &mut self,
         mut member: impl FnMut(&mut Self, &'a [u8], usize) -> Result<()>,
     ) -> Result<()> {
@@ -227,8 +252,58 @@ impl<'a> Cursor<'a> {
         }
     }
 
+    /// Any JSON value (checked, nesting at most [`MAX_DEPTH`]); returns its raw text.
+    pub fn value(&mut self) -> Result<&'a [u8]> {
+        self.ws();
+        let start = self.i;
+        self.skip(0)?;
+        Ok(&self.s[start..self.i])
+    }
+
+    fn skip(&mut self, depth: usize) -> Result<()> {
+        if depth >= MAX_DEPTH {
+            return Err(self.err("JSON: nested too deeply"));
+        }
+        match self.peek() {
+            Some(b'"') => self.string().map(|_| ()),
+            Some(b'{') => self.object(|c, _, _| c.skip(depth + 1)),
+            Some(b'[') => {
+                self.i += 1;
+                if self.peek() == Some(b']') {
+                    self.i += 1;
+                    return Ok(());
+                }
+                loop {
+                    self.skip(depth + 1)?;
+                    match self.peek() {
+                        Some(b',') => self.i += 1,
+                        Some(b']') => {
+                            self.i += 1;
+                            return Ok(());
+                        }
+                        _ => return Err(self.err("JSON: expected ',' or ']'")),
+                    }
+                }
+            }
+            Some(b't' | b'f' | b'n') => {
+                let rest = &self.s[self.i..];
+                let word: &[u8] = match rest.first() {
+                    Some(b't') => b"true",
+                    Some(b'f') => b"false",
+                    _ => b"null",
+                };
+                if !rest.starts_with(word) {
+                    return Err(self.err("JSON: expected true, false or null"));
+                }
+                self.i += word.len();
+                Ok(())
+            }
+            _ => self.number().map(|_| ()),
+        }
+    }
+
     /// Only whitespace may follow.
-    pub(crate) fn end(&mut self) -> Result<()> {
+    pub fn end(&mut self) -> Result<()> {
         if self.peek().is_some() {
             return Err(self.err("JSON: trailing characters"));
         }
@@ -496,6 +571,29 @@ mod tests {
         assert_eq!(&out[..n], b"a\"bA");
         assert!(unescape(br#"\u00e9"#, 0, &mut out).is_err());
         assert!(unescape(b"123456789", 0, &mut out).is_err());
+    }
+
+    #[test]
+    fn cursor_values() {
+        let text = br#" {"a": [1, -2.5e3, "x", true, false, null, [], {}], "b": {"c": [{"d": 0}]}} "#;
+        let mut c = Cursor::new(text, 0);
+        assert_eq!(c.value().unwrap(), &text[1..text.len() - 1]);
+        c.end().unwrap();
+        let mut c = Cursor::new(b"[1, 2] 3", 0);
+        assert_eq!(c.value().unwrap(), b"[1, 2]");
+        assert_eq!(c.value().unwrap(), b"3");
+        let bad: [&[u8]; 9] = [
+            b"[1,]", b"[1 2]", b"{\"a\" 1}", b"tru", b"nul", b"-", b"[", b"", b"{\"a\":}",
+        ];
+        for b in bad {
+            assert!(Cursor::new(b, 0).value().is_err(), "{:?}", core::str::from_utf8(b));
+        }
+        // MAX_DEPTH + 1 nested arrays are refused, MAX_DEPTH accepted.
+        let mut deep = [b'['; 2 * MAX_DEPTH + 2];
+        deep[MAX_DEPTH + 1..].fill(b']');
+        assert!(Cursor::new(&deep, 0).value().is_err());
+        let ok = &deep[1..2 * MAX_DEPTH + 1];
+        assert_eq!(Cursor::new(ok, 0).value().unwrap(), ok);
     }
 
     #[test]

@@ -47,6 +47,7 @@ pub use arch::{
     Architecture, Dims, MAX_CONVS, MAX_DIM, MAX_FREQS, MAX_HIDDEN, MAX_LAYERS, MAX_RANK,
     MAX_TENSORS, Shape, TensorSpec,
 };
+pub use json::{Cursor as JsonCursor, MAX_DEPTH as MAX_JSON_DEPTH};
 pub use stream::Stream;
 
 use arch::slot;
