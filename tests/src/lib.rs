@@ -2,6 +2,9 @@
 //! natively (`cargo test -p sutureformer-golden`) and on wasm32 under Node
 //! (`wasm-pack test --node tests`), so that equal hashes prove bit-identical results.
 //!
+//! - [`run`] (`no_std`, no allocation; all this crate builds without its default `std`
+//!   feature): every native output on a golden folder's inputs and their hash, shared by
+//!   [`native`] and the bare-metal harness `tests/cortex-m`;
 //! - [`native`]: core's native runtime on the golden bundles of `tests/golden/` (parity
 //!   with PyTorch's outputs, the guidance channel rebuilt exactly, and an FNV-1a hash of
 //!   every native output against `tests/golden/native-hash.txt`);
@@ -16,10 +19,16 @@
 //! assert_eq!(h, 0xaf63_dc4c_8601_ec8c);
 //! ```
 
+#![cfg_attr(not(feature = "std"), no_std)]
+
+#[cfg(feature = "std")]
 pub mod native;
+pub mod run;
+#[cfg(feature = "std")]
 pub mod scene;
 
 /// The outcome of a check: the error says what differs.
+#[cfg(feature = "std")]
 pub type Result<T> = core::result::Result<T, Box<dyn std::error::Error>>;
 
 /// FNV-1a, 64 bit, over `bytes` in order.

@@ -7,91 +7,14 @@
 //! assert!(BUNDLES.iter().all(|b| committed_hash(b.name).is_some()));
 //! ```
 
-use crate::{Result, fnv1a};
+use crate::Result;
 use core::fmt::Write as _;
 use safetensors::{Dtype, SafeTensors};
-use sutureformer_core::extrapolate::Extrapolator;
-use sutureformer_core::geometry::{FrameSize, Point};
-use sutureformer_core::model::{Model, Runtime, Stream};
-use sutureformer_core::observe::{self, GuidanceMode, Track};
-use sutureformer_core::rollout::rollout;
+use sutureformer_core::geometry::FrameSize;
+use sutureformer_core::observe::{self, Track};
 
-/// One golden folder, compiled in.
-pub struct Bundle {
-    /// The folder's name.
-    pub name: &'static str,
-    manifest: &'static str,
-    weights: &'static [u8],
-    inputs: &'static [u8],
-    outputs: &'static [u8],
-}
-
-macro_rules! bundle {
-    ($name:literal) => {
-        Bundle {
-            name: $name,
-            manifest: include_str!(concat!("../golden/", $name, "/model.json")),
-            weights: include_bytes!(concat!("../golden/", $name, "/weights.safetensors")),
-            inputs: include_bytes!(concat!("../golden/", $name, "/inputs.safetensors")),
-            outputs: include_bytes!(concat!("../golden/", $name, "/outputs.safetensors")),
-        }
-    };
-}
-
-/// The four golden folders.
-pub const BUNDLES: [Bundle; 4] = [
-    bundle!("teacher-window"),
-    bundle!("teacher-causal"),
-    bundle!("student-window"),
-    bundle!("student-causal"),
-];
-
-/// `tests/golden/native-hash.txt`: lines `<folder> <16 hex digits>`, `#` comments.
-pub const HASHES: &str = include_str!("../golden/native-hash.txt");
-
-/// The committed hash of folder `name` in [`HASHES`].
-pub fn committed_hash(name: &str) -> Option<u64> {
-    HASHES
-        .lines()
-        .filter(|l| !l.starts_with('#'))
-        .find_map(|l| match l.split_whitespace().collect::<Vec<_>>()[..] {
-            [n, h] if n == name => u64::from_str_radix(h, 16).ok(),
-            _ => None,
-        })
-}
-
-/// Sequences per golden input batch.
-const B: usize = 2;
-/// Frames per golden sequence (padded ones included).
-const T: usize = 5;
-/// Rows of the golden policy batch.
-const P: usize = 3;
-
-/// What the runtime needs from `model.json`.
-struct Manifest {
-    delta_max: f32,
-    mode: GuidanceMode,
-    extrapolator: Extrapolator,
-    crop: usize,
-}
-
-fn manifest(text: &str) -> Result<Manifest> {
-    let v: serde_json::Value = serde_json::from_str(text)?;
-    let num = |k: &str| {
-        v[k].as_f64()
-            .ok_or_else(|| format!("model.json: `{k}` is not a number"))
-    };
-    let text = |k: &str| {
-        v[k].as_str()
-            .ok_or_else(|| format!("model.json: `{k}` is not a string"))
-    };
-    Ok(Manifest {
-        delta_max: num("delta_max")? as f32,
-        mode: text("guidance_mode")?.parse()?,
-        extrapolator: text("extrapolator")?.parse()?,
-        crop: num("crop_size")? as usize,
-    })
-}
+pub use crate::run::{B, BUNDLES, Bundle, HASHES, P, T, committed_hash};
+use crate::run::{self, manifest};
 
 /// The data of tensor `name`, checked to be `dtype` with `len` elements.
 fn tensor<'a>(st: &SafeTensors<'a>, name: &str, dtype: Dtype, len: usize) -> Result<&'a [u8]> {
@@ -129,20 +52,10 @@ fn i64s(st: &SafeTensors<'_>, name: &str, dtype: Dtype, len: usize) -> Result<Ve
     })
 }
 
-fn points(v: &[f32]) -> Vec<Point> {
-    v.chunks_exact(2).map(|p| Point::new(p[0], p[1])).collect()
-}
-
-fn flat(p: &[Point]) -> impl Iterator<Item = f32> + '_ {
-    p.iter().flat_map(|p| [p.x, p.y])
-}
-
-/// The golden inputs of one folder.
+/// The golden inputs of one folder that the checks below use ([`run`] reads the rest).
 struct Inputs {
     /// `[B, T, 4, S, S]` bytes.
     crops: Vec<u8>,
-    /// `[B, T, 2]`.
-    coords: Vec<f32>,
     /// `[B, T, 2]`.
     obs_px: Vec<i64>,
     /// `[B, T]`.
@@ -151,14 +64,9 @@ struct Inputs {
     n_obs: Vec<usize>,
     frame: FrameSize,
     n_pred: usize,
-    /// `[P, D]`.
-    policy_z: Vec<f32>,
-    policy_pos: Vec<Point>,
-    policy_goal: Vec<Point>,
-    policy_ratio: Vec<f32>,
 }
 
-fn inputs(bytes: &[u8], crop: usize, d: usize) -> Result<Inputs> {
+fn inputs(bytes: &[u8], crop: usize) -> Result<Inputs> {
     let st = SafeTensors::deserialize(bytes)?;
     let fs = i64s(&st, "frame_size", Dtype::I64, 2)?;
     let n_obs = i64s(&st, "n_obs", Dtype::I64, B)?
@@ -173,16 +81,11 @@ fn inputs(bytes: &[u8], crop: usize, d: usize) -> Result<Inputs> {
     let n_pred = i64s(&st, "n_pred", Dtype::I64, 1)?[0];
     Ok(Inputs {
         crops: tensor(&st, "crops", Dtype::U8, B * T * 4 * crop * crop)?.to_vec(),
-        coords: f32s(&st, "coords", B * T * 2)?,
         obs_px: i64s(&st, "obs_px", Dtype::I32, B * T * 2)?,
         obs_conf: f32s(&st, "obs_conf", B * T)?,
         n_obs,
         frame: FrameSize::new(u32::try_from(fs[0])?, u32::try_from(fs[1])?)?,
         n_pred: usize::try_from(n_pred)?,
-        policy_z: f32s(&st, "policy_z_ctx", P * d)?,
-        policy_pos: points(&f32s(&st, "policy_pos", P * 2)?),
-        policy_goal: points(&f32s(&st, "policy_goal", P * 2)?),
-        policy_ratio: f32s(&st, "policy_step_ratio", P)?,
     })
 }
 
@@ -206,9 +109,10 @@ pub struct Native {
 }
 
 impl Native {
-    /// FNV-1a 64 over the bit patterns (little-endian) of every output, in field order.
+    /// FNV-1a 64 over the bit patterns (little-endian) of every output, in field order
+    /// ([`run::hash`]).
     pub fn hash(&self) -> u64 {
-        let parts = [
+        run::hash([
             &self.cnn_features,
             &self.z_frames,
             &self.z_ctx,
@@ -216,105 +120,25 @@ impl Native {
             &self.magnitude,
             &self.rollout_guidance,
             &self.rollout_positions,
-        ];
-        fnv1a(
-            parts
-                .into_iter()
-                .flatten()
-                .flat_map(|v| v.to_bits().to_le_bytes()),
-        )
+        ])
     }
 }
 
-/// Runs the native runtime on one folder: per-frame features, the streamed per-frame
-/// outputs, `encode` (checked bit-equal to the stream), the policy batch and the rollout.
+/// Runs the native runtime on one folder ([`run::run`]): per-frame features, the streamed
+/// per-frame outputs, `encode` (checked bit-equal to the stream), the policy batch and the
+/// rollout.
 pub fn run_bundle(b: &Bundle) -> Result<Native> {
-    let m = manifest(b.manifest)?;
-    let model = Model::from_safetensors(b.weights, m.delta_max)?.with_crop(m.crop)?;
-    let (d, f) = (model.d_model(), model.architecture().cnn_feat);
-    let fl = model.frame_len();
-    let inp = inputs(b.inputs, m.crop, d)?;
-    let mut scratch = vec![0.0f32; model.scratch_len(T)];
-    let mut memory = vec![0.0f32; model.stream_len(T)];
-    let mut out = Native {
-        cnn_features: vec![0.0; B * T * f],
-        z_frames: vec![0.0; B * T * d],
-        z_ctx: vec![0.0; B * d],
-        ..Native::default()
-    };
-    let images: Vec<f32> = inp.crops.iter().map(|&v| f32::from(v) / 255.0).collect();
-    if images.len() != B * T * fl {
-        return Err(format!(
-            "crops: {} values, the model needs {}",
-            images.len(),
-            B * T * fl
-        )
-        .into());
-    }
-    for s in 0..B {
-        let n = inp.n_obs[s];
-        let frames = &images[s * T * fl..][..T * fl];
-        let coords = points(&inp.coords[s * T * 2..][..n * 2]);
-        // Both modes use the causal attention mask, so the per-frame outputs of a full
-        // sequence are those of its prefixes: the stream's outputs.
-        let mut stream = Stream::new(&model, GuidanceMode::Causal, T, &mut memory)?;
-        for t in 0..n {
-            stream.push(&frames[t * fl..][..fl], coords[t])?;
-            let missing = || format!("{}: stream lost frame {t}", b.name);
-            out.cnn_features[(s * T + t) * f..][..f]
-                .copy_from_slice(stream.features(t).ok_or_else(missing)?);
-            out.z_frames[(s * T + t) * d..][..d]
-                .copy_from_slice(stream.output(t).ok_or_else(missing)?);
-        }
-        for t in n..T {
-            let dst = &mut out.cnn_features[(s * T + t) * f..][..f];
-            model.frame_features(&frames[t * fl..][..fl], &mut scratch, dst)?;
-        }
-        let z = &mut out.z_ctx[s * d..][..d];
-        model.encode(&frames[..n * fl], &coords, &mut scratch, z)?;
-        let streamed = stream.z_ctx().ok_or("empty stream")?;
-        if z.iter()
-            .zip(streamed)
-            .any(|(a, b)| a.to_bits() != b.to_bits())
-        {
-            return Err(format!(
-                "{} sample {s}: streamed z_ctx differs from the full recompute",
-                b.name
-            )
-            .into());
-        }
-    }
-    for i in 0..P {
-        let r = model.step(
-            &inp.policy_z[i * d..][..d],
-            inp.policy_pos[i],
-            inp.policy_goal[i],
-            inp.policy_ratio[i],
-            &mut scratch,
-        )?;
-        out.logits.extend_from_slice(&r.logits);
-        out.magnitude.push(r.magnitude);
-    }
-    let mut rt = Runtime::new(&model, &mut scratch);
-    let mut goals = vec![Point::default(); inp.n_pred];
-    let mut positions = vec![Point::default(); inp.n_pred];
-    for s in 0..B {
-        let n = inp.n_obs[s];
-        let observed = points(&inp.coords[s * T * 2..][..n * 2]);
-        let z = &out.z_ctx[s * d..][..d];
-        rollout(
-            &mut rt,
-            z,
-            &observed,
-            inp.frame,
-            m.extrapolator,
-            &mut goals,
-            &mut positions,
-        )?;
-        out.rollout_guidance.extend(flat(&goals));
-        out.rollout_positions.extend(flat(&positions));
-    }
-    Ok(out)
+    let mut work = vec![0.0f32; run::work_len(b)?];
+    let (o, _) = run::run(b, &mut work, &mut || 0)?;
+    Ok(Native {
+        cnn_features: o.cnn_features.to_vec(),
+        z_frames: o.z_frames.to_vec(),
+        z_ctx: o.z_ctx.to_vec(),
+        logits: o.logits.to_vec(),
+        magnitude: o.magnitude.to_vec(),
+        rollout_guidance: o.rollout_guidance.to_vec(),
+        rollout_positions: o.rollout_positions.to_vec(),
+    })
 }
 
 /// The hash of every native output on `b`'s golden inputs ([`Native::hash`] of
@@ -346,9 +170,9 @@ fn max_abs(got: &[f32], want: &[f32], scale: impl Fn(usize) -> f64) -> f64 {
 /// policy outputs within `max_rel < 1e-4`, the extrapolated goals within 1e-6 and the
 /// rollout within 0.01 px. Returns one report line per quantity.
 pub fn check_parity(b: &Bundle, got: &Native) -> Result<String> {
-    let m = manifest(b.manifest)?;
+    let m = manifest(b)?;
     let (d, f) = (got.z_ctx.len() / B, got.cnn_features.len() / (B * T));
-    let inp = inputs(b.inputs, m.crop, d)?;
+    let inp = inputs(b.inputs, m.crop)?;
     let st = SafeTensors::deserialize(b.outputs)?;
     let np = inp.n_pred;
     let (sx, sy) = inp.frame.scale();
@@ -402,9 +226,8 @@ pub fn check_parity(b: &Bundle, got: &Native) -> Result<String> {
 /// committed bytes exactly (both [`observe::guidance_u8`] and, bit for bit,
 /// [`observe::guidance`]).
 pub fn check_guidance(b: &Bundle) -> Result<()> {
-    let m = manifest(b.manifest)?;
-    let d = Model::from_safetensors(b.weights, m.delta_max)?.d_model();
-    let inp = inputs(b.inputs, m.crop, d)?;
+    let m = manifest(b)?;
+    let inp = inputs(b.inputs, m.crop)?;
     let s = m.crop;
     let plane = s * s;
     let mut g8 = vec![0u8; plane];

@@ -1,0 +1,682 @@
+//! Every output of core's native runtime on one golden folder's inputs, and their FNV-1a
+//! hash, in `no_std` without allocation. This is the one implementation of the procedure
+//! behind `tests/golden/native-hash.txt`: [`crate::native`] calls it on x86-64 and wasm32,
+//! the bare-metal harness `tests/cortex-m` on an emulated Cortex-M7, so equal hashes mean
+//! the same output bits on every target.
+//!
+//! The caller hands in one `f32` work buffer of [`work_len`] values (a `Vec` on a host, a
+//! static region on a microcontroller); outputs, frame buffers, scratch and stream memory
+//! are all carved out of it. The golden files are read with core's strict JSON reader
+//! ([`JsonCursor`]): `model.json` for the manifest fields and the safetensors header of
+//! `inputs.safetensors` (whose `crops` have rank 5, beyond the weights reader's limit).
+//!
+//! ```
+//! use sutureformer_golden::run::{BUNDLES, committed_hash};
+//! assert!(BUNDLES.iter().all(|b| committed_hash(b.name).is_some()));
+//! ```
+
+use core::fmt;
+
+use sutureformer_core::extrapolate::Extrapolator;
+use sutureformer_core::geometry::{FrameSize, Point};
+use sutureformer_core::model::{JsonCursor, Model, Runtime, Stream};
+use sutureformer_core::observe::GuidanceMode;
+use sutureformer_core::rollout::rollout;
+
+use crate::fnv1a;
+
+/// One golden folder, compiled in.
+pub struct Bundle {
+    /// The folder's name.
+    pub name: &'static str,
+    pub(crate) manifest: &'static str,
+    pub(crate) weights: &'static [u8],
+    pub(crate) inputs: &'static [u8],
+    #[cfg_attr(not(feature = "std"), allow(dead_code))]
+    pub(crate) outputs: &'static [u8],
+}
+
+impl Bundle {
+    /// `weights.safetensors`, the bytes a deployment keeps in flash.
+    pub fn weights(&self) -> &'static [u8] {
+        self.weights
+    }
+}
+
+macro_rules! bundle {
+    ($name:literal) => {
+        Bundle {
+            name: $name,
+            manifest: include_str!(concat!("../golden/", $name, "/model.json")),
+            weights: include_bytes!(concat!("../golden/", $name, "/weights.safetensors")),
+            inputs: include_bytes!(concat!("../golden/", $name, "/inputs.safetensors")),
+            outputs: include_bytes!(concat!("../golden/", $name, "/outputs.safetensors")),
+        }
+    };
+}
+
+/// The golden folders (a new folder is one more line here and in
+/// `tests/golden/native-hash.txt`).
+pub const BUNDLES: [Bundle; 4] = [
+    bundle!("teacher-window"),
+    bundle!("teacher-causal"),
+    bundle!("student-window"),
+    bundle!("student-causal"),
+];
+
+/// `tests/golden/native-hash.txt`: lines `<folder> <16 hex digits>`, `#` comments.
+pub const HASHES: &str = include_str!("../golden/native-hash.txt");
+
+/// The committed hash of folder `name` in [`HASHES`].
+pub fn committed_hash(name: &str) -> Option<u64> {
+    HASHES
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .find_map(|l| {
+            let mut w = l.split_whitespace();
+            match (w.next(), w.next(), w.next()) {
+                (Some(n), Some(h), None) if n == name => u64::from_str_radix(h, 16).ok(),
+                _ => None,
+            }
+        })
+}
+
+/// Sequences per golden input batch.
+pub const B: usize = 2;
+/// Frames per golden sequence (padded ones included).
+pub const T: usize = 5;
+/// Rows of the golden policy batch.
+pub const P: usize = 3;
+/// The longest rollout the golden inputs may ask for.
+pub const MAX_PRED: usize = 64;
+
+/// Why a golden run failed.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum Error {
+    /// Core refused a call.
+    Core {
+        /// The golden folder.
+        bundle: &'static str,
+        /// The call.
+        during: &'static str,
+        /// Core's error.
+        error: sutureformer_core::Error,
+    },
+    /// A golden file is malformed.
+    Input {
+        /// The golden folder.
+        bundle: &'static str,
+        /// The file.
+        file: &'static str,
+        /// The tensor or key concerned.
+        name: &'static str,
+        /// What is wrong.
+        what: &'static str,
+    },
+    /// The streamed `z_ctx` of a sample differs from its full recompute.
+    StreamMismatch {
+        /// The golden folder.
+        bundle: &'static str,
+        /// The sample.
+        sample: usize,
+    },
+    /// The work buffer is shorter than [`work_len`].
+    WorkTooSmall {
+        /// The golden folder.
+        bundle: &'static str,
+        /// `f32`s needed.
+        needed: usize,
+        /// `f32`s given.
+        available: usize,
+    },
+}
+
+impl fmt::Display for Error {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            Error::Core {
+                bundle,
+                during,
+                error,
+            } => write!(f, "{bundle}: {during}: {error}"),
+            Error::Input {
+                bundle,
+                file,
+                name,
+                what,
+            } => write!(f, "{bundle}/{file}: `{name}`: {what}"),
+            Error::StreamMismatch { bundle, sample } => write!(
+                f,
+                "{bundle} sample {sample}: streamed z_ctx differs from the full recompute"
+            ),
+            Error::WorkTooSmall {
+                bundle,
+                needed,
+                available,
+            } => write!(
+                f,
+                "{bundle}: work buffer of {available} f32 values, {needed} needed"
+            ),
+        }
+    }
+}
+
+impl core::error::Error for Error {}
+
+/// The result of a golden run.
+pub type Result<T> = core::result::Result<T, Error>;
+
+/// Attaches the folder and the call to a core error.
+trait Context<T> {
+    fn during(self, bundle: &'static str, during: &'static str) -> Result<T>;
+}
+
+impl<T> Context<T> for sutureformer_core::Result<T> {
+    fn during(self, bundle: &'static str, during: &'static str) -> Result<T> {
+        self.map_err(|error| Error::Core {
+            bundle,
+            during,
+            error,
+        })
+    }
+}
+
+/// What the runtime needs from `model.json`.
+#[derive(Debug, Clone, Copy)]
+pub struct Manifest {
+    /// `delta_max`.
+    pub delta_max: f32,
+    /// `guidance_mode`.
+    pub mode: GuidanceMode,
+    /// `extrapolator`.
+    pub extrapolator: Extrapolator,
+    /// `crop_size`.
+    pub crop: usize,
+}
+
+/// Reads the manifest fields of `b`'s `model.json` (top-level keys; each exactly once).
+pub fn manifest(b: &Bundle) -> Result<Manifest> {
+    let bad = |name, what| Error::Input {
+        bundle: b.name,
+        file: "model.json",
+        name,
+        what,
+    };
+    let json = |error| Error::Core {
+        bundle: b.name,
+        during: "reading model.json",
+        error,
+    };
+    let (mut delta_max, mut mode, mut extrapolator, mut crop) = (None, None, None, None);
+    let mut c = JsonCursor::new(b.manifest.as_bytes(), 0);
+    c.object(|c, key, at| {
+        let raw = c.value()?;
+        let text = core::str::from_utf8(raw).unwrap_or("");
+        let unquoted = text.strip_prefix('"').and_then(|t| t.strip_suffix('"'));
+        let duplicate = match key {
+            b"delta_max" => delta_max
+                .replace(text.parse::<f64>().map(|v| v as f32))
+                .is_some(),
+            b"guidance_mode" => mode.replace(unquoted.map(str::parse::<GuidanceMode>)).is_some(),
+            b"extrapolator" => extrapolator
+                .replace(unquoted.map(str::parse::<Extrapolator>))
+                .is_some(),
+            b"crop_size" => crop.replace(text.parse::<usize>()).is_some(),
+            _ => false,
+        };
+        if duplicate {
+            return Err(sutureformer_core::Error::InvalidWeights {
+                what: "model.json: duplicate key",
+                name: sutureformer_core::model::Name::from_bytes(key),
+                offset: at,
+            });
+        }
+        Ok(())
+    })
+    .map_err(json)?;
+    c.end().map_err(json)?;
+    let missing = "missing";
+    Ok(Manifest {
+        delta_max: delta_max
+            .ok_or(bad("delta_max", missing))?
+            .map_err(|_| bad("delta_max", "not a number"))?,
+        mode: mode
+            .ok_or(bad("guidance_mode", missing))?
+            .ok_or(bad("guidance_mode", "not a string"))?
+            .during(b.name, "model.json guidance_mode")?,
+        extrapolator: extrapolator
+            .ok_or(bad("extrapolator", missing))?
+            .ok_or(bad("extrapolator", "not a string"))?
+            .during(b.name, "model.json extrapolator")?,
+        crop: crop
+            .ok_or(bad("crop_size", missing))?
+            .map_err(|_| bad("crop_size", "not a non-negative integer"))?,
+    })
+}
+
+/// One tensor of a safetensors file: raw dtype, element count and data.
+struct Tensor<'a> {
+    dtype: &'a [u8],
+    numel: usize,
+    data: &'a [u8],
+}
+
+/// The highest rank the golden inputs use, with room to spare.
+const MAX_RANK: usize = 8;
+
+/// Finds tensor `name` in the safetensors `file` (header syntax checked by core's reader).
+fn find<'a>(file: &'a [u8], name: &str) -> core::result::Result<Tensor<'a>, &'static str> {
+    let len = file
+        .get(..8)
+        .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
+        .ok_or("truncated: no 8-byte header length")?;
+    let end = usize::try_from(len)
+        .ok()
+        .and_then(|n| n.checked_add(8))
+        .filter(|&e| e <= file.len())
+        .ok_or("header length exceeds the file")?;
+    let (header, data) = (&file[8..end], &file[end..]);
+    let mut found = None;
+    let mut c = JsonCursor::new(header, 8);
+    c.object(|c, key, _| {
+        if key != name.as_bytes() {
+            return c.value().map(|_| ());
+        }
+        let (mut dtype, mut numel, mut range) = (None, None, None);
+        c.object(|c, k, _| {
+            match k {
+                b"dtype" => dtype = Some(c.string()?),
+                b"shape" => {
+                    let mut dims = [0usize; MAX_RANK];
+                    let n = c.size_array(&mut dims)?;
+                    numel = Some(dims[..n].iter().try_fold(1usize, |a, &d| a.checked_mul(d)));
+                }
+                b"data_offsets" => {
+                    let mut o = [0usize; 2];
+                    range = Some((c.size_array(&mut o)?, o[0], o[1]));
+                }
+                _ => {
+                    c.value()?;
+                }
+            }
+            Ok(())
+        })?;
+        found = Some((dtype, numel, range));
+        Ok(())
+    })
+    .map_err(|_| "malformed safetensors header")?;
+    c.end().map_err(|_| "malformed safetensors header")?;
+    let (dtype, numel, range) = found.ok_or("tensor missing")?;
+    let (Some(dtype), Some(numel), Some((2, begin, end))) = (dtype, numel, range) else {
+        return Err("entry lacks dtype, shape or two data_offsets");
+    };
+    let numel = numel.ok_or("shape overflows")?;
+    let data = data.get(begin..end).ok_or("data offsets outside the file")?;
+    Ok(Tensor { dtype, numel, data })
+}
+
+/// The golden inputs of one folder, borrowed from `inputs.safetensors`.
+struct Inputs<'a> {
+    /// `[B, T, 4, S, S]` bytes.
+    crops: &'a [u8],
+    /// `[B, T]`, normalised.
+    coords: [Point; B * T],
+    /// `[B]`, each `1..=T`.
+    n_obs: [usize; B],
+    frame: FrameSize,
+    n_pred: usize,
+    /// `[P, D]` little-endian `f32`.
+    policy_z: &'a [u8],
+    policy_pos: [Point; P],
+    policy_goal: [Point; P],
+    policy_ratio: [f32; P],
+}
+
+fn f32_at(data: &[u8], i: usize) -> f32 {
+    let b = &data[4 * i..4 * i + 4];
+    f32::from_le_bytes([b[0], b[1], b[2], b[3]])
+}
+
+fn i64_at(data: &[u8], i: usize) -> i64 {
+    let b = &data[8 * i..8 * i + 8];
+    i64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]])
+}
+
+fn inputs<'a>(b: &'a Bundle, crop: usize, d: usize) -> Result<Inputs<'a>> {
+    let bad = |name, what| Error::Input {
+        bundle: b.name,
+        file: "inputs.safetensors",
+        name,
+        what,
+    };
+    // Tensor `name`: dtype and element count checked, then its data.
+    let get = |name: &'static str, dtype: &[u8], len: usize| -> Result<&'a [u8]> {
+        let t = find(b.inputs, name).map_err(|what| bad(name, what))?;
+        let size = match dtype {
+            b"U8" => 1,
+            b"F32" => 4,
+            _ => 8,
+        };
+        if t.dtype != dtype || t.numel != len || t.data.len() != len * size {
+            return Err(bad(name, "unexpected dtype or element count"));
+        }
+        Ok(t.data)
+    };
+    let points = |name, out: &mut [Point]| -> Result<()> {
+        let data = get(name, b"F32", 2 * out.len())?;
+        for (i, p) in out.iter_mut().enumerate() {
+            *p = Point::new(f32_at(data, 2 * i), f32_at(data, 2 * i + 1));
+        }
+        Ok(())
+    };
+    let fs = get("frame_size", b"I64", 2)?;
+    let size = |i| u32::try_from(i64_at(fs, i)).map_err(|_| bad("frame_size", "not a u32"));
+    let frame = FrameSize::new(size(0)?, size(1)?).during(b.name, "inputs frame_size")?;
+    let n_obs_data = get("n_obs", b"I64", B)?;
+    let mut n_obs = [0usize; B];
+    for (s, n) in n_obs.iter_mut().enumerate() {
+        *n = usize::try_from(i64_at(n_obs_data, s))
+            .ok()
+            .filter(|n| (1..=T).contains(n))
+            .ok_or(bad("n_obs", "not in 1..=T"))?;
+    }
+    let n_pred = usize::try_from(i64_at(get("n_pred", b"I64", 1)?, 0))
+        .ok()
+        .filter(|&n| n <= MAX_PRED)
+        .ok_or(bad("n_pred", "not in 0..=MAX_PRED"))?;
+    let mut inp = Inputs {
+        crops: get("crops", b"U8", B * T * 4 * crop * crop)?,
+        coords: [Point::default(); B * T],
+        n_obs,
+        frame,
+        n_pred,
+        policy_z: get("policy_z_ctx", b"F32", P * d)?,
+        policy_pos: [Point::default(); P],
+        policy_goal: [Point::default(); P],
+        policy_ratio: [0.0; P],
+    };
+    points("coords", &mut inp.coords)?;
+    points("policy_pos", &mut inp.policy_pos)?;
+    points("policy_goal", &mut inp.policy_goal)?;
+    let ratio = get("policy_step_ratio", b"F32", P)?;
+    for (i, r) in inp.policy_ratio.iter_mut().enumerate() {
+        *r = f32_at(ratio, i);
+    }
+    Ok(inp)
+}
+
+/// Every native output on one folder's golden inputs, laid out like PyTorch's, borrowed
+/// from the work buffer.
+#[derive(Debug)]
+pub struct Outputs<'w> {
+    /// `[B, T, F]`: every frame, padded ones included.
+    pub cnn_features: &'w [f32],
+    /// `[B, T, D]`, valid frames only (padded rows stay 0).
+    pub z_frames: &'w [f32],
+    /// `[B, D]`.
+    pub z_ctx: &'w [f32],
+    /// `[P, 9]`: the policy batch.
+    pub logits: &'w [f32],
+    /// `[P]`.
+    pub magnitude: &'w [f32],
+    /// `[B, n_pred, 2]`.
+    pub rollout_guidance: &'w [f32],
+    /// `[B, n_pred, 2]`.
+    pub rollout_positions: &'w [f32],
+}
+
+impl Outputs<'_> {
+    /// The outputs in hash order.
+    pub fn parts(&self) -> [&[f32]; 7] {
+        [
+            self.cnn_features,
+            self.z_frames,
+            self.z_ctx,
+            self.logits,
+            self.magnitude,
+            self.rollout_guidance,
+            self.rollout_positions,
+        ]
+    }
+
+    /// [`hash`] of [`parts`](Self::parts).
+    pub fn hash(&self) -> u64 {
+        hash(self.parts())
+    }
+}
+
+/// FNV-1a 64 over the bit patterns (little-endian) of every value of `parts`, in order:
+/// the hash of `tests/golden/native-hash.txt`.
+pub fn hash(parts: [&[f32]; 7]) -> u64 {
+    fnv1a(
+        parts
+            .into_iter()
+            .flatten()
+            .flat_map(|v| v.to_bits().to_le_bytes()),
+    )
+}
+
+/// Counts (of a caller's clock: instructions, cycles, nothing) spent in each part of a run.
+#[derive(Debug, Clone, Copy, Default, PartialEq, Eq)]
+pub struct Timings {
+    /// Every streamed push, `[B, T]` (0 for padded frames).
+    pub push: [u64; B * T],
+    /// [`Model::encode`] of each sample's valid frames.
+    pub encode: [u64; B],
+    /// The rollout of each sample (`n_pred` policy steps and the extrapolator).
+    pub rollout: [u64; B],
+    /// The policy batch (`P` steps).
+    pub policy_batch: u64,
+}
+
+/// The sizes of one folder's run, in `f32` values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct Sizes {
+    /// One frame, `4 S²`.
+    pub frame: usize,
+    /// [`Model::scratch_len`]`(T)`.
+    pub scratch: usize,
+    /// [`Model::stream_len`]`(T)`.
+    pub stream: usize,
+    /// The outputs.
+    pub outputs: usize,
+    /// Two `D`-vectors (a recomputed `z_ctx`, a policy input).
+    pub vectors: usize,
+    /// All of it: [`work_len`].
+    pub total: usize,
+}
+
+fn output_len(d: usize, f: usize, n_pred: usize) -> [usize; 7] {
+    [B * T * f, B * T * d, B * d, P * 9, P, B * n_pred * 2, B * n_pred * 2]
+}
+
+fn load(b: &Bundle) -> Result<(Manifest, Model<'static>)> {
+    let m = manifest(b)?;
+    let model = Model::from_safetensors(b.weights, m.delta_max)
+        .and_then(|model| model.with_crop(m.crop))
+        .during(b.name, "loading weights.safetensors")?;
+    Ok((m, model))
+}
+
+/// The buffer sizes of a run on `b`.
+pub fn sizes(b: &Bundle) -> Result<Sizes> {
+    let (m, model) = load(b)?;
+    let (d, f) = (model.d_model(), model.architecture().cnn_feat);
+    let inp = inputs(b, m.crop, d)?;
+    let outputs = output_len(d, f, inp.n_pred).iter().sum::<usize>();
+    let (frame, scratch, stream) = (model.frame_len(), model.scratch_len(T), model.stream_len(T));
+    let vectors = 2 * d;
+    let total = [outputs, vectors, T.saturating_mul(frame), scratch, stream]
+        .iter()
+        .fold(0usize, |a, &n| a.saturating_add(n));
+    Ok(Sizes {
+        frame,
+        scratch,
+        stream,
+        outputs,
+        vectors,
+        total,
+    })
+}
+
+/// The `f32` count of the work buffer that [`run`] needs for `b`.
+pub fn work_len(b: &Bundle) -> Result<usize> {
+    Ok(sizes(b)?.total)
+}
+
+/// Splits `n` values off the front of `buf` (the length was checked against [`work_len`]).
+fn take<'w>(buf: &mut &'w mut [f32], n: usize) -> &'w mut [f32] {
+    let (head, tail) = core::mem::take(buf).split_at_mut(n);
+    *buf = tail;
+    head
+}
+
+/// Runs the native runtime on one folder: per-frame features, the streamed per-frame
+/// outputs, `encode` (checked bit-equal to the stream), the policy batch and the rollout.
+/// `clock` is read around the streamed pushes, each `encode`, the policy batch and each
+/// rollout (pass `|| 0` when nothing is measured).
+pub fn run<'w>(
+    b: &Bundle,
+    work: &'w mut [f32],
+    clock: &mut dyn FnMut() -> u64,
+) -> Result<(Outputs<'w>, Timings)> {
+    let (m, model) = load(b)?;
+    let (d, f) = (model.d_model(), model.architecture().cnn_feat);
+    let fl = model.frame_len();
+    let inp = inputs(b, m.crop, d)?;
+    let needed = work_len(b)?;
+    if work.len() < needed {
+        return Err(Error::WorkTooSmall {
+            bundle: b.name,
+            needed,
+            available: work.len(),
+        });
+    }
+    let mut rest = work;
+    let [l0, l1, l2, l3, l4, l5, l6] = output_len(d, f, inp.n_pred);
+    let cnn_features = take(&mut rest, l0);
+    let z_frames = take(&mut rest, l1);
+    let z_ctx = take(&mut rest, l2);
+    let logits = take(&mut rest, l3);
+    let magnitude = take(&mut rest, l4);
+    let rollout_guidance = take(&mut rest, l5);
+    let rollout_positions = take(&mut rest, l6);
+    let full = take(&mut rest, d);
+    let z = take(&mut rest, d);
+    let images = take(&mut rest, T * fl);
+    let scratch = take(&mut rest, model.scratch_len(T));
+    let memory = take(&mut rest, model.stream_len(T));
+    for v in [
+        &mut *cnn_features,
+        &mut *z_frames,
+        &mut *z_ctx,
+        &mut *logits,
+        &mut *magnitude,
+        &mut *rollout_guidance,
+        &mut *rollout_positions,
+    ] {
+        v.fill(0.0);
+    }
+    let mut timings = Timings::default();
+    for s in 0..B {
+        let n = inp.n_obs[s];
+        for (x, &v) in images.iter_mut().zip(&inp.crops[s * T * fl..][..T * fl]) {
+            *x = f32::from(v) / 255.0;
+        }
+        let coords = &inp.coords[s * T..][..n];
+        // Both modes use the causal attention mask, so the per-frame outputs of a full
+        // sequence are those of its prefixes: the stream's outputs.
+        let mut stream = Stream::new(&model, GuidanceMode::Causal, T, memory)
+            .during(b.name, "opening the stream")?;
+        for t in 0..n {
+            let start = clock();
+            stream
+                .push(&images[t * fl..][..fl], coords[t])
+                .during(b.name, "streamed push")?;
+            timings.push[s * T + t] = clock().wrapping_sub(start);
+            let lost = Error::Input {
+                bundle: b.name,
+                file: "inputs.safetensors",
+                name: "crops",
+                what: "the stream lost a frame",
+            };
+            cnn_features[(s * T + t) * f..][..f]
+                .copy_from_slice(stream.features(t).ok_or(lost)?);
+            z_frames[(s * T + t) * d..][..d].copy_from_slice(stream.output(t).ok_or(lost)?);
+        }
+        let streamed = stream.z_ctx().ok_or(Error::StreamMismatch {
+            bundle: b.name,
+            sample: s,
+        })?;
+        let zs = &mut z_ctx[s * d..][..d];
+        zs.copy_from_slice(streamed);
+        for t in n..T {
+            let dst = &mut cnn_features[(s * T + t) * f..][..f];
+            model
+                .frame_features(&images[t * fl..][..fl], scratch, dst)
+                .during(b.name, "frame_features")?;
+        }
+        let start = clock();
+        model
+            .encode(&images[..n * fl], coords, scratch, &mut *full)
+            .during(b.name, "encode")?;
+        timings.encode[s] = clock().wrapping_sub(start);
+        if full.iter().zip(&*zs).any(|(x, y)| x.to_bits() != y.to_bits()) {
+            return Err(Error::StreamMismatch {
+                bundle: b.name,
+                sample: s,
+            });
+        }
+    }
+    let start = clock();
+    for i in 0..P {
+        for (k, v) in z.iter_mut().enumerate() {
+            *v = f32_at(inp.policy_z, i * d + k);
+        }
+        let r = model
+            .step(
+                &*z,
+                inp.policy_pos[i],
+                inp.policy_goal[i],
+                inp.policy_ratio[i],
+                scratch,
+            )
+            .during(b.name, "policy step")?;
+        logits[i * 9..][..9].copy_from_slice(&r.logits);
+        magnitude[i] = r.magnitude;
+    }
+    timings.policy_batch = clock().wrapping_sub(start);
+    let mut rt = Runtime::new(&model, scratch);
+    let np = inp.n_pred;
+    let mut goals = [Point::default(); MAX_PRED];
+    let mut positions = [Point::default(); MAX_PRED];
+    for s in 0..B {
+        let observed = &inp.coords[s * T..][..inp.n_obs[s]];
+        let start = clock();
+        rollout(
+            &mut rt,
+            &z_ctx[s * d..][..d],
+            observed,
+            inp.frame,
+            m.extrapolator,
+            &mut goals[..np],
+            &mut positions[..np],
+        )
+        .during(b.name, "rollout")?;
+        timings.rollout[s] = clock().wrapping_sub(start);
+        for (k, (g, p)) in goals[..np].iter().zip(&positions[..np]).enumerate() {
+            rollout_guidance[(s * np + k) * 2..][..2].copy_from_slice(&[g.x, g.y]);
+            rollout_positions[(s * np + k) * 2..][..2].copy_from_slice(&[p.x, p.y]);
+        }
+    }
+    let outputs = Outputs {
+        cnn_features,
+        z_frames,
+        z_ctx,
+        logits,
+        magnitude,
+        rollout_guidance,
+        rollout_positions,
+    };
+    Ok((outputs, timings))
+}
