@@ -37,32 +37,69 @@ pub struct Bundle {
 }
 
 impl Bundle {
+    /// A folder from its files' contents (`outputs` only matters to the parity checks
+    /// of [`crate::native`]).
+    pub const fn new(
+        name: &'static str,
+        manifest: &'static str,
+        weights: &'static [u8],
+        inputs: &'static [u8],
+        outputs: &'static [u8],
+    ) -> Self {
+        Self {
+            name,
+            manifest,
+            weights,
+            inputs,
+            outputs,
+        }
+    }
+
     /// `weights.safetensors`, the bytes a deployment keeps in flash.
     pub fn weights(&self) -> &'static [u8] {
         self.weights
     }
 }
 
-macro_rules! bundle {
-    ($name:literal) => {
-        Bundle {
+/// Calls macro `$callback!` with the names of the golden folders of `tests/golden/`: the
+/// one list of them (a new folder is one more name here and one more line in
+/// `tests/golden/native-hash.txt`). [`BUNDLES`] is built from it, and so is the bare-metal
+/// harness's own table, which places the files in a memory region of its choice.
+#[macro_export]
+macro_rules! golden_folders {
+    ($callback:ident) => {
+        $callback!(
+            "teacher-window",
+            "teacher-causal",
+            "student-window",
+            "student-causal",
+        )
+    };
+}
+
+macro_rules! bundles {
+    ($($name:literal),* $(,)?) => {
+        [$(Bundle {
             name: $name,
             manifest: include_str!(concat!("../golden/", $name, "/model.json")),
             weights: include_bytes!(concat!("../golden/", $name, "/weights.safetensors")),
             inputs: include_bytes!(concat!("../golden/", $name, "/inputs.safetensors")),
             outputs: include_bytes!(concat!("../golden/", $name, "/outputs.safetensors")),
-        }
+        }),*]
     };
 }
 
-/// The golden folders (a new folder is one more line here and in
-/// `tests/golden/native-hash.txt`).
-pub const BUNDLES: [Bundle; 4] = [
-    bundle!("teacher-window"),
-    bundle!("teacher-causal"),
-    bundle!("student-window"),
-    bundle!("student-causal"),
-];
+macro_rules! count {
+    ($($name:literal),* $(,)?) => {
+        [$($name),*].len()
+    };
+}
+
+/// How many golden folders [`golden_folders!`] lists.
+pub const FOLDERS: usize = golden_folders!(count);
+
+/// The golden folders, compiled in.
+pub const BUNDLES: [Bundle; FOLDERS] = golden_folders!(bundles);
 
 /// `tests/golden/native-hash.txt`: lines `<folder> <16 hex digits>`, `#` comments.
 pub const HASHES: &str = include_str!("../golden/native-hash.txt");

@@ -1,0 +1,282 @@
+//! The golden hashes of core's native runtime, bare-metal on an emulated Cortex-M7.
+//!
+//! Runs [`sutureformer_golden::run`] (the procedure behind `tests/golden/native-hash.txt`:
+//! streamed pushes, `encode`, the policy batch and the rollout) on every golden folder with
+//! core built without features (no allocator), and prints one `<folder> <hash>` line per
+//! folder in the format of `native-hash.txt`, followed by `#` lines of measurements:
+//! buffer sizes, the stack's high-water mark (painted stack) and instruction counts
+//! (QEMU's `-icount shift=0`: one instruction per nanosecond of virtual time, read from the
+//! board's 25 MHz CMSDK timer). Exits (semihosting) with success only when every hash
+//! equals the committed one.
+//!
+//! `cargo run --release` in this folder builds and runs it under
+//! `qemu-system-arm -M mps2-an500`; `tests/cortex-m/run` also checks the printed hashes
+//! against the file and reports flash and RAM from the ELF's sections.
+
+#![no_std]
+#![no_main]
+
+use core::ptr::{addr_of, addr_of_mut};
+
+use cortex_m_rt::entry;
+use cortex_m_semihosting::{debug, hprintln};
+use sutureformer_golden::run::{self, B, Bundle, T, Timings};
+
+/// The golden folders with their files in the `.golden` section (PSRAM, see `memory.x`),
+/// from the shared list [`sutureformer_golden::golden_folders!`].
+macro_rules! harness_bundles {
+    ($($name:literal),* $(,)?) => {
+        [$({
+            #[unsafe(link_section = ".golden")]
+            static WEIGHTS: [u8; include_bytes!(concat!(
+                env!("CARGO_MANIFEST_DIR"), "/../golden/", $name, "/weights.safetensors"
+            ))
+            .len()] = *include_bytes!(concat!(
+                env!("CARGO_MANIFEST_DIR"), "/../golden/", $name, "/weights.safetensors"
+            ));
+            #[unsafe(link_section = ".golden")]
+            static INPUTS: [u8; include_bytes!(concat!(
+                env!("CARGO_MANIFEST_DIR"), "/../golden/", $name, "/inputs.safetensors"
+            ))
+            .len()] = *include_bytes!(concat!(
+                env!("CARGO_MANIFEST_DIR"), "/../golden/", $name, "/inputs.safetensors"
+            ));
+            Bundle::new(
+                $name,
+                include_str!(concat!(
+                    env!("CARGO_MANIFEST_DIR"), "/../golden/", $name, "/model.json"
+                )),
+                &WEIGHTS,
+                &INPUTS,
+                &[],
+            )
+        }),*]
+    };
+}
+
+static BUNDLES: [Bundle; run::FOLDERS] = sutureformer_golden::golden_folders!(harness_bundles);
+
+/// Instructions per tick of the timer: `-icount shift=0` runs one instruction per virtual
+/// nanosecond and the mps2 timers count at 25 MHz.
+const INSTRUCTIONS_PER_TICK: u64 = 40;
+
+/// The CMSDK APB timer 0 of the mps2 boards: `CTRL`, `VALUE` (counts down), `RELOAD`.
+const TIMER0: usize = 0x4000_0000;
+
+/// What the stack is painted with.
+const PAINT: u32 = 0xC0FF_EE11;
+
+unsafe extern "C" {
+    /// End of the statics in RAM (cortex-m-rt): the lowest address the stack may reach.
+    static mut __sheap: u32;
+    /// Top of the stack (cortex-m-rt).
+    static _stack_start: u32;
+    /// Start of the work arena in PSRAM (`memory.x`).
+    static mut __sarena: u64;
+    /// End of PSRAM (`memory.x`).
+    static __earena: u64;
+}
+
+/// A monotonic instruction count from timer 0 (32-bit ticks, extended across wraps: called
+/// at least once per 171 s of virtual time).
+struct Clock {
+    last: u32,
+    ticks: u64,
+}
+
+impl Clock {
+    fn start() -> Self {
+        let t = TIMER0 as *mut u32;
+        // SAFETY: the mps2-an500 maps the CMSDK timer 0 registers at TIMER0; these are
+        // plain word writes to RELOAD, VALUE and CTRL (enable).
+        unsafe {
+            t.add(2).write_volatile(u32::MAX);
+            t.add(1).write_volatile(u32::MAX);
+            t.write_volatile(1);
+        }
+        Self {
+            last: u32::MAX,
+            ticks: 0,
+        }
+    }
+
+    fn instructions(&mut self) -> u64 {
+        // SAFETY: reads the VALUE register of timer 0 (see `start`).
+        let now = unsafe { (TIMER0 as *const u32).add(1).read_volatile() };
+        self.ticks += u64::from(self.last.wrapping_sub(now));
+        self.last = now;
+        self.ticks * INSTRUCTIONS_PER_TICK
+    }
+}
+
+/// Instructions of a loop of `n` `subs`/`bne` pairs (2n instructions) as the clock sees
+/// them: checks the clock's calibration.
+fn calibrate(clock: &mut Clock, n: u32) -> u64 {
+    let start = clock.instructions();
+    // SAFETY: a register-only countdown loop.
+    unsafe {
+        core::arch::asm!(
+            "2:",
+            "subs {0}, {0}, #1",
+            "bne 2b",
+            inout(reg) n => _,
+            options(nomem, nostack),
+        );
+    }
+    clock.instructions() - start
+}
+
+fn stack_bounds() -> (usize, usize) {
+    (addr_of!(__sheap) as usize, addr_of!(_stack_start) as usize)
+}
+
+/// Paints the unused stack (from the statics' end up to just below this frame).
+#[inline(never)]
+fn paint_stack() {
+    let (bottom, _) = stack_bounds();
+    let sp: usize;
+    // SAFETY: reads the stack pointer.
+    unsafe { core::arch::asm!("mov {}, sp", out(reg) sp, options(nomem, nostack)) };
+    let mut p = bottom;
+    while p + 4 <= sp - 256 {
+        // SAFETY: [bottom, sp - 256) is RAM that no live frame or static uses.
+        unsafe { (p as *mut u32).write_volatile(PAINT) };
+        p += 4;
+    }
+}
+
+/// The deepest the stack has been since [`paint_stack`], in bytes from its top.
+fn stack_high_water() -> usize {
+    let (bottom, top) = stack_bounds();
+    let mut p = bottom;
+    // SAFETY: reads RAM between the statics and the stack top.
+    while p < top && unsafe { (p as *const u32).read_volatile() } == PAINT {
+        p += 4;
+    }
+    top - p
+}
+
+/// The work arena: all of PSRAM after the golden files.
+fn arena() -> &'static mut [f32] {
+    let start = addr_of_mut!(__sarena) as usize;
+    let end = addr_of!(__earena) as usize;
+    // SAFETY: `memory.x` reserves [__sarena, __earena) (8-aligned, NOLOAD) for this one
+    // slice, created once.
+    unsafe { core::slice::from_raw_parts_mut(start as *mut f32, (end - start) / 4) }
+}
+
+fn mean(v: &[u64]) -> u64 {
+    v.iter().sum::<u64>() / (v.len().max(1) as u64)
+}
+
+/// Prints the measurements of one folder.
+fn report(b: &Bundle, sizes: &run::Sizes, t: &Timings, stack: usize) {
+    let name = b.name;
+    let kib = |f32s: usize| f32s as f64 * 4.0 / 1024.0;
+    hprintln!(
+        "# {}: weights {} B; buffers (f32): frame {}, scratch_len(T={}) {}, stream_len(T={}) {} = {:.1} KiB; all work {:.1} KiB; stack peak {} B",
+        name,
+        b.weights().len(),
+        sizes.frame,
+        T,
+        sizes.scratch,
+        T,
+        sizes.stream,
+        kib(sizes.scratch + sizes.stream + sizes.frame),
+        kib(sizes.total),
+        stack
+    );
+    let pushes = &t.push[..T];
+    hprintln!(
+        "# {}: instructions: streamed push (sample 0, frames 1..{}) {:?}, mean {}",
+        name,
+        T,
+        pushes,
+        mean(pushes)
+    );
+    for s in 0..B {
+        hprintln!(
+            "# {}: instructions: sample {}: encode {}, rollout {}, full prediction (encode + rollout) {}",
+            name,
+            s,
+            t.encode[s],
+            t.rollout[s],
+            t.encode[s] + t.rollout[s]
+        );
+    }
+    hprintln!(
+        "# {}: instructions: policy batch of {} steps {}",
+        name,
+        run::P,
+        t.policy_batch
+    );
+}
+
+#[entry]
+fn main() -> ! {
+    let mut clock = Clock::start();
+    let n = 1_000_000;
+    hprintln!(
+        "# clock: a loop of {} instructions counts {}",
+        2 * n,
+        calibrate(&mut clock, n)
+    );
+    let work = arena();
+    hprintln!("# arena: {} KiB of PSRAM", work.len() * 4 / 1024);
+    let mut failed = 0;
+    for b in &BUNDLES {
+        let sizes = match run::sizes(b) {
+            Ok(s) => s,
+            Err(e) => {
+                hprintln!("error {}", e);
+                failed += 1;
+                continue;
+            }
+        };
+        if sizes.total > work.len() {
+            hprintln!(
+                "skip {} (needs {} KiB of work memory, the arena has {} KiB)",
+                b.name,
+                sizes.total * 4 / 1024,
+                work.len() * 4 / 1024
+            );
+            continue;
+        }
+        let work = &mut work[..sizes.total];
+        work.fill(0.0);
+        paint_stack();
+        let result = run::run(b, work, &mut || clock.instructions());
+        let stack = stack_high_water();
+        match result {
+            Ok((outputs, timings)) => {
+                let h = outputs.hash();
+                let ok = run::committed_hash(b.name) == Some(h);
+                hprintln!("{} {:016x}", b.name, h);
+                if !ok {
+                    hprintln!("# {}: differs from tests/golden/native-hash.txt", b.name);
+                    failed += 1;
+                }
+                report(b, &sizes, &timings, stack);
+            }
+            Err(e) => {
+                hprintln!("error {}", e);
+                failed += 1;
+            }
+        }
+    }
+    if failed == 0 {
+        hprintln!("# all hashes equal the committed ones");
+        debug::exit(debug::EXIT_SUCCESS);
+    } else {
+        hprintln!("# {} folder(s) failed", failed);
+        debug::exit(debug::EXIT_FAILURE);
+    }
+    loop {}
+}
+
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo<'_>) -> ! {
+    hprintln!("error panic: {}", info);
+    debug::exit(debug::EXIT_FAILURE);
+    loop {}
+}
