@@ -271,12 +271,19 @@ fn main() -> ! {
         hprintln!("# {} folder(s) failed", failed);
         debug::exit(debug::EXIT_FAILURE);
     }
-    loop {}
+    halt()
+}
+
+/// Where execution ends if the semihosting exit returns (no debugger attached).
+fn halt() -> ! {
+    loop {
+        cortex_m::asm::wfi();
+    }
 }
 
 #[panic_handler]
 fn panic(info: &core::panic::PanicInfo<'_>) -> ! {
     hprintln!("error panic: {}", info);
     debug::exit(debug::EXIT_FAILURE);
-    loop {}
+    halt()
 }
