@@ -328,3 +328,26 @@ fn predict_runs_the_whole_pipeline() {
         .is_err()
     );
 }
+
+#[test]
+fn step_needs_only_step_scratch_len() {
+    let a = tiny();
+    let bytes = random_weights(&a, 5, true);
+    let model = Model::from_safetensors(&bytes, 0.05).unwrap();
+    let n = model.step_scratch_len();
+    assert!(n < model.scratch_len(1));
+    let mut rng = Rng(17);
+    let z: Vec<f32> = (0..model.d_model()).map(|_| rng.uniform() - 0.5).collect();
+    let (pos, goal) = (Point::new(0.3, 0.6), Point::new(0.5, 0.4));
+    let mut big = vec![0.0; model.scratch_len(4)];
+    let want = model.step(&z, pos, goal, 0.25, &mut big).unwrap();
+    let mut exact = vec![0.0; n];
+    let got = model.step(&z, pos, goal, 0.25, &mut exact).unwrap();
+    assert_eq!(got.logits.map(f32::to_bits), want.logits.map(f32::to_bits));
+    assert_eq!(got.magnitude.to_bits(), want.magnitude.to_bits());
+    let mut short = vec![0.0; n - 1];
+    assert!(matches!(
+        model.step(&z, pos, goal, 0.25, &mut short),
+        Err(Error::BufferTooSmall { .. })
+    ));
+}

@@ -368,6 +368,13 @@ impl<'a> Model<'a> {
         self.stream_len(max_t).max(self.step_len())
     }
 
+    /// The `f32` count of the scratch buffer that [`step`](Self::step) alone needs: no
+    /// CNN buffers, so far less than [`scratch_len`](Self::scratch_len). A device that
+    /// encodes with a [`Stream`] can run its rollout on this much.
+    pub fn step_scratch_len(&self) -> usize {
+        self.step_len()
+    }
+
     /// The `f32` count of the memory of a [`Stream`] of up to `max_t` frames.
     pub fn stream_len(&self, max_t: usize) -> usize {
         self.state_len(max_t).saturating_add(self.work_len(max_t))
