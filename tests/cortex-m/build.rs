@@ -1,6 +1,8 @@
-//! Puts `memory.x` where the linker finds it and rebuilds when it changes.
+//! Puts `memory.x` where the linker finds it. With `SUTUREFORMER_CORTEX_M_BENCH` set to a
+//! bundle folder, also copies its `weights.safetensors` and `model.json` into `OUT_DIR`
+//! and turns on `cfg(bench_bundle)`: the harness then times that bundle too.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::{env, fs};
 
 fn main() {
@@ -9,4 +11,17 @@ fn main() {
     println!("cargo:rustc-link-search={}", out.display());
     println!("cargo:rerun-if-changed=memory.x");
     println!("cargo:rerun-if-changed=build.rs");
+    println!("cargo::rustc-check-cfg=cfg(bench_bundle)");
+    println!("cargo:rerun-if-env-changed=SUTUREFORMER_CORTEX_M_BENCH");
+    if let Some(dir) = env::var_os("SUTUREFORMER_CORTEX_M_BENCH") {
+        let bench = out.join("bench");
+        fs::create_dir_all(&bench).expect("create OUT_DIR/bench");
+        for file in ["weights.safetensors", "model.json"] {
+            let from = Path::new(&dir).join(file);
+            fs::copy(&from, bench.join(file))
+                .unwrap_or_else(|e| panic!("copy {}: {e}", from.display()));
+            println!("cargo:rerun-if-changed={}", from.display());
+        }
+        println!("cargo:rustc-cfg=bench_bundle");
+    }
 }

@@ -16,6 +16,9 @@
 #![no_std]
 #![no_main]
 
+#[cfg(bench_bundle)]
+mod bench;
+
 use core::ptr::{addr_of, addr_of_mut};
 
 use cortex_m_rt::entry;
@@ -212,6 +215,42 @@ fn report(b: &Bundle, sizes: &run::Sizes, t: &Timings, stack: usize) {
     );
 }
 
+/// Prints what [`bench::bench`] measured.
+#[cfg(bench_bundle)]
+fn report_bench(r: &bench::Report, stack: usize) {
+    let kib = |f32s: usize| f32s as f64 * 4.0 / 1024.0;
+    hprintln!(
+        "# bench: weights {} B; RAM buffers (f32): stream_len({}) {} + frame {} + step_scratch_len {} = {:.1} KiB; stack peak {} B",
+        r.weights,
+        bench::FRAMES,
+        r.stream,
+        r.frame,
+        r.step,
+        kib(r.stream + r.frame + r.step),
+        stack
+    );
+    let n = bench::FRAMES;
+    let total: u64 = r.push.iter().sum();
+    hprintln!(
+        "# bench: instructions per streamed push: frame 1 {}, frame {} {}, frame {} {}, mean {}",
+        r.push[0],
+        n / 4,
+        r.push[n / 4 - 1],
+        n,
+        r.push[n - 1],
+        mean(&r.push)
+    );
+    hprintln!(
+        "# bench: instructions: rollout of {} steps {}; full prediction ({} pushes + rollout) {}; live update (push of frame {} + rollout) {}",
+        bench::N_PRED,
+        r.rollout,
+        n,
+        total + r.rollout,
+        n,
+        r.push[n - 1] + r.rollout
+    );
+}
+
 #[entry]
 fn main() -> ! {
     let mut clock = Clock::start();
@@ -258,6 +297,20 @@ fn main() -> ! {
                 }
                 report(b, &sizes, &timings, stack);
             }
+            Err(e) => {
+                hprintln!("error {}", e);
+                failed += 1;
+            }
+        }
+    }
+    #[cfg(bench_bundle)]
+    {
+        work.fill(0.0);
+        paint_stack();
+        let result = bench::bench(work, &mut || clock.instructions());
+        let stack = stack_high_water();
+        match result {
+            Ok(r) => report_bench(&r, stack),
             Err(e) => {
                 hprintln!("error {}", e);
                 failed += 1;

@@ -1,0 +1,201 @@
+//! A minimal firmware calling the core, for an embedded engineer to start from: no
+//! allocator, every buffer a static the firmware owns, the weights in flash.
+//!
+//! Order of calls:
+//! 1. [`Model::from_safetensors`] on the `weights.safetensors` bytes (borrowed, zero-copy:
+//!    keep them in flash), with `δ_max` from the bundle's `model.json`, then
+//!    [`Model::with_crop`] if the crop is not 128.
+//! 2. Buffers, sized from the model (check them once at start-up):
+//!    - stream memory, [`Model::stream_len`]`(MAX_T)` `f32` (keys/values and features of
+//!      up to `MAX_T` observed frames, the CNN's working space);
+//!    - one observation, [`Model::frame_len`] `f32` (`4×S×S`: RGB / 255 and guidance);
+//!    - one RGB crop, `3×S×S` bytes;
+//!    - the policy's scratch, [`Model::step_scratch_len`] `f32` (or
+//!      [`Model::scratch_len`]`(T)` to also run [`Model::encode`] of `T` frames at once).
+//! 3. [`Stream::new`] once per clip; per camera frame: [`observe::crop_rgb`] around the
+//!    tip, [`observe::observation`] (adds the guidance channel from the tip track), then
+//!    [`Stream::push`] with the tip's normalised coordinates.
+//! 4. To predict: [`Stream::z_ctx`], then [`rollout`] on a [`Runtime`] over the policy
+//!    scratch; `positions` receives one normalised point per predicted frame.
+//!
+//! This one runs the golden student (`tests/golden/student-causal`, random weights) on a
+//! drawn 320×240 clip of a moving tip and prints the predicted path:
+//! `cargo run --release --example firmware` in `tests/cortex-m` runs it under QEMU.
+
+#![no_std]
+#![no_main]
+
+use core::ptr::addr_of_mut;
+use core::sync::atomic::{AtomicBool, Ordering};
+
+use cortex_m_rt::entry;
+use cortex_m_semihosting::{debug, hprintln};
+use sutureformer_core::extrapolate::Extrapolator;
+use sutureformer_core::geometry::{FrameSize, PixelPoint, Point};
+use sutureformer_core::model::{Model, Runtime, Stream};
+use sutureformer_core::observe::{self, GuidanceMode, Track};
+use sutureformer_core::rollout::rollout;
+
+/// The bundle's weights, in flash.
+static WEIGHTS: &[u8] = include_bytes!("../../golden/student-causal/weights.safetensors");
+/// `delta_max` of the bundle's `model.json`.
+const DELTA_MAX: f32 = 0.07;
+/// `guidance_mode` of `model.json` (streaming needs `causal`).
+const MODE: GuidanceMode = GuidanceMode::Causal;
+/// `crop_size` of `model.json`.
+const CROP: usize = 128;
+
+/// The longest observation the firmware streams.
+const MAX_T: usize = 16;
+/// Frames predicted.
+const N_PRED: usize = 8;
+/// The camera's frame.
+const WIDTH: usize = 320;
+const HEIGHT: usize = 240;
+
+/// Buffer sizes for this model (start-up checks them against the model's own numbers).
+const MEMORY_LEN: usize = 110_000;
+const FRAME_LEN: usize = 4 * CROP * CROP;
+const STEP_LEN: usize = 1_024;
+const MAX_D: usize = 256;
+
+/// Every buffer the firmware needs, in `.bss` (zeroed at reset, no allocator).
+struct Buffers {
+    memory: [f32; MEMORY_LEN],
+    observation: [f32; FRAME_LEN],
+    rgb_crop: [u8; 3 * CROP * CROP],
+    step: [f32; STEP_LEN],
+    z_ctx: [f32; MAX_D],
+    camera: [u8; WIDTH * HEIGHT * 3],
+}
+
+static mut BUFFERS: Buffers = Buffers {
+    memory: [0.0; MEMORY_LEN],
+    observation: [0.0; FRAME_LEN],
+    rgb_crop: [0; 3 * CROP * CROP],
+    step: [0.0; STEP_LEN],
+    z_ctx: [0.0; MAX_D],
+    camera: [0; WIDTH * HEIGHT * 3],
+};
+
+/// The buffers, handed out once.
+fn buffers() -> Option<&'static mut Buffers> {
+    static TAKEN: AtomicBool = AtomicBool::new(false);
+    if TAKEN.swap(true, Ordering::AcqRel) {
+        return None;
+    }
+    // SAFETY: TAKEN makes this the only reference ever made to BUFFERS.
+    Some(unsafe { &mut *addr_of_mut!(BUFFERS) })
+}
+
+/// The tip's pixel in camera frame `t` (a stand-in for the tracker or the annotation).
+fn tip(t: usize) -> (i64, i64) {
+    let t = t as i64;
+    (90 + 7 * t, 150 - 4 * t + (t * t) / 8)
+}
+
+/// Draws camera frame `t`: a shaded background and a dark needle tip.
+fn capture(t: usize, frame: &mut [u8]) {
+    let (tx, ty) = tip(t);
+    for (i, px) in frame.chunks_exact_mut(3).enumerate() {
+        let (x, y) = ((i % WIDTH) as i64, (i / WIDTH) as i64);
+        let near = (x - tx).abs() <= 2 && (y - ty).abs() <= 2;
+        let base = if near { 20 } else { 120 + (x + y) % 90 };
+        px.copy_from_slice(&[base as u8, (base / 2) as u8, (base / 3) as u8]);
+    }
+}
+
+fn run() -> sutureformer_core::Result<()> {
+    let model = Model::from_safetensors(WEIGHTS, DELTA_MAX)?.with_crop(CROP)?;
+    let b = buffers().ok_or(sutureformer_core::Error::Unsupported {
+        what: "taking the buffers twice",
+    })?;
+    let needs = [
+        ("memory", model.stream_len(MAX_T), MEMORY_LEN),
+        ("observation", model.frame_len(), FRAME_LEN),
+        ("step", model.step_scratch_len(), STEP_LEN),
+        ("z_ctx", model.d_model(), MAX_D),
+    ];
+    for (what, needed, available) in needs {
+        hprintln!("buffer {}: {} of {} f32", what, needed, available);
+        if needed > available {
+            return Err(sutureformer_core::Error::BufferTooSmall {
+                what,
+                needed,
+                available,
+            });
+        }
+    }
+    let size = FrameSize::new(WIDTH as u32, HEIGHT as u32)?;
+    let mut track = [(0i64, 0i64); MAX_T];
+    let confidence = [1.0f32; MAX_T];
+    let mut observed = [Point::default(); MAX_T];
+    let mut stream = Stream::new(&model, MODE, MAX_T, &mut b.memory)?;
+    for t in 0..MAX_T {
+        capture(t, &mut b.camera);
+        let (x, y) = tip(t);
+        track[t] = (x, y);
+        observed[t] = size.to_normalized(PixelPoint::new(x as f64, y as f64));
+        observe::crop_rgb(&b.camera, size, x, y, CROP, &mut b.rgb_crop)?;
+        let track = Track {
+            points: &track[..=t],
+            confidence: &confidence[..=t],
+        };
+        observe::observation(&b.rgb_crop, track, t, MODE, CROP, &mut b.observation)?;
+        stream.push(&b.observation, observed[t])?;
+    }
+    let d = model.d_model();
+    let z = &mut b.z_ctx[..d];
+    z.copy_from_slice(stream.z_ctx().ok_or(sutureformer_core::Error::TooFew {
+        what: "observed frames",
+        needed: 1,
+        found: 0,
+    })?);
+    let mut policy = Runtime::new(&model, &mut b.step);
+    let mut goals = [Point::default(); N_PRED];
+    let mut positions = [Point::default(); N_PRED];
+    rollout(
+        &mut policy,
+        z,
+        &observed,
+        size,
+        Extrapolator::Quadratic,
+        &mut goals,
+        &mut positions,
+    )?;
+    let (sx, sy) = size.scale();
+    for (k, p) in positions.iter().enumerate() {
+        hprintln!(
+            "frame {}: predicted tip ({:.1}, {:.1}) px",
+            MAX_T + k,
+            f64::from(p.x) * sx,
+            f64::from(p.y) * sy
+        );
+    }
+    Ok(())
+}
+
+#[entry]
+fn main() -> ! {
+    match run() {
+        Ok(()) => debug::exit(debug::EXIT_SUCCESS),
+        Err(e) => {
+            hprintln!("error: {}", e);
+            debug::exit(debug::EXIT_FAILURE);
+        }
+    }
+    halt()
+}
+
+fn halt() -> ! {
+    loop {
+        cortex_m::asm::wfi();
+    }
+}
+
+#[panic_handler]
+fn panic(info: &core::panic::PanicInfo<'_>) -> ! {
+    hprintln!("panic: {}", info);
+    debug::exit(debug::EXIT_FAILURE);
+    halt()
+}

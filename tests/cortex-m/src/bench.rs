@@ -1,0 +1,127 @@
+//! The bundle of `SUTUREFORMER_CORTEX_M_BENCH` (copied in at build time), run the way a
+//! device runs it: [`FRAMES`] synthetic frames streamed one at a time into a [`Stream`],
+//! then a rollout of [`N_PRED`] policy steps on the step-only scratch. Times every push and
+//! the rollout; a full prediction is the pushes plus the rollout (the stream's `z_ctx`
+//! equals a full `encode` bit for bit).
+
+use sutureformer_core::geometry::{FrameSize, Point};
+use sutureformer_core::model::{Model, Runtime, Stream};
+use sutureformer_core::observe::GuidanceMode;
+use sutureformer_core::rollout::rollout;
+use sutureformer_golden::run::{self, Bundle, Error};
+
+#[unsafe(link_section = ".golden")]
+static WEIGHTS: [u8; include_bytes!(concat!(env!("OUT_DIR"), "/bench/weights.safetensors")).len()] =
+    *include_bytes!(concat!(env!("OUT_DIR"), "/bench/weights.safetensors"));
+
+static BUNDLE: Bundle = Bundle::new(
+    "bench",
+    include_str!(concat!(env!("OUT_DIR"), "/bench/model.json")),
+    &WEIGHTS,
+    &[],
+    &[],
+);
+
+/// Observed frames streamed (about a kf6 observation of a synthetic trajectory).
+pub const FRAMES: usize = 64;
+/// Rollout steps (about the frames a kf6 trajectory then predicts).
+pub const N_PRED: usize = 36;
+
+/// What the bench measured.
+pub struct Report {
+    /// `weights.safetensors` bytes.
+    pub weights: usize,
+    /// [`Model::stream_len`]`(FRAMES)`.
+    pub stream: usize,
+    /// One frame, `4 S²`.
+    pub frame: usize,
+    /// [`Model::step_scratch_len`].
+    pub step: usize,
+    /// Instructions of each push.
+    pub push: [u64; FRAMES],
+    /// Instructions of the rollout.
+    pub rollout: u64,
+}
+
+/// A deterministic frame `t` in `[0, 1]` (its content does not change the work done).
+fn synthesize(t: usize, frame: &mut [f32]) {
+    let mut x = 0x9E37_79B9u32 ^ (t as u32).wrapping_mul(0x85EB_CA6B);
+    for v in frame {
+        x ^= x << 13;
+        x ^= x >> 17;
+        x ^= x << 5;
+        *v = f32::from((x >> 24) as u8) / 255.0;
+    }
+}
+
+/// Runs the bench in `work` (at least the three buffers of [`Report`] plus `D`).
+pub fn bench(work: &mut [f32], clock: &mut dyn FnMut() -> u64) -> Result<Report, Error> {
+    let core = |during| {
+        move |error| Error::Core {
+            bundle: "bench",
+            during,
+            error,
+        }
+    };
+    let m = run::manifest(&BUNDLE)?;
+    let model = Model::from_safetensors(&WEIGHTS, m.delta_max)
+        .and_then(|model| model.with_crop(m.crop))
+        .map_err(core("loading weights"))?;
+    let (stream_len, fl, step, d) = (
+        model.stream_len(FRAMES),
+        model.frame_len(),
+        model.step_scratch_len(),
+        model.d_model(),
+    );
+    let needed = stream_len + fl + step + d;
+    if work.len() < needed {
+        return Err(Error::WorkTooSmall {
+            bundle: "bench",
+            needed,
+            available: work.len(),
+        });
+    }
+    let (memory, rest) = work.split_at_mut(stream_len);
+    let (frame, rest) = rest.split_at_mut(fl);
+    let (scratch, rest) = rest.split_at_mut(step);
+    let z = &mut rest[..d];
+    let coords: [Point; FRAMES] =
+        core::array::from_fn(|t| Point::new(0.3 + 0.004 * t as f32, 0.6 - 0.003 * t as f32));
+    let mut report = Report {
+        weights: WEIGHTS.len(),
+        stream: stream_len,
+        frame: fl,
+        step,
+        push: [0; FRAMES],
+        rollout: 0,
+    };
+    let mut stream = Stream::new(&model, GuidanceMode::Causal, FRAMES, memory)
+        .map_err(core("opening the stream"))?;
+    for (t, &c) in coords.iter().enumerate() {
+        synthesize(t, frame);
+        let start = clock();
+        stream.push(frame, c).map_err(core("streamed push"))?;
+        report.push[t] = clock() - start;
+    }
+    z.copy_from_slice(stream.z_ctx().ok_or(Error::StreamMismatch {
+        bundle: "bench",
+        sample: 0,
+    })?);
+    let mut rt = Runtime::new(&model, scratch);
+    let mut goals = [Point::default(); N_PRED];
+    let mut positions = [Point::default(); N_PRED];
+    let frame_size = FrameSize::new(1264, 902).map_err(core("frame size"))?;
+    let start = clock();
+    rollout(
+        &mut rt,
+        z,
+        &coords,
+        frame_size,
+        m.extrapolator,
+        &mut goals,
+        &mut positions,
+    )
+    .map_err(core("rollout"))?;
+    report.rollout = clock() - start;
+    Ok(report)
+}
