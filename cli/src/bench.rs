@@ -198,9 +198,9 @@ pub fn run(bundle: &Bundle, options: Options) -> Result<Report, BundleError> {
         options.predict.max(1),
         options.repeats,
     );
-    let core_err = |source| BundleError::Weights {
-        path: "weights.safetensors".into(),
-        source,
+    let core_err = |source| BundleError::Invalid {
+        dir: bundle.dir().to_path_buf(),
+        source: sutureformer_bundle::BundleError::Weights { source },
     };
     let (images, coords) = inputs(&model, t);
     let frame = FrameSize::new(1264, 902).map_err(core_err)?;
@@ -217,7 +217,7 @@ pub fn run(bundle: &Bundle, options: Options) -> Result<Report, BundleError> {
     let push_ms = |len: usize| -> Result<f64, sutureformer_core::Error> {
         let (imgs, pts) = inputs(&model, len);
         let mut memory = vec![0.0; model.stream_len(len)];
-        let mut stream = Stream::new(&model, GuidanceMode::Causal, len, &mut memory)?;
+        let mut stream = Stream::new(&model, len, &mut memory)?;
         for (i, pt) in pts.iter().enumerate().take(len - 1) {
             stream.push(&imgs[i * frame_len..(i + 1) * frame_len], *pt)?;
         }

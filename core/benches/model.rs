@@ -38,7 +38,10 @@ fn reference_student() -> Architecture {
 }
 
 fn bench_model(c: &mut Criterion, label: &str, bytes: &[u8], heavy: bool) {
-    let model = Model::from_safetensors(bytes, 0.05).unwrap();
+    let model = Model::from_safetensors(bytes, 0.05)
+        .unwrap()
+        .with_guidance(GuidanceMode::Causal)
+        .unwrap();
     let fl = model.frame_len();
     let max_t = 256;
     let mut rng = common::Rng(7);
@@ -81,7 +84,7 @@ fn bench_model(c: &mut Criterion, label: &str, bytes: &[u8], heavy: bool) {
         });
     }
     let mut memory = vec![0.0f32; model.stream_len(max_t)];
-    let mut stream = Stream::new(&model, GuidanceMode::Causal, max_t, &mut memory).unwrap();
+    let mut stream = Stream::new(&model, max_t, &mut memory).unwrap();
     let frame = |i: usize| &images[(i % 16) * fl..][..fl];
     for t in [8usize, 256] {
         while stream.len() < t - 1 {

@@ -2,7 +2,7 @@
 
 use core::fmt;
 
-use crate::model::Name;
+use crate::name::Name;
 
 /// Everything that can go wrong in the core. Every variant says what was wrong and where
 /// (which input, which index), so a caller can report it without guessing.

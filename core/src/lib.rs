@@ -39,6 +39,7 @@ pub mod extrapolate;
 pub mod geometry;
 pub mod metrics;
 pub mod model;
+pub mod name;
 pub mod nn;
 pub mod observe;
 pub mod reward;

@@ -898,6 +898,86 @@ mod tests {
         }
     }
 
+    /// Every compiled convolution path — the portable one and, where this CPU has the
+    /// feature, the AVX2 and AVX-512F ones — against the reference, bit for bit, on shapes
+    /// whose output-channel counts exercise every block width and remainder. (The golden
+    /// hash tests run only the path the host dispatches to; `cargo test -p
+    /// sutureformer-golden` alone therefore checks the portable path only on a machine
+    /// without AVX2.)
+    #[test]
+    fn every_convolution_path_matches_the_definition_bit_for_bit() {
+        type Path = fn(
+            &Conv3x3<'_>,
+            &[f32],
+            &[f32],
+            usize,
+            usize,
+            bool,
+            &mut [f32],
+            &mut [f32],
+        ) -> Result<()>;
+        let mut paths: Vec<(&str, Path)> = vec![("portable", |c, p, x, h, w, r, wk, y| {
+            c.forward_with::<CONV_BLOCK>(p, x, h, w, r, wk, y)
+        })];
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                paths.push(("avx2", |c, p, x, h, w, r, wk, y| unsafe {
+                    c.forward_avx2(p, x, h, w, r, wk, y)
+                }));
+            }
+            if std::is_x86_feature_detected!("avx512f") {
+                // SAFETY: the CPU supports AVX-512F, checked just above.
+                paths.push(("avx512f", |c, p, x, h, w, r, wk, y| unsafe {
+                    c.forward_avx512(p, x, h, w, r, wk, y)
+                }));
+            }
+        }
+        for &(ci, co, h, w, s) in &[
+            (4, 61, 9, 7, 1),
+            (3, 45, 8, 8, 2),
+            (2, 29, 7, 9, 2),
+            (5, 7, 6, 5, 1),
+            (1, 1, 1, 1, 1),
+        ] {
+            let x = pseudo(ci * h * w, 11);
+            let wt = pseudo(co * ci * 9, 12);
+            let b = pseudo(co, 13);
+            let (wb, bb) = (bytes(&wt), bytes(&b));
+            let conv = Conv3x3::new(
+                Tensor::from_le_bytes(&wb).unwrap(),
+                Tensor::from_le_bytes(&bb).unwrap(),
+                ci,
+                co,
+                s,
+            )
+            .unwrap();
+            let mut packed = vec![0.0; conv.packed_len()];
+            conv.pack(&mut packed).unwrap();
+            let mut work = vec![0.0; conv.packed_work_len(h, w)];
+            let (ho, wo) = (conv.out_size(h), conv.out_size(w));
+            let want = conv_ref(&x, ci, h, w, &wt, &b, co, s);
+            for (name, path) in &paths {
+                let mut y = vec![f32::NAN; co * ho * wo];
+                path(&conv, &packed, &x, h, w, false, &mut work, &mut y).unwrap();
+                assert!(
+                    y.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits()),
+                    "{name}: ci {ci} co {co} {h}x{w} stride {s}"
+                );
+                path(&conv, &packed, &x, h, w, true, &mut work, &mut y).unwrap();
+                assert!(
+                    y.iter().zip(&want).all(|(a, b)| *a == b.max(0.0)),
+                    "{name} with ReLU: ci {ci} co {co} {h}x{w} stride {s}"
+                );
+            }
+        }
+        std::println!(
+            "convolution paths checked: {:?}",
+            paths.iter().map(|p| p.0).collect::<Vec<_>>()
+        );
+    }
+
     #[test]
     fn kernels_reject_bad_lengths() {
         let wb = bytes(&[0.0; 9]);

@@ -14,8 +14,10 @@
 //! which is what the code does: no scratch image is needed.
 //!
 //! Layout: channels `[R, G, B, guidance]`, CHW. [`observation`] writes `f32` with RGB
-//! divided by 255; [`observation_u8`] writes bytes with guidance `round(255 c)` (the
-//! training-tensor format, data-format.md §4).
+//! divided by 255 and guidance `round(255 c) / 255`; [`observation_u8`] writes bytes with
+//! guidance `round(255 c)` (the training-tensor format, data-format.md §4). Both paths
+//! carry the same quantised value, so a model never sees a guidance value at inference
+//! that it was not trained on.
 
 use core::fmt;
 use core::str::FromStr;
@@ -251,7 +253,15 @@ fn draw_guidance<T: Copy + PartialOrd>(
     Ok(())
 }
 
-/// The `f32` guidance channel (`S×S`) of observed frame `t`.
+/// `round(255 c)`: a confidence as the training tensors store it (method.md §4).
+fn quantise(c: f32) -> u8 {
+    // `c` is checked to lie in [0, 1], so the value fits a byte.
+    libm::roundf(255.0 * c) as u8
+}
+
+/// The `f32` guidance channel (`S×S`) of observed frame `t`: every drawn value is
+/// quantised as the training tensors store it, `round(255 c) / 255` (method.md §4), so
+/// it equals [`guidance_u8`] divided by 255 bit for bit.
 pub fn guidance(
     track: Track<'_>,
     t: usize,
@@ -259,7 +269,15 @@ pub fn guidance(
     crop: usize,
     out: &mut [f32],
 ) -> Result<()> {
-    draw_guidance(track, t, mode, crop, 0.0, |c| c, out)
+    draw_guidance(
+        track,
+        t,
+        mode,
+        crop,
+        0.0,
+        |c| f32::from(quantise(c)) / 255.0,
+        out,
+    )
 }
 
 /// The byte guidance channel (`S×S`) of observed frame `t`: `round(255 c)`.
@@ -270,15 +288,7 @@ pub fn guidance_u8(
     crop: usize,
     out: &mut [u8],
 ) -> Result<()> {
-    draw_guidance(
-        track,
-        t,
-        mode,
-        crop,
-        0,
-        |c| libm::roundf(255.0 * c) as u8,
-        out,
-    )
+    draw_guidance(track, t, mode, crop, 0, quantise, out)
 }
 
 /// Checks the sizes of an observation and splits `out` into its RGB and guidance parts.
@@ -418,14 +428,17 @@ mod tests {
         let mut g = vec![0.0f32; s * s];
         guidance(track, 1, GuidanceMode::Window, s, &mut g).unwrap();
         let at = |r: usize, c: usize| g[r * s + c];
-        assert_eq!(at(4, 4), 0.9);
-        assert_eq!(at(3, 5), 0.9);
-        assert_eq!(at(5, 3), 0.9);
-        assert_eq!(at(4, 1), 0.5);
-        assert_eq!(at(4, 0), 0.5);
-        assert_eq!(at(4, 2), 0.5);
+        // Values are quantised: 0.9 -> round(229.5) = 230 -> 230/255; 0.5 -> round(127.5)
+        // = 128 -> 128/255 (round half away from zero).
+        let (q09, q05) = (230.0f32 / 255.0, 128.0f32 / 255.0);
+        assert_eq!(at(4, 4), q09);
+        assert_eq!(at(3, 5), q09);
+        assert_eq!(at(5, 3), q09);
+        assert_eq!(at(4, 1), q05);
+        assert_eq!(at(4, 0), q05);
+        assert_eq!(at(4, 2), q05);
         // Column 3 belongs to the tip's square only.
-        assert_eq!(at(4, 3), 0.9);
+        assert_eq!(at(4, 3), q09);
         assert_eq!(at(0, 7), 1.0);
         assert_eq!(at(1, 6), 1.0);
         assert_eq!(at(2, 7), 0.0);
@@ -448,7 +461,8 @@ mod tests {
         guidance(track, 0, GuidanceMode::Window, s, &mut w).unwrap();
         guidance(track, 0, GuidanceMode::Causal, s, &mut c).unwrap();
         // Window at t = 0 sees (12, 10) at local (4, 6); causal does not.
-        assert_eq!(w[4 * s + 7], 0.7);
+        // 0.7 * 255 = 178.5 -> 179.
+        assert_eq!(w[4 * s + 7], 179.0 / 255.0);
         assert_eq!(c[4 * s + 7], 0.0);
         assert_eq!(c[4 * s + 5], 1.0);
         // At the last observed frame both modes agree.
@@ -476,8 +490,9 @@ mod tests {
         for i in 0..3 * s * s {
             assert_eq!(obs[i], f32::from(obs8[i]) / 255.0);
         }
+        // The f32 guidance is the stored byte / 255, bit for bit (method.md §4).
         for i in 3 * s * s..4 * s * s {
-            assert_eq!(obs8[i], libm::roundf(obs[i] * 255.0) as u8);
+            assert_eq!(obs[i].to_bits(), (f32::from(obs8[i]) / 255.0).to_bits());
         }
         // 0.45 * 255 = 114.75 -> 115.
         assert!(obs8[3 * s * s..].contains(&115));

@@ -3,11 +3,11 @@
 
 mod common;
 
-use common::{Rng, arch_json, random_weights, tiny};
+use common::{Rng, arch_json, random_weights, random_weights_with, tensors, tiny};
 use sutureformer_core::Error;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
-use sutureformer_core::model::{Model, Runtime, Stream};
+use sutureformer_core::model::{Architecture, Model, Runtime, Stream, kept_frame};
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::rollout::{Encode, predict};
 
@@ -172,50 +172,299 @@ fn inconsistent_files_name_the_problem() {
     );
 }
 
-#[test]
-fn streaming_equals_full_recompute_and_rewinds() {
+/// A straightforward full-sequence forward of the encoder, written independently of the
+/// runtime (plain loops over the tensors as the `safetensors` crate reads them, `f64`
+/// accumulation, all frames at once with a causal attention mask): the outputs after
+/// the final LayerNorm of the frames `frames` (indices into `images`/`coords`), each at
+/// its frame index's position-embedding row.
+fn reference_outputs(
+    bytes: &[u8],
+    a: &Architecture,
+    crop: usize,
+    images: &[f32],
+    coords: &[Point],
+    frames: &[usize],
+) -> Vec<Vec<f64>> {
+    let w = tensors(bytes);
+    let t = |name: &str| &w[name][..];
+    let linear = |name: &str, x: &[f64]| -> Vec<f64> {
+        let (wt, b) = (t(&format!("{name}.weight")), t(&format!("{name}.bias")));
+        let n_out = b.len();
+        (0..n_out)
+            .map(|o| {
+                let row = &wt[o * x.len()..][..x.len()];
+                f64::from(b[o])
+                    + row
+                        .iter()
+                        .zip(x)
+                        .map(|(&w, &v)| f64::from(w) * v)
+                        .sum::<f64>()
+            })
+            .collect()
+    };
+    let layer_norm = |name: &str, x: &[f64]| -> Vec<f64> {
+        let (g, b) = (t(&format!("{name}.weight")), t(&format!("{name}.bias")));
+        let n = x.len() as f64;
+        let mean = x.iter().sum::<f64>() / n;
+        let var = x.iter().map(|v| (v - mean) * (v - mean)).sum::<f64>() / n;
+        let inv = 1.0 / (var + 1e-5).sqrt();
+        x.iter()
+            .enumerate()
+            .map(|(i, v)| (v - mean) * inv * f64::from(g[i]) + f64::from(b[i]))
+            .collect()
+    };
+    let coord = |name: &str, p: Point| -> Vec<f64> {
+        let q = a.coord_freqs;
+        let mut f = vec![0.0; 4 * q];
+        for j in 0..q {
+            let s = f64::from(1u32 << j);
+            let (x, y) = (f64::from(p.x) * s, f64::from(p.y) * s);
+            (f[j], f[q + j], f[2 * q + j], f[3 * q + j]) = (x.sin(), x.cos(), y.sin(), y.cos());
+        }
+        let h: Vec<f64> = linear(&format!("{name}.l0"), &f)
+            .into_iter()
+            .map(|v| v.max(0.0))
+            .collect();
+        linear(&format!("{name}.l1"), &h)
+    };
+    let fl = 4 * crop * crop;
+    let d = a.d_model;
+    // Per-frame embeddings.
+    let mut h: Vec<Vec<f64>> = frames
+        .iter()
+        .map(|&k| {
+            let ch = a.cnn_channels.as_slice();
+            let mut x: Vec<f64> = images[k * fl..][..fl]
+                .iter()
+                .map(|&v| f64::from(v))
+                .collect();
+            let mut size = crop;
+            for (i, &s) in a.cnn_strides.as_slice().iter().enumerate() {
+                let (ci, co) = (ch[i], ch[i + 1]);
+                let out = (size - 1) / s + 1;
+                let (wt, b) = (t(&format!("cnn.{i}.weight")), t(&format!("cnn.{i}.bias")));
+                let mut y = vec![0.0; co * out * out];
+                for o in 0..co {
+                    for r in 0..out {
+                        for c in 0..out {
+                            let mut acc = f64::from(b[o]);
+                            for i2 in 0..ci {
+                                for dr in 0..3 {
+                                    for dc in 0..3 {
+                                        let (rr, cc) =
+                                            ((r * s + dr) as i64 - 1, (c * s + dc) as i64 - 1);
+                                        if rr < 0
+                                            || cc < 0
+                                            || rr >= size as i64
+                                            || cc >= size as i64
+                                        {
+                                            continue;
+                                        }
+                                        let wv = wt[((o * ci + i2) * 3 + dr) * 3 + dc];
+                                        acc += f64::from(wv)
+                                            * x[(i2 * size + rr as usize) * size + cc as usize];
+                                    }
+                                }
+                            }
+                            y[(o * out + r) * out + c] = acc.max(0.0);
+                        }
+                    }
+                }
+                x = y;
+                size = out;
+            }
+            let last = ch[ch.len() - 1];
+            let pooled: Vec<f64> = (0..last)
+                .map(|c| {
+                    x[c * size * size..][..size * size].iter().sum::<f64>() / (size * size) as f64
+                })
+                .collect();
+            let mut cat = linear("cnn_proj", &pooled);
+            cat.extend(coord("coord_obs", coords[k]));
+            let mut e = linear("obs_proj", &cat);
+            for (v, p) in e.iter_mut().zip(&t("pos_table")[k * d..][..d]) {
+                *v += f64::from(*p);
+            }
+            e
+        })
+        .collect();
+    let n = frames.len();
+    let (heads, dh) = (a.n_heads, d / a.n_heads);
+    for l in 0..a.n_layers {
+        let qkv: Vec<Vec<f64>> = h
+            .iter()
+            .map(|x| linear(&format!("layers.{l}.attn.in_proj"), x))
+            .collect();
+        let mut next = Vec::with_capacity(n);
+        for i in 0..n {
+            let mut o = vec![0.0; d];
+            for hd in 0..heads {
+                let q = &qkv[i][hd * dh..][..dh];
+                // Causal mask: query i attends to keys 0..=i, all at once.
+                let scores: Vec<f64> = (0..=i)
+                    .map(|j| {
+                        let k = &qkv[j][d + hd * dh..][..dh];
+                        q.iter().zip(k).map(|(a, b)| a * b).sum::<f64>() / (dh as f64).sqrt()
+                    })
+                    .collect();
+                let max = scores.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+                let e: Vec<f64> = scores.iter().map(|s| (s - max).exp()).collect();
+                let z: f64 = e.iter().sum();
+                for (j, ej) in e.iter().enumerate() {
+                    let v = &qkv[j][2 * d + hd * dh..][..dh];
+                    for (oo, vv) in o[hd * dh..][..dh].iter_mut().zip(v) {
+                        *oo += ej / z * vv;
+                    }
+                }
+            }
+            let attn = linear(&format!("layers.{l}.attn.out_proj"), &o);
+            let x: Vec<f64> = h[i].iter().zip(&attn).map(|(a, b)| a + b).collect();
+            let x = layer_norm(&format!("layers.{l}.norm1"), &x);
+            let ff: Vec<f64> = linear(&format!("layers.{l}.ff.l0"), &x)
+                .into_iter()
+                .map(|v| 0.5 * v * (1.0 + libm::erf(v / std::f64::consts::SQRT_2)))
+                .collect();
+            let ff = linear(&format!("layers.{l}.ff.l1"), &ff);
+            let x: Vec<f64> = x.iter().zip(&ff).map(|(a, b)| a + b).collect();
+            next.push(layer_norm(&format!("layers.{l}.norm2"), &x));
+        }
+        h = next;
+    }
+    h.iter().map(|x| layer_norm("final_norm", x)).collect()
+}
+
+/// `max |got - want| / max |want|`.
+fn rel_err(got: &[f32], want: &[f64]) -> f64 {
+    let scale = want.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    let err = got
+        .iter()
+        .zip(want)
+        .fold(0.0f64, |m, (g, w)| m.max((f64::from(*g) - w).abs()));
+    err / scale
+}
+
+/// Streams `n` frames through a causal model of stride `stride` and checks, after every
+/// push, the streamed `z_ctx` against the independent full-sequence forward of the
+/// observation that ends there (frames [`kept_frame`] selects) and, bit for bit, against
+/// `encode`; then rewinds.
+fn check_stream(stride: usize) {
     let a = tiny();
-    let bytes = random_weights(&a, 4, true);
+    let s = stride.to_string();
+    let meta = [("guidance_mode", "causal"), ("obs_stride", s.as_str())];
+    let bytes = random_weights_with(&a, 4, Some(&meta));
     let model = Model::from_safetensors(&bytes, 0.07)
         .unwrap()
         .with_crop(CROP)
         .unwrap();
+    assert_eq!(
+        (model.guidance(), model.obs_stride()),
+        (GuidanceMode::Causal, stride)
+    );
     let n = 12;
     let (images, coords) = frames(n, 9);
     let fl = model.frame_len();
     let mut memory = vec![0.0; model.stream_len(n)];
-    let mut stream = Stream::new(&model, GuidanceMode::Causal, n, &mut memory).unwrap();
+    let mut stream = Stream::new(&model, n, &mut memory).unwrap();
     assert!(stream.z_ctx().is_none());
     let mut scratch = vec![0.0; model.scratch_len(n)];
     let mut z = vec![0.0; model.d_model()];
     let mut streamed = Vec::new();
     for t in 0..n {
         stream.push(&images[t * fl..][..fl], coords[t]).unwrap();
+        let kept: Vec<usize> = (0..=t).filter(|&k| kept_frame(k, t + 1, stride)).collect();
+        let want = reference_outputs(&bytes, &a, CROP, &images, &coords, &kept);
+        let got = stream.z_ctx().unwrap();
+        let err = rel_err(got, want.last().unwrap());
+        assert!(err < 1e-5, "stride {stride} frame {t}: rel err {err:e}");
         model
             .encode(&images[..(t + 1) * fl], &coords[..=t], &mut scratch, &mut z)
             .unwrap();
-        let s = stream.z_ctx().unwrap();
         assert!(
-            s.iter().zip(&z).all(|(a, b)| a.to_bits() == b.to_bits()),
-            "frame {t}"
+            got.iter().zip(&z).all(|(a, b)| a.to_bits() == b.to_bits()),
+            "stride {stride} frame {t}: stream and encode differ"
         );
-        streamed.push(s.to_vec());
+        streamed.push(got.to_vec());
     }
-    // The output at t is final: later frames do not change it (causal).
+    // Cached outputs are final: later frames do not change them (causal). Off-stride
+    // frames other than the newest are not kept.
     for (t, want) in streamed.iter().enumerate() {
-        assert_eq!(stream.output(t).unwrap(), &want[..]);
+        match stream.output(t) {
+            Some(o) => assert_eq!(o, &want[..]),
+            None => assert!(t % stride != 0 && t + 1 < n, "frame {t} lost"),
+        }
     }
     assert!(matches!(
         stream.push(&images[..fl], coords[0]),
         Err(Error::CapacityExceeded { .. })
     ));
-    stream.rewind(5).unwrap();
-    assert!(stream.rewind(6).is_err());
-    for t in 5..n {
+    // Rewind to the frame after an on-stride one (frame 6 is on every tested stride).
+    stream.rewind(7).unwrap();
+    assert!(stream.rewind(8).is_err());
+    for t in 7..n {
         stream.push(&images[t * fl..][..fl], coords[t]).unwrap();
     }
     assert_eq!(stream.z_ctx().unwrap(), &streamed[n - 1][..]);
-    assert!(Stream::new(&model, GuidanceMode::Window, n, &mut memory).is_err());
+    if stride > 1 {
+        // Frame 7 is off the stride: its output is gone once frame 8 arrives.
+        assert!(stream.rewind(8).is_err());
+    }
+}
+
+#[test]
+fn streaming_equals_an_independent_full_forward() {
+    check_stream(1);
+}
+
+#[test]
+fn strided_streaming_equals_an_independent_full_forward() {
+    check_stream(3);
+    check_stream(2);
+}
+
+#[test]
+fn the_guidance_mode_and_stride_come_from_the_model() {
+    let a = tiny();
+    let window = random_weights(&a, 4, true);
+    let model = Model::from_safetensors(&window, 0.07)
+        .unwrap()
+        .with_crop(CROP)
+        .unwrap();
+    // No mode in the metadata: window (the reference), which never streams.
+    assert_eq!(
+        (model.guidance(), model.obs_stride()),
+        (GuidanceMode::Window, 1)
+    );
+    let mut memory = vec![0.0; model.stream_len(4)];
+    assert!(matches!(
+        Stream::new(&model, 4, &mut memory),
+        Err(Error::Unsupported { .. })
+    ));
+    // A manifest may set what the metadata leaves open ...
+    let causal = model.clone().with_guidance(GuidanceMode::Causal).unwrap();
+    Stream::new(&causal, 4, &mut memory).unwrap();
+    assert_eq!(model.clone().with_obs_stride(4).unwrap().obs_stride(), 4);
+    assert!(model.clone().with_obs_stride(0).is_err());
+    // ... but not contradict it.
+    let stated = random_weights_with(
+        &a,
+        4,
+        Some(&[("guidance_mode", "causal"), ("obs_stride", "2")]),
+    );
+    let m = Model::from_safetensors(&stated, 0.07).unwrap();
+    assert!(m.clone().with_guidance(GuidanceMode::Window).is_err());
+    assert!(m.clone().with_guidance(GuidanceMode::Causal).is_ok());
+    assert!(m.clone().with_obs_stride(3).is_err());
+    assert!(m.with_obs_stride(2).is_ok());
+    for (k, v) in [
+        ("guidance_mode", "sliding"),
+        ("obs_stride", "0"),
+        ("obs_stride", "-1"),
+        ("obs_stride", "3x"),
+        ("obs_stride", "100000"),
+    ] {
+        let bad = random_weights_with(&a, 4, Some(&[(k, v)]));
+        assert!(Model::from_safetensors(&bad, 0.07).is_err(), "{k} = {v}");
+    }
 }
 
 #[test]
@@ -244,7 +493,8 @@ fn limits_and_bad_inputs_are_errors() {
         })
     ));
     let mut memory = vec![0.0; model.stream_len(m + 1)];
-    assert!(Stream::new(&model, GuidanceMode::Causal, m + 1, &mut memory).is_err());
+    let causal = model.clone().with_guidance(GuidanceMode::Causal).unwrap();
+    assert!(Stream::new(&causal, m + 1, &mut memory).is_err());
     // Wrong lengths, non-finite values, small buffers.
     assert!(
         model

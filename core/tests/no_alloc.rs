@@ -80,14 +80,17 @@ fn inference_never_allocates() {
     assert_eq!(ALLOCATIONS.swap(0, Ordering::SeqCst), 1);
 
     ARMED.with(|a| a.set(true));
-    let model = Model::from_safetensors(WEIGHTS, 0.05).unwrap();
+    let model = Model::from_safetensors(WEIGHTS, 0.05)
+        .unwrap()
+        .with_guidance(GuidanceMode::Causal)
+        .unwrap();
     model
         .encode(&images, &coords, &mut scratch, &mut z)
         .unwrap();
     let out = model
         .step(&z, coords[2], Point::new(0.5, 0.5), 0.5, &mut scratch)
         .unwrap();
-    let mut stream = Stream::new(&model, GuidanceMode::Causal, t, &mut memory).unwrap();
+    let mut stream = Stream::new(&model, t, &mut memory).unwrap();
     for (k, &c) in coords.iter().enumerate() {
         stream.push(&images[k * fl..][..fl], c).unwrap();
     }

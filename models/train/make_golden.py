@@ -20,7 +20,7 @@ import torch
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from sutureformer_train.golden import GOLDEN_ARCHS, MODES, folder_sizes, write_golden  # noqa: E402
+from sutureformer_train.golden import GOLDEN, folder_sizes, write_golden  # noqa: E402
 
 REPO = Path(__file__).resolve().parents[2]
 TOLERANCE = 1e-4
@@ -28,16 +28,15 @@ TOLERANCE = 1e-4
 
 def generate(out_root: Path) -> list[str]:
     failures = []
-    for shape in GOLDEN_ARCHS:
-        for mode in MODES:
-            result = write_golden(out_root, shape, mode)
-            for backend, outs in result.items():
-                line = " ".join(
-                    f"{k}: abs {v['max_abs']:.2e} rel {v['max_rel']:.2e}" for k, v in outs.items()
-                )
-                print(f"{shape}-{mode:6} {backend:11} {line}")
-                failures += [f"{shape}-{mode} {backend} {k}" for k, v in outs.items()
-                             if v["max_rel"] > TOLERANCE]
+    for folder in GOLDEN:
+        result = write_golden(out_root, folder)
+        for backend, outs in result.items():
+            line = " ".join(
+                f"{k}: abs {v['max_abs']:.2e} rel {v['max_rel']:.2e}" for k, v in outs.items()
+            )
+            print(f"{folder:22} {backend:11} {line}")
+            failures += [f"{folder} {backend} {k}" for k, v in outs.items()
+                         if v["max_rel"] > TOLERANCE]
     return failures
 
 

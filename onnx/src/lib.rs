@@ -18,6 +18,7 @@ use std::path::Path;
 use std::sync::Arc;
 
 use sutureformer_core::geometry::{N_ACTIONS, Point};
+use sutureformer_core::model::{MAX_OBS_STRIDE, kept_frame};
 use sutureformer_core::rollout::{Encode, Policy, PolicyOutput};
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::dims;
@@ -49,6 +50,7 @@ pub struct OnnxBackend {
     policy: Plan,
     crop: usize,
     z_len: usize,
+    obs_stride: usize,
 }
 
 fn tract_err(graph: &'static str) -> impl Fn(TractError) -> OnnxError {
@@ -122,7 +124,32 @@ impl OnnxBackend {
             policy,
             crop,
             z_len,
+            obs_stride: 1,
         })
+    }
+
+    /// The same backend for a model trained with observation stride `stride` (the
+    /// manifest's `obs_stride`, data-format.md §4). [`Encode::encode`] then passes every
+    /// observed frame to the encoder graph at its own time index — so its
+    /// position-embedding row is its frame index — and marks the frames that
+    /// [`kept_frame`] drops as padding in `mask`: the graph's padding mask keeps them out
+    /// of attention, and the last observed frame (always kept) gives `z_ctx`.
+    pub fn with_obs_stride(mut self, stride: usize) -> Result<Self, OnnxError> {
+        if stride == 0 || stride > MAX_OBS_STRIDE {
+            return Err(sutureformer_core::Error::OutOfRange {
+                what: "observation stride (1..=512)",
+                index: 0,
+                value: stride as f64,
+            }
+            .into());
+        }
+        self.obs_stride = stride;
+        Ok(self)
+    }
+
+    /// The observation stride.
+    pub fn obs_stride(&self) -> usize {
+        self.obs_stride
     }
 
     /// Loads `encoder.onnx` and `policy.onnx` from files.
@@ -236,7 +263,10 @@ impl Encode for OnnxBackend {
         let t = coords.len();
         check("z_ctx", self.z_len, z_ctx.len())?;
         let flat_coords: Vec<f32> = coords.iter().flat_map(|p| [p.x, p.y]).collect();
-        let z = self.encode_batch(1, t, images, &flat_coords, &vec![1.0; t])?;
+        let mask: Vec<f32> = (0..t)
+            .map(|k| f32::from(u8::from(kept_frame(k, t, self.obs_stride))))
+            .collect();
+        let z = self.encode_batch(1, t, images, &flat_coords, &mask)?;
         z_ctx.copy_from_slice(&z);
         Ok(())
     }

@@ -1,21 +1,49 @@
-//! tract vs PyTorch on the golden bundles (tests/golden/): encoder output, policy logits
-//! and magnitude within 1e-4 relative, and a full rollout through core's loop within
-//! 0.01 px.
+//! tract vs PyTorch on the golden bundles (tests/golden/; crop, extrapolator and
+//! observation stride from each `model.json`): encoder output, policy logits and
+//! magnitude within 1e-4 relative, and a full rollout through core's loop within 0.01 px.
 
 use std::path::{Path, PathBuf};
 
 use safetensors::SafeTensors;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
-use sutureformer_core::rollout::rollout;
+use sutureformer_core::rollout::{Encode, rollout};
 use sutureformer_onnx::OnnxBackend;
 
-const BUNDLES: [&str; 4] = [
-    "teacher-window",
-    "teacher-causal",
-    "student-window",
-    "student-causal",
-];
+/// Every folder of tests/golden that holds a bundle.
+fn bundles() -> Vec<String> {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden");
+    let mut names: Vec<String> = std::fs::read_dir(&root)
+        .unwrap()
+        .filter_map(|e| {
+            let e = e.unwrap();
+            e.path()
+                .join("model.json")
+                .exists()
+                .then(|| e.file_name().to_string_lossy().into_owned())
+        })
+        .collect();
+    names.sort();
+    assert!(names.len() >= 6, "golden bundles missing: {names:?}");
+    names
+}
+
+/// What the backend needs from a golden folder's `model.json`.
+struct Manifest {
+    crop: usize,
+    extrapolator: Extrapolator,
+    obs_stride: usize,
+}
+
+fn manifest(dir: &Path) -> Manifest {
+    let v: serde_json::Value =
+        serde_json::from_slice(&std::fs::read(dir.join("model.json")).unwrap()).unwrap();
+    Manifest {
+        crop: v["crop_size"].as_u64().unwrap() as usize,
+        extrapolator: v["extrapolator"].as_str().unwrap().parse().unwrap(),
+        obs_stride: v["obs_stride"].as_u64().unwrap() as usize,
+    }
+}
 
 fn golden(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR"))
@@ -55,10 +83,13 @@ fn rel(got: &[f32], want: &[f32]) -> f32 {
 
 #[test]
 fn tract_matches_pytorch_on_every_golden_bundle() {
-    for name in BUNDLES {
-        let dir = golden(name);
+    for name in bundles() {
+        let dir = golden(&name);
+        let m = manifest(&dir);
         let mut backend =
-            OnnxBackend::from_files(&dir.join("encoder.onnx"), &dir.join("policy.onnx"), 128)
+            OnnxBackend::from_files(&dir.join("encoder.onnx"), &dir.join("policy.onnx"), m.crop)
+                .unwrap()
+                .with_obs_stride(m.obs_stride)
                 .unwrap();
         let ib = std::fs::read(dir.join("inputs.safetensors")).unwrap();
         let ob = std::fs::read(dir.join("outputs.safetensors")).unwrap();
@@ -70,9 +101,23 @@ fn tract_matches_pytorch_on_every_golden_bundle() {
         let (b, t) = (crops.shape()[0], crops.shape()[1]);
         let images: Vec<f32> = crops.data().iter().map(|&v| f32::from(v) / 255.0).collect();
         let coords = f32s(&inputs, "coords");
-        let mask = f32s(&inputs, "mask");
+        let n_obs = i64s(&inputs, "n_obs");
+        let fl = 4 * m.crop * m.crop;
+        let d = backend.z_len();
 
-        let z = backend.encode_batch(b, t, &images, &coords, &mask).unwrap();
+        // Each sample's observed frames through the backend (which masks the frames its
+        // observation stride drops).
+        let mut z = vec![0.0f32; b * d];
+        for s in 0..b {
+            let n = n_obs[s] as usize;
+            let observed: Vec<Point> = (0..n)
+                .map(|i| Point::new(coords[(s * t + i) * 2], coords[(s * t + i) * 2 + 1]))
+                .collect();
+            let frames = &images[s * t * fl..][..n * fl];
+            backend
+                .encode(frames, &observed, &mut z[s * d..][..d])
+                .unwrap();
+        }
         let want_z = f32s(&outputs, "z_ctx");
         let r = rel(&z, &want_z);
         assert!(r < 1e-4, "{name}: z_ctx rel {r}");
@@ -95,13 +140,11 @@ fn tract_matches_pytorch_on_every_golden_bundle() {
         );
 
         // Full rollout through core's loop, per sample, on tract's own z_ctx.
-        let n_obs = i64s(&inputs, "n_obs");
         let fs = i64s(&inputs, "frame_size");
         let frame = FrameSize::new(fs[0] as u32, fs[1] as u32).unwrap();
         let n_pred = i64s(&inputs, "n_pred")[0] as usize;
         let want_pos = f32s(&outputs, "rollout_positions");
         let want_goal = f32s(&outputs, "rollout_guidance");
-        let d = backend.z_len();
         for s in 0..b {
             let observed: Vec<Point> = (0..n_obs[s] as usize)
                 .map(|i| Point::new(coords[(s * t + i) * 2], coords[(s * t + i) * 2 + 1]))
@@ -115,7 +158,7 @@ fn tract_matches_pytorch_on_every_golden_bundle() {
                 &z[s * d..(s + 1) * d],
                 &observed,
                 frame,
-                Extrapolator::Quadratic,
+                m.extrapolator,
                 &mut goals,
                 &mut path,
             )
@@ -143,8 +186,9 @@ fn tract_matches_pytorch_on_every_golden_bundle() {
 #[test]
 fn wrong_shapes_are_errors() {
     let dir = golden("student-causal");
+    let crop = manifest(&dir).crop;
     let backend =
-        OnnxBackend::from_files(&dir.join("encoder.onnx"), &dir.join("policy.onnx"), 128).unwrap();
+        OnnxBackend::from_files(&dir.join("encoder.onnx"), &dir.join("policy.onnx"), crop).unwrap();
     assert!(
         backend
             .encode_batch(1, 2, &[0.0; 10], &[0.0; 4], &[1.0; 2])
@@ -155,5 +199,6 @@ fn wrong_shapes_are_errors() {
             .policy_batch(&[0.0; 3], &[0.0; 2], &[0.0; 2], &[0.0])
             .is_err()
     );
-    assert!(OnnxBackend::from_bytes(b"not onnx", b"", 128).is_err());
+    assert!(OnnxBackend::from_bytes(b"not onnx", b"", crop).is_err());
+    assert!(backend.clone().with_obs_stride(0).is_err());
 }

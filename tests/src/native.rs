@@ -38,12 +38,14 @@ macro_rules! bundle {
     };
 }
 
-/// The four golden folders.
-pub const BUNDLES: [Bundle; 4] = [
+/// The golden folders (models/train/sutureformer_train/golden.py, `GOLDEN`).
+pub const BUNDLES: [Bundle; 6] = [
     bundle!("teacher-window"),
     bundle!("teacher-causal"),
     bundle!("student-window"),
     bundle!("student-causal"),
+    bundle!("student-causal-s3"),
+    bundle!("student-window-circle"),
 ];
 
 /// `tests/golden/native-hash.txt`: lines `<folder> <16 hex digits>`, `#` comments.
@@ -73,6 +75,7 @@ struct Manifest {
     mode: GuidanceMode,
     extrapolator: Extrapolator,
     crop: usize,
+    obs_stride: usize,
 }
 
 fn manifest(text: &str) -> Result<Manifest> {
@@ -90,7 +93,17 @@ fn manifest(text: &str) -> Result<Manifest> {
         mode: text("guidance_mode")?.parse()?,
         extrapolator: text("extrapolator")?.parse()?,
         crop: num("crop_size")? as usize,
+        obs_stride: num("obs_stride")? as usize,
     })
+}
+
+/// The native model of a golden folder, configured from its manifest as a bundle loader
+/// does (`δ_max`, crop, guidance mode, observation stride).
+fn model<'a>(b: &'a Bundle, m: &Manifest) -> Result<Model<'a>> {
+    Ok(Model::from_safetensors(b.weights, m.delta_max)?
+        .with_crop(m.crop)?
+        .with_guidance(m.mode)?
+        .with_obs_stride(m.obs_stride)?)
 }
 
 /// The data of tensor `name`, checked to be `dtype` with `len` elements.
@@ -226,11 +239,13 @@ impl Native {
     }
 }
 
-/// Runs the native runtime on one folder: per-frame features, the streamed per-frame
-/// outputs, `encode` (checked bit-equal to the stream), the policy batch and the rollout.
+/// Runs the native runtime on one folder: per-frame features, the per-frame outputs (the
+/// `z_ctx` of the observation ending at each frame: streamed for `causal` models, checked
+/// bit-equal to `encode` of that prefix; `encode` of each prefix for `window` models, which
+/// do not stream), `encode` of the whole observation, the policy batch and the rollout.
 pub fn run_bundle(b: &Bundle) -> Result<Native> {
     let m = manifest(b.manifest)?;
-    let model = Model::from_safetensors(b.weights, m.delta_max)?.with_crop(m.crop)?;
+    let model = model(b, &m)?;
     let (d, f) = (model.d_model(), model.architecture().cnn_feat);
     let fl = model.frame_len();
     let inp = inputs(b.inputs, m.crop, d)?;
@@ -251,38 +266,48 @@ pub fn run_bundle(b: &Bundle) -> Result<Native> {
         )
         .into());
     }
+    let causal = m.mode == GuidanceMode::Causal;
     for s in 0..B {
         let n = inp.n_obs[s];
         let frames = &images[s * T * fl..][..T * fl];
         let coords = points(&inp.coords[s * T * 2..][..n * 2]);
-        // Both modes use the causal attention mask, so the per-frame outputs of a full
-        // sequence are those of its prefixes: the stream's outputs.
-        let mut stream = Stream::new(&model, GuidanceMode::Causal, T, &mut memory)?;
-        for t in 0..n {
-            stream.push(&frames[t * fl..][..fl], coords[t])?;
-            let missing = || format!("{}: stream lost frame {t}", b.name);
-            out.cnn_features[(s * T + t) * f..][..f]
-                .copy_from_slice(stream.features(t).ok_or_else(missing)?);
-            out.z_frames[(s * T + t) * d..][..d]
-                .copy_from_slice(stream.output(t).ok_or_else(missing)?);
-        }
-        for t in n..T {
+        for t in 0..T {
             let dst = &mut out.cnn_features[(s * T + t) * f..][..f];
             model.frame_features(&frames[t * fl..][..fl], &mut scratch, dst)?;
         }
-        let z = &mut out.z_ctx[s * d..][..d];
-        model.encode(&frames[..n * fl], &coords, &mut scratch, z)?;
-        let streamed = stream.z_ctx().ok_or("empty stream")?;
-        if z.iter()
-            .zip(streamed)
-            .any(|(a, b)| a.to_bits() != b.to_bits())
-        {
-            return Err(format!(
-                "{} sample {s}: streamed z_ctx differs from the full recompute",
-                b.name
-            )
-            .into());
+        let mut stream = if causal {
+            Some(Stream::new(&model, T, &mut memory)?)
+        } else {
+            None
+        };
+        let mut z = vec![0.0f32; d];
+        for t in 0..n {
+            model.encode(&frames[..(t + 1) * fl], &coords[..=t], &mut scratch, &mut z)?;
+            if let Some(stream) = stream.as_mut() {
+                stream.push(&frames[t * fl..][..fl], coords[t])?;
+                let lost = || format!("{}: stream lost frame {t}", b.name);
+                let same = |a: &[f32], b: &[f32]| {
+                    a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+                };
+                if !same(stream.z_ctx().ok_or_else(lost)?, &z) {
+                    return Err(format!(
+                        "{} sample {s} frame {t}: streamed z_ctx differs from encode",
+                        b.name
+                    )
+                    .into());
+                }
+                let feat = &out.cnn_features[(s * T + t) * f..][..f];
+                if !same(stream.features(t).ok_or_else(lost)?, feat) {
+                    return Err(format!(
+                        "{} sample {s} frame {t}: streamed CNN feature differs",
+                        b.name
+                    )
+                    .into());
+                }
+            }
+            out.z_frames[(s * T + t) * d..][..d].copy_from_slice(&z);
         }
+        out.z_ctx[s * d..][..d].copy_from_slice(&z);
     }
     for i in 0..P {
         let r = model.step(
@@ -403,7 +428,7 @@ pub fn check_parity(b: &Bundle, got: &Native) -> Result<String> {
 /// [`observe::guidance`]).
 pub fn check_guidance(b: &Bundle) -> Result<()> {
     let m = manifest(b.manifest)?;
-    let d = Model::from_safetensors(b.weights, m.delta_max)?.d_model();
+    let d = model(b, &m)?.d_model();
     let inp = inputs(b.inputs, m.crop, d)?;
     let s = m.crop;
     let plane = s * s;

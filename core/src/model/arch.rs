@@ -1,10 +1,10 @@
 //! Architecture sizes of the family and the tensor list they imply (WEIGHTS.md).
 
-use core::fmt::Write;
+use core::fmt::{self, Write};
 
-use super::Name;
 use super::json::Cursor;
 use crate::geometry::N_ACTIONS;
+use crate::name::Name;
 use crate::{Error, Result};
 
 /// The most convolutions an architecture may have.
@@ -121,22 +121,91 @@ pub(crate) mod slot {
     pub const HEADS: usize = 16;
 }
 
-const LAYER_PARTS: [&str; slot::PER_LAYER] = [
-    "attn.in_proj.weight",
-    "attn.in_proj.bias",
-    "attn.out_proj.weight",
-    "attn.out_proj.bias",
-    "norm1.weight",
-    "norm1.bias",
-    "ff.l0.weight",
-    "ff.l0.bias",
-    "ff.l1.weight",
-    "ff.l1.bias",
-    "norm2.weight",
-    "norm2.bias",
+/// A size of the architecture that a tensor dimension takes.
+#[derive(Debug, Clone, Copy)]
+enum Dim {
+    /// `cnn_feat`.
+    Feat,
+    /// The last CNN channel count.
+    LastCh,
+    /// `4 coord_freqs`.
+    CoordIn,
+    /// `coord_hidden`.
+    CoordHidden,
+    /// `coord_out`.
+    CoordOut,
+    /// `d_model`.
+    D,
+    /// `3 d_model`.
+    ThreeD,
+    /// `d_ff`.
+    Ff,
+    /// `cnn_feat + coord_out`.
+    FeatCoord,
+    /// `max_len`.
+    MaxLen,
+    /// `step_dim`.
+    Step,
+    /// 1.
+    One,
+}
+
+use Dim::*;
+
+/// A fixed tensor: its name and its shape in architecture sizes.
+type Entry = (&'static str, &'static [Dim]);
+
+/// The family's tensor table (WEIGHTS.md), the one place the names and shapes of the
+/// fixed tensors are written: [`Architecture::tensor`] and the loader's name lookup both
+/// read it. Between the convolutions and the layers, in slot order from [`slot::PROJ`]:
+const MID: [Entry; slot::LAYERS] = [
+    ("cnn_proj.weight", &[Feat, LastCh]),
+    ("cnn_proj.bias", &[Feat]),
+    ("coord_obs.l0.weight", &[CoordHidden, CoordIn]),
+    ("coord_obs.l0.bias", &[CoordHidden]),
+    ("coord_obs.l1.weight", &[CoordOut, CoordHidden]),
+    ("coord_obs.l1.bias", &[CoordOut]),
+    ("obs_proj.weight", &[D, FeatCoord]),
+    ("obs_proj.bias", &[D]),
+    ("pos_table", &[MaxLen, D]),
 ];
 
-const COORD_PARTS: [&str; 4] = ["l0.weight", "l0.bias", "l1.weight", "l1.bias"];
+/// Each Transformer layer's tensors, `layers.{l}.` + name, in slot order from
+/// [`slot::IN_PROJ`].
+const LAYER: [Entry; slot::PER_LAYER] = [
+    ("attn.in_proj.weight", &[ThreeD, D]),
+    ("attn.in_proj.bias", &[ThreeD]),
+    ("attn.out_proj.weight", &[D, D]),
+    ("attn.out_proj.bias", &[D]),
+    ("norm1.weight", &[D]),
+    ("norm1.bias", &[D]),
+    ("ff.l0.weight", &[Ff, D]),
+    ("ff.l0.bias", &[Ff]),
+    ("ff.l1.weight", &[D, Ff]),
+    ("ff.l1.bias", &[D]),
+    ("norm2.weight", &[D]),
+    ("norm2.bias", &[D]),
+];
+
+/// After the layers, in slot order from [`slot::FINAL_NORM`] (the heads follow).
+const TAIL: [Entry; slot::HEADS] = [
+    ("final_norm.weight", &[D]),
+    ("final_norm.bias", &[D]),
+    ("coord_pos.l0.weight", &[CoordHidden, CoordIn]),
+    ("coord_pos.l0.bias", &[CoordHidden]),
+    ("coord_pos.l1.weight", &[CoordOut, CoordHidden]),
+    ("coord_pos.l1.bias", &[CoordOut]),
+    ("coord_guid.l0.weight", &[CoordHidden, CoordIn]),
+    ("coord_guid.l0.bias", &[CoordHidden]),
+    ("coord_guid.l1.weight", &[CoordOut, CoordHidden]),
+    ("coord_guid.l1.bias", &[CoordOut]),
+    ("coord_rel.l0.weight", &[CoordHidden, CoordIn]),
+    ("coord_rel.l0.bias", &[CoordHidden]),
+    ("coord_rel.l1.weight", &[CoordOut, CoordHidden]),
+    ("coord_rel.l1.bias", &[CoordOut]),
+    ("step.weight", &[Step, One]),
+    ("step.bias", &[Step]),
+];
 
 /// The shape of a tensor (rank at most [`MAX_RANK`]).
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
@@ -378,14 +447,45 @@ impl Architecture {
         out[hidden.len() + 1] = n_out;
     }
 
+    /// The value of a table dimension.
+    fn dim(&self, d: Dim) -> usize {
+        match d {
+            Feat => self.cnn_feat,
+            LastCh => self.cnn_channels.as_slice().last().copied().unwrap_or(0),
+            CoordIn => self.coord_in(),
+            CoordHidden => self.coord_hidden,
+            CoordOut => self.coord_out,
+            D => self.d_model,
+            ThreeD => 3 * self.d_model,
+            Ff => self.d_ff,
+            FeatCoord => self.cnn_feat + self.coord_out,
+            MaxLen => self.max_len,
+            Step => self.step_dim,
+            One => 1,
+        }
+    }
+
+    /// The spec of a table entry, its name after `prefix`.
+    fn entry(&self, prefix: fmt::Arguments<'_>, (name, dims): Entry) -> TensorSpec {
+        let mut n = Name::EMPTY;
+        // Writing to a Name never fails (it truncates).
+        let _ = write!(n, "{prefix}{name}");
+        let mut shape = [0usize; MAX_RANK];
+        for (s, &d) in shape.iter_mut().zip(dims) {
+            *s = self.dim(d);
+        }
+        TensorSpec {
+            name: n,
+            shape: Shape::of(&shape[..dims.len()]),
+        }
+    }
+
     /// Tensor `index` of the canonical order: convolutions, `cnn_proj`, `coord_obs`,
     /// `obs_proj`, `pos_table`, the Transformer layers, `final_norm`, `coord_pos`,
     /// `coord_guid`, `coord_rel`, `step`, `dir_head`, `mag_head` (weight before bias);
     /// `None` past [`tensor_count`](Self::tensor_count).
     pub fn tensor(&self, index: usize) -> Option<TensorSpec> {
         let ch = self.cnn_channels.as_slice();
-        let (d, oc, hc) = (self.d_model, self.coord_out, self.coord_hidden);
-        let mut name = Name::EMPTY;
         let wb = |k: usize| {
             if k.is_multiple_of(2) {
                 "weight"
@@ -393,68 +493,24 @@ impl Architecture {
                 "bias"
             }
         };
-        let coord = |k: usize| match k {
-            0 => Shape::of(&[hc, self.coord_in()]),
-            1 => Shape::of(&[hc]),
-            2 => Shape::of(&[oc, hc]),
-            _ => Shape::of(&[oc]),
-        };
-        let shape;
+        let mut name = Name::EMPTY;
         if index < self.after_convs() {
             let i = index / 2;
-            // Writing to a Name never fails (it truncates).
             let _ = write!(name, "cnn.{i}.{}", wb(index));
-            shape = if index.is_multiple_of(2) {
+            let shape = if index.is_multiple_of(2) {
                 Shape::of(&[ch[i + 1], ch[i], 3, 3])
             } else {
                 Shape::of(&[ch[i + 1]])
             };
-        } else if index < self.after_convs() + slot::LAYERS {
-            let k = index - self.after_convs();
-            let last = ch[ch.len() - 1];
-            (shape, name) = match k {
-                0 => (
-                    Shape::of(&[self.cnn_feat, last]),
-                    Name::from("cnn_proj.weight"),
-                ),
-                1 => (Shape::of(&[self.cnn_feat]), Name::from("cnn_proj.bias")),
-                2..=5 => {
-                    let _ = write!(name, "coord_obs.{}", COORD_PARTS[k - 2]);
-                    (coord(k - 2), name)
-                }
-                6 => (
-                    Shape::of(&[d, self.cnn_feat + oc]),
-                    Name::from("obs_proj.weight"),
-                ),
-                7 => (Shape::of(&[d]), Name::from("obs_proj.bias")),
-                _ => (Shape::of(&[self.max_len, d]), Name::from("pos_table")),
-            };
+            Some(TensorSpec { name, shape })
+        } else if index < self.layer_slot(0) {
+            Some(self.entry(format_args!(""), MID[index - self.after_convs()]))
         } else if index < self.after_layers() {
             let k = index - self.layer_slot(0);
-            let (l, j) = (k / slot::PER_LAYER, k % slot::PER_LAYER);
-            let _ = write!(name, "layers.{l}.{}", LAYER_PARTS[j]);
-            shape = match j {
-                0 => Shape::of(&[3 * d, d]),
-                1 => Shape::of(&[3 * d]),
-                2 => Shape::of(&[d, d]),
-                6 => Shape::of(&[self.d_ff, d]),
-                7 => Shape::of(&[self.d_ff]),
-                8 => Shape::of(&[d, self.d_ff]),
-                _ => Shape::of(&[d]),
-            };
+            let l = k / slot::PER_LAYER;
+            Some(self.entry(format_args!("layers.{l}."), LAYER[k % slot::PER_LAYER]))
         } else if index < self.dir_slot() {
-            let k = index - self.after_layers();
-            (shape, name) = match k {
-                0 => (Shape::of(&[d]), Name::from("final_norm.weight")),
-                1 => (Shape::of(&[d]), Name::from("final_norm.bias")),
-                2..=13 => {
-                    let which = ["coord_pos", "coord_guid", "coord_rel"][(k - 2) / 4];
-                    let _ = write!(name, "{which}.{}", COORD_PARTS[(k - 2) % 4]);
-                    (coord((k - 2) % 4), name)
-                }
-                14 => (Shape::of(&[self.step_dim, 1]), Name::from("step.weight")),
-                _ => (Shape::of(&[self.step_dim]), Name::from("step.bias")),
-            };
+            Some(self.entry(format_args!(""), TAIL[index - self.after_layers()]))
         } else if index < self.tensor_count() {
             let mut dims = [0; MAX_HIDDEN + 2];
             let (head, k) = if index < self.mag_slot() {
@@ -466,54 +522,49 @@ impl Architecture {
             };
             let i = k / 2;
             let _ = write!(name, "{head}.l{i}.{}", wb(k));
-            shape = if k.is_multiple_of(2) {
+            let shape = if k.is_multiple_of(2) {
                 Shape::of(&[dims[i + 1], dims[i]])
             } else {
                 Shape::of(&[dims[i + 1]])
             };
+            Some(TensorSpec { name, shape })
         } else {
-            return None;
+            None
         }
-        Some(TensorSpec { name, shape })
     }
 
     /// The slot a tensor name would have, if it has the form of one of the family's
     /// names (checked exactly afterwards against [`tensor`](Self::tensor)).
     pub(crate) fn slot_of(&self, name: &[u8]) -> Option<usize> {
         let text = core::str::from_utf8(name).ok()?;
-        let (head, rest) = text.split_once('.').unwrap_or((text, ""));
-        fn index(s: &str) -> Option<(usize, &str)> {
-            let (i, r) = s.split_once('.')?;
-            Some((i.parse().ok()?, r))
+        let find = |table: &[Entry], s: &str| table.iter().position(|(n, _)| *n == s);
+        if let Some(k) = find(&MID, text) {
+            return Some(self.after_convs() + k);
         }
+        if let Some(k) = find(&TAIL, text) {
+            return Some(self.after_layers() + k);
+        }
+        let (head, rest) = text.split_once('.')?;
         let wb = |s: &str| match s {
             "weight" => Some(0),
             "bias" => Some(1),
             _ => None,
         };
-        let coord = |s: &str| COORD_PARTS.iter().position(|p| *p == s);
-        let after = self.after_convs();
-        let tail = self.after_layers();
+        fn index(s: &str) -> Option<(usize, &str)> {
+            let (i, r) = s.split_once('.')?;
+            Some((i.parse().ok()?, r))
+        }
         match head {
             "cnn" => {
                 let (i, r) = index(rest)?;
                 (i < self.n_convs()).then_some(())?;
                 Some(self.conv_slot(i) + wb(r)?)
             }
-            "cnn_proj" => Some(after + slot::PROJ + wb(rest)?),
-            "coord_obs" => Some(after + slot::COORD_OBS + coord(rest)?),
-            "obs_proj" => Some(after + slot::OBS_PROJ + wb(rest)?),
-            "pos_table" if rest.is_empty() => Some(after + slot::POS_TABLE),
             "layers" => {
                 let (l, r) = index(rest)?;
                 (l < self.n_layers).then_some(())?;
-                Some(self.layer_slot(l) + LAYER_PARTS.iter().position(|p| *p == r)?)
+                Some(self.layer_slot(l) + find(&LAYER, r)?)
             }
-            "final_norm" => Some(tail + slot::FINAL_NORM + wb(rest)?),
-            "coord_pos" => Some(tail + slot::COORD_POS + coord(rest)?),
-            "coord_guid" => Some(tail + slot::COORD_GUID + coord(rest)?),
-            "coord_rel" => Some(tail + slot::COORD_REL + coord(rest)?),
-            "step" => Some(tail + slot::STEP + wb(rest)?),
             "dir_head" | "mag_head" => {
                 let (l, r) = rest.split_once('.')?;
                 let i: usize = l.strip_prefix('l')?.parse().ok()?;
@@ -706,6 +757,39 @@ mod tests {
         ] {
             assert_eq!(a.slot_of(bad.as_bytes()), None, "{bad}");
         }
+    }
+
+    #[test]
+    fn slot_constants_name_the_table_entries() {
+        let at = |t: &[Entry], k: usize| t[k].0;
+        assert_eq!(at(&MID, slot::PROJ), "cnn_proj.weight");
+        assert_eq!(at(&MID, slot::COORD_OBS), "coord_obs.l0.weight");
+        assert_eq!(at(&MID, slot::OBS_PROJ), "obs_proj.weight");
+        assert_eq!(at(&MID, slot::POS_TABLE), "pos_table");
+        assert_eq!(at(&LAYER, slot::IN_PROJ), "attn.in_proj.weight");
+        assert_eq!(at(&LAYER, slot::OUT_PROJ), "attn.out_proj.weight");
+        assert_eq!(at(&LAYER, slot::NORM1), "norm1.weight");
+        assert_eq!(at(&LAYER, slot::FF0), "ff.l0.weight");
+        assert_eq!(at(&LAYER, slot::FF1), "ff.l1.weight");
+        assert_eq!(at(&LAYER, slot::NORM2), "norm2.weight");
+        assert_eq!(at(&TAIL, slot::FINAL_NORM), "final_norm.weight");
+        assert_eq!(at(&TAIL, slot::COORD_POS), "coord_pos.l0.weight");
+        assert_eq!(at(&TAIL, slot::COORD_GUID), "coord_guid.l0.weight");
+        assert_eq!(at(&TAIL, slot::COORD_REL), "coord_rel.l0.weight");
+        assert_eq!(at(&TAIL, slot::STEP), "step.weight");
+        // Hand-checked shapes of the reference teacher (method.md §5).
+        let a = Architecture::teacher();
+        let spec = |name: &str| {
+            let k = a.slot_of(name.as_bytes()).unwrap();
+            a.tensor(k).unwrap().shape.as_slice().to_vec()
+        };
+        assert_eq!(spec("obs_proj.weight"), [256, 320]);
+        assert_eq!(spec("layers.3.attn.in_proj.weight"), [768, 256]);
+        assert_eq!(spec("layers.0.ff.l1.weight"), [256, 512]);
+        assert_eq!(spec("coord_rel.l0.weight"), [128, 64]);
+        assert_eq!(spec("step.weight"), [32, 1]);
+        assert_eq!(spec("pos_table"), [512, 256]);
+        assert_eq!(spec("cnn_proj.weight"), [256, 128]);
     }
 
     #[test]

@@ -39,9 +39,9 @@
 
 mod arch;
 mod json;
+mod regions;
+mod safetensors;
 mod stream;
-
-use core::fmt;
 
 pub use arch::{
     Architecture, Dims, MAX_CONVS, MAX_DIM, MAX_FREQS, MAX_HIDDEN, MAX_LAYERS, MAX_RANK,
@@ -49,81 +49,18 @@ pub use arch::{
 };
 pub use stream::Stream;
 
+pub use crate::name::{NAME_CAP, Name};
+
 use arch::slot;
-use json::{Header, MAX_ARCH_JSON, unescape};
+use json::{MAX_ARCH_JSON, unescape};
+use regions::Regions;
+use safetensors::Header;
 
 use crate::geometry::{N_ACTIONS, Point};
 use crate::nn::{self, Conv3x3, Linear, Tensor};
-use crate::observe::{CROP, MAX_CROP};
+use crate::observe::{CROP, GuidanceMode, MAX_CROP};
 use crate::rollout::{Encode, Policy, PolicyOutput};
 use crate::{Error, Result};
-
-/// The most bytes a [`Name`] keeps.
-pub const NAME_CAP: usize = 47;
-
-/// A short name (of a tensor or an architecture key) carried by errors: fixed capacity,
-/// longer names are truncated.
-#[derive(Clone, Copy, PartialEq, Eq)]
-pub struct Name {
-    len: u8,
-    bytes: [u8; NAME_CAP],
-}
-
-impl Name {
-    /// The empty name.
-    pub const EMPTY: Name = Name {
-        len: 0,
-        bytes: [0; NAME_CAP],
-    };
-
-    /// A name from bytes (truncated to [`NAME_CAP`]).
-    pub fn from_bytes(b: &[u8]) -> Self {
-        let mut n = Self::EMPTY;
-        n.push(b);
-        n
-    }
-
-    fn push(&mut self, b: &[u8]) {
-        let len = usize::from(self.len);
-        let k = b.len().min(NAME_CAP - len);
-        self.bytes[len..len + k].copy_from_slice(&b[..k]);
-        self.len = (len + k) as u8;
-    }
-
-    /// The name as text (the longest valid UTF-8 prefix).
-    pub fn as_str(&self) -> &str {
-        let b = &self.bytes[..usize::from(self.len)];
-        match core::str::from_utf8(b) {
-            Ok(s) => s,
-            Err(e) => core::str::from_utf8(&b[..e.valid_up_to()]).unwrap_or(""),
-        }
-    }
-}
-
-impl From<&str> for Name {
-    fn from(s: &str) -> Self {
-        Self::from_bytes(s.as_bytes())
-    }
-}
-
-impl fmt::Write for Name {
-    fn write_str(&mut self, s: &str) -> fmt::Result {
-        self.push(s.as_bytes());
-        Ok(())
-    }
-}
-
-impl fmt::Debug for Name {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        fmt::Debug::fmt(self.as_str(), f)
-    }
-}
-
-impl fmt::Display for Name {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
 
 /// Splits `n` values off the front of `buf`, or reports the buffer too small.
 fn take<'b>(
@@ -146,11 +83,40 @@ fn check_finite(what: &'static str, v: &[f32]) -> Result<()> {
     }
 }
 
+fn check_stride(stride: usize, offset: usize) -> Result<()> {
+    if stride == 0 || stride > MAX_OBS_STRIDE {
+        return Err(Error::InvalidWeights {
+            what: "obs_stride outside 1..=512",
+            name: Name::from("obs_stride"),
+            offset,
+        });
+    }
+    Ok(())
+}
+
 fn check_point(what: &'static str, p: Point) -> Result<()> {
     if !p.is_finite() {
         return Err(Error::NonFinite { what, index: 0 });
     }
     Ok(())
+}
+
+/// The largest observation stride accepted (far beyond any useful value; keeps index
+/// arithmetic trivially in range).
+pub const MAX_OBS_STRIDE: usize = 512;
+
+/// Whether observed frame `t` of an observation of `n_obs` frames enters the model under
+/// observation stride `stride` (data-format.md §4): frames `0, S, 2S, …` and always the
+/// last observed frame. A stride of 0 is treated as 1.
+///
+/// ```
+/// use sutureformer_core::model::kept_frame;
+/// let kept: Vec<usize> = (0..8).filter(|&t| kept_frame(t, 8, 3)).collect();
+/// assert_eq!(kept, [0, 3, 6, 7]);
+/// ```
+pub const fn kept_frame(t: usize, n_obs: usize, stride: usize) -> bool {
+    let s = if stride == 0 { 1 } else { stride };
+    t < n_obs && (t.is_multiple_of(s) || t + 1 == n_obs)
 }
 
 /// A member of the SutureFormer family with its weights borrowed from a safetensors file.
@@ -159,6 +125,11 @@ pub struct Model<'a> {
     arch: Architecture,
     crop: usize,
     delta_max: f32,
+    guidance: GuidanceMode,
+    obs_stride: usize,
+    /// What the weights' `__metadata__` stated (a manifest may not contradict it).
+    stated_guidance: Option<GuidanceMode>,
+    stated_stride: Option<usize>,
     tensors: [Tensor<'a>; MAX_TENSORS],
 }
 
@@ -178,6 +149,36 @@ impl<'a> Model<'a> {
         delta_max: f32,
     ) -> Result<Self> {
         Self::load(bytes, Some(architecture), delta_max)
+    }
+
+    /// The same model with guidance mode `mode` (from the model's manifest). When the
+    /// weights' `__metadata__` states a mode, the two must agree.
+    pub fn with_guidance(mut self, mode: GuidanceMode) -> Result<Self> {
+        if self.stated_guidance.is_some_and(|m| m != mode) {
+            return Err(Error::InvalidWeights {
+                what: "the guidance mode in __metadata__ differs from the one given",
+                name: Name::from("guidance_mode"),
+                offset: 8,
+            });
+        }
+        self.guidance = mode;
+        Ok(self)
+    }
+
+    /// The same model with observation stride `stride` (`1..=`[`MAX_OBS_STRIDE`], from
+    /// the manifest's `obs_stride`). When the weights' `__metadata__` states a stride,
+    /// the two must agree.
+    pub fn with_obs_stride(mut self, stride: usize) -> Result<Self> {
+        check_stride(stride, 0)?;
+        if self.stated_stride.is_some_and(|s| s != stride) {
+            return Err(Error::InvalidWeights {
+                what: "the observation stride in __metadata__ differs from the one given",
+                name: Name::from("obs_stride"),
+                offset: 8,
+            });
+        }
+        self.obs_stride = stride;
+        Ok(self)
     }
 
     /// The same model on crops of `crop` pixels (even, `2..=1024`).
@@ -229,6 +230,35 @@ impl<'a> Model<'a> {
             }
         };
         arch.validate()?;
+        let stated_guidance = match header.meta.guidance_mode {
+            Some((raw, at)) => Some(
+                core::str::from_utf8(raw)
+                    .ok()
+                    .and_then(|t| t.parse::<GuidanceMode>().ok())
+                    .ok_or(Error::InvalidWeights {
+                        what: "metadata: guidance_mode is not \"window\" or \"causal\"",
+                        name: Name::from("guidance_mode"),
+                        offset: at,
+                    })?,
+            ),
+            None => None,
+        };
+        let stated_stride = match header.meta.obs_stride {
+            Some((raw, at)) => {
+                let s = core::str::from_utf8(raw)
+                    .ok()
+                    .filter(|t| !t.is_empty() && t.bytes().all(|b| b.is_ascii_digit()))
+                    .and_then(|t| t.parse::<usize>().ok())
+                    .ok_or(Error::InvalidWeights {
+                        what: "metadata: obs_stride is not a positive integer",
+                        name: Name::from("obs_stride"),
+                        offset: at,
+                    })?;
+                check_stride(s, at)?;
+                Some(s)
+            }
+            None => None,
+        };
         let count = arch.tensor_count();
         if count > MAX_TENSORS {
             return Err(Error::CapacityExceeded {
@@ -319,8 +349,26 @@ impl<'a> Model<'a> {
             arch,
             crop: CROP,
             delta_max,
+            guidance: stated_guidance.unwrap_or_default(),
+            obs_stride: stated_stride.unwrap_or(1),
+            stated_guidance,
+            stated_stride,
             tensors,
         })
+    }
+
+    /// The guidance mode the model was trained with (method.md §4): from the weights'
+    /// `__metadata__` or [`with_guidance`](Self::with_guidance), else `window`.
+    pub fn guidance(&self) -> GuidanceMode {
+        self.guidance
+    }
+
+    /// The observation stride `S` (data-format.md §4): from the weights' `__metadata__`
+    /// or [`with_obs_stride`](Self::with_obs_stride), else 1. Only the frames that
+    /// [`kept_frame`] selects enter the encoder; each uses its frame index as its
+    /// position-embedding row.
+    pub fn obs_stride(&self) -> usize {
+        self.obs_stride
     }
 
     /// The architecture.
@@ -364,24 +412,61 @@ impl<'a> Model<'a> {
     /// frames), [`step`](Self::step) and [`frame_features`](Self::frame_features) need
     /// (saturates at `usize::MAX` for impossible sizes).
     pub fn scratch_len(&self, max_t: usize) -> usize {
-        self.stream_len(max_t).max(self.step_len())
+        self.stream_len(max_t).max(self.step_regions().total())
     }
 
     /// The `f32` count of the memory of a [`Stream`] of up to `max_t` frames.
     pub fn stream_len(&self, max_t: usize) -> usize {
-        self.state_len(max_t).saturating_add(self.work_len(max_t))
+        self.stream_regions(max_t).total()
     }
 
-    /// Persistent part of a stream: keys/values `[L, T, 2D]`, features `[T, F]`, outputs
-    /// `[T, D]`.
-    fn state_len(&self, max_t: usize) -> usize {
+    /// A stream's memory: keys/values `[L, slots, 2D]`, features `[slots, F]`, outputs
+    /// `[slots, D]`, the repacked convolution weights, and the per-frame work.
+    pub(crate) fn stream_regions(&self, max_t: usize) -> Regions<5> {
         let a = &self.arch;
-        let kv = a
-            .n_layers
-            .saturating_mul(max_t)
-            .saturating_mul(2 * a.d_model);
-        kv.saturating_add(max_t.saturating_mul(a.cnn_feat + a.d_model))
-            .saturating_add(self.packed_len())
+        let n = stream::slots(max_t, self.obs_stride);
+        Regions::new([
+            a.n_layers.saturating_mul(n).saturating_mul(2 * a.d_model),
+            n.saturating_mul(a.cnn_feat),
+            n.saturating_mul(a.d_model),
+            self.packed_len(),
+            self.work_len(n),
+        ])
+    }
+
+    /// The work of one pushed frame: the CNN, or the hidden row followed by the embedding
+    /// and then the attention work (which reuse the same values).
+    fn work_len(&self, slots: usize) -> usize {
+        self.cnn_regions()
+            .total()
+            .max(self.frame_regions(slots).total())
+    }
+
+    /// The hidden row `[D]` and the space the embedding and the layers take in turn.
+    fn frame_regions(&self, slots: usize) -> Regions<2> {
+        let union = self
+            .embed_regions()
+            .total()
+            .max(self.attn_regions(slots).total());
+        Regions::new([self.arch.d_model, union])
+    }
+
+    /// The frame embedding: its input `[F + Oc]` and the coordinate encoder's work.
+    fn embed_regions(&self) -> Regions<2> {
+        let a = &self.arch;
+        Regions::new([a.cnn_feat + a.coord_out, self.coord_regions().total()])
+    }
+
+    /// A Transformer layer: q, k, v `[3D]`, attention output, layer output, feed-forward
+    /// hidden, and one attention score per cache slot.
+    fn attn_regions(&self, slots: usize) -> Regions<5> {
+        let a = &self.arch;
+        Regions::new([3 * a.d_model, a.d_model, a.d_model, a.d_ff, slots])
+    }
+
+    /// A coordinate encoder: features `[4Q]`, hidden `[H]`.
+    fn coord_regions(&self) -> Regions<2> {
+        Regions::new([self.arch.coord_in(), self.arch.coord_hidden])
     }
 
     /// The `f32` count of every convolution's repacked weights ([`Conv3x3::pack`]), which
@@ -432,20 +517,12 @@ impl<'a> Model<'a> {
         (act, work)
     }
 
-    fn cnn_len(&self) -> usize {
+    /// The CNN's work: two activation buffers, the convolution work and the pooled
+    /// feature.
+    fn cnn_regions(&self) -> Regions<4> {
         let (act, work) = self.cnn_sizes();
         let last = self.arch.cnn_channels.as_slice()[self.arch.n_convs()];
-        act.saturating_mul(2)
-            .saturating_add(work)
-            .saturating_add(last)
-    }
-
-    /// Transient part of a stream's memory.
-    fn work_len(&self, max_t: usize) -> usize {
-        let a = &self.arch;
-        let emb = a.cnn_feat + a.coord_out + a.coord_in() + a.coord_hidden;
-        let tf = (5 * a.d_model + a.d_ff).saturating_add(max_t);
-        self.cnn_len().max(a.d_model.saturating_add(emb.max(tf)))
+        Regions::new([act, act, work, last])
     }
 
     fn head_width(&self) -> usize {
@@ -457,9 +534,10 @@ impl<'a> Model<'a> {
             .fold(N_ACTIONS, |m, &h| m.max(h))
     }
 
-    fn step_len(&self) -> usize {
-        let a = &self.arch;
-        a.d_state() + a.coord_in() + a.coord_hidden + 2 * self.head_width()
+    /// A policy step: the state, the coordinate encoders' work and two head buffers.
+    fn step_regions(&self) -> Regions<4> {
+        let hw = self.head_width();
+        Regions::new([self.arch.d_state(), self.coord_regions().total(), hw, hw])
     }
 
     fn linear(&self, slot: usize, n_in: usize, n_out: usize) -> Result<Linear<'a>> {
@@ -501,12 +579,8 @@ impl<'a> Model<'a> {
     /// The CNN on a checked frame.
     fn cnn(&self, image: &[f32], packed: &[f32], work: &mut [f32], out: &mut [f32]) -> Result<()> {
         let ch = self.arch.cnn_channels.as_slice();
-        let (act, conv_work) = self.cnn_sizes();
-        let (a, rest) = take(work, act, "CNN activations")?;
-        let (b, rest) = take(rest, act, "CNN activations")?;
-        let (cw, rest) = take(rest, conv_work, "convolution work")?;
+        let [a, b, cw, pooled] = self.cnn_regions().split(work, "CNN work")?;
         let n = self.arch.n_convs();
-        let (pooled, _) = take(rest, ch[n], "pooled CNN feature")?;
         let mut h = self.crop;
         let mut offset = 0;
         for (i, &c_in) in ch[..n].iter().enumerate() {
@@ -541,8 +615,9 @@ impl<'a> Model<'a> {
     /// A coordinate encoder (slots `base..base + 4`): features, Linear, ReLU, Linear.
     fn coord(&self, base: usize, p: Point, work: &mut [f32], out: &mut [f32]) -> Result<()> {
         let a = &self.arch;
-        let (f, rest) = take(work, a.coord_in(), "coordinate features")?;
-        let (h, _) = take(rest, a.coord_hidden, "coordinate hidden")?;
+        let [f, h] = self
+            .coord_regions()
+            .split(work, "coordinate encoder work")?;
         nn::coord_features(p, f)?;
         self.linear(base, a.coord_in(), a.coord_hidden)?
             .forward(f, h)?;
@@ -553,8 +628,9 @@ impl<'a> Model<'a> {
 
     /// `z_ctx` (`D` values) of `T = coords.len()` observed frames `images` (`[T, 4, S, S]`
     /// CHW, RGB / 255 and guidance per the model's mode) with normalised coordinates
-    /// `coords`. Never allocates; `scratch` holds at least
-    /// [`scratch_len(T)`](Self::scratch_len) values.
+    /// `coords`. Under an observation stride `S > 1` only the frames [`kept_frame`]
+    /// selects are encoded (the others' images are not read). Never allocates; `scratch`
+    /// holds at least [`scratch_len(T)`](Self::scratch_len) values.
     pub fn encode(
         &self,
         images: &[f32],
@@ -586,8 +662,10 @@ impl<'a> Model<'a> {
             });
         }
         let mut s = Stream::open(self, t, scratch)?;
-        for (image, &c) in images.chunks_exact(fl).zip(coords) {
-            s.push(image, c)?;
+        for (k, (image, &c)) in images.chunks_exact(fl).zip(coords).enumerate() {
+            if kept_frame(k, t, self.obs_stride) {
+                s.push_at(k, image, c)?;
+            }
         }
         let z = s.z_ctx().ok_or(Error::TooFew {
             what: "observed frames",
@@ -627,11 +705,7 @@ impl<'a> Model<'a> {
                 index: 0,
             });
         }
-        let hw = self.head_width();
-        let (state, rest) = take(scratch, a.d_state(), "policy state")?;
-        let (cw, rest) = take(rest, a.coord_in() + a.coord_hidden, "coordinate work")?;
-        let (b1, rest) = take(rest, hw, "head activations")?;
-        let (b2, _) = take(rest, hw, "head activations")?;
+        let [state, cw, b1, b2] = self.step_regions().split(scratch, "policy step scratch")?;
         let tail = a.after_layers();
         let (z, rest) = state.split_at_mut(d);
         z.copy_from_slice(z_ctx);

@@ -1,27 +1,34 @@
 //! Frame-by-frame encoding with cached CNN features and attention keys/values.
 
 use super::arch::slot;
-use super::{Model, check_finite, check_point, take};
+use super::{Model, check_finite, check_point};
 use crate::geometry::Point;
 use crate::nn;
 use crate::observe::GuidanceMode;
 use crate::{Error, Result};
 
 /// Streaming encoder of a `causal`-guidance model: frames arrive one at a time and each
-/// costs one CNN pass plus attention over the frames so far.
+/// costs one CNN pass plus attention over the cached frames.
 ///
 /// Memory comes from the caller ([`Model::stream_len`]`(capacity)` values) and holds, per
-/// frame, the CNN feature, every layer's key and value, and the output after the final
-/// LayerNorm (the `z_ctx` of that prefix). A full [`Model::encode`] runs this same code,
-/// so the streamed `z_ctx` equals it bit for bit.
+/// cached frame, the CNN feature, every layer's key and value, and the output after the
+/// final LayerNorm (the `z_ctx` of that prefix).
+///
+/// Observation stride `S` ([`Model::obs_stride`], data-format.md §4): frames `0, S, 2S, …`
+/// enter the cache. A newest frame off the stride is still encoded — it attends to the
+/// cache and to itself, exactly as it would as the last frame of an observation — but
+/// does not enter the cache: the next frame replaces it. So after every push,
+/// [`z_ctx`](Self::z_ctx) is the `z_ctx` of the observation that ends at that frame.
+///
+/// A full [`Model::encode`] runs this same code on the frames that
+/// [`super::kept_frame`] selects, so the streamed `z_ctx` equals it bit for bit.
 ///
 /// ```no_run
 /// use sutureformer_core::geometry::Point;
 /// use sutureformer_core::model::{Model, Stream};
-/// use sutureformer_core::observe::GuidanceMode;
 /// # fn run(model: &Model<'_>, frame: &[f32]) -> sutureformer_core::Result<()> {
 /// let mut memory = vec![0.0; model.stream_len(64)];
-/// let mut stream = Stream::new(model, GuidanceMode::Causal, 64, &mut memory)?;
+/// let mut stream = Stream::new(model, 64, &mut memory)?; // the model must be `causal`
 /// stream.push(frame, Point::new(0.4, 0.6))?;
 /// let z_ctx = stream.z_ctx();
 /// # let _ = z_ctx; Ok(()) }
@@ -31,22 +38,39 @@ pub struct Stream<'m, 'a, 's> {
     model: &'m Model<'a>,
     memory: &'s mut [f32],
     capacity: usize,
+    /// Frames pushed (video frames, on and off the stride).
     len: usize,
+    /// Cache slots filled by on-stride frames.
+    cached: usize,
+    /// Whether the newest frame sits, off the stride, in slot `cached`.
+    pending: bool,
+}
+
+/// Cache slots a stream of `capacity` frames needs at stride `stride`: every on-stride
+/// frame, plus one for a newest frame off the stride.
+pub(crate) fn slots(capacity: usize, stride: usize) -> usize {
+    match (capacity, stride) {
+        (0, _) => 0,
+        (c, 0 | 1) => c,
+        (c, s) => (c - 1) / s + 2,
+    }
+}
+
+/// Region indices of a stream's memory (see [`Model::stream_regions`]).
+mod region {
+    pub const FEATS: usize = 1;
+    pub const OUTS: usize = 2;
 }
 
 impl<'m, 'a, 's> Stream<'m, 'a, 's> {
     /// An empty stream for up to `capacity` frames (at most the position table) over
-    /// `memory`. The model's guidance mode must be `causal`: under `window` every
-    /// frame's guidance channel changes as points arrive, so cached features go stale.
-    pub fn new(
-        model: &'m Model<'a>,
-        mode: GuidanceMode,
-        capacity: usize,
-        memory: &'s mut [f32],
-    ) -> Result<Self> {
-        if mode != GuidanceMode::Causal {
+    /// `memory`. The model's guidance mode ([`Model::guidance`], from its manifest or
+    /// metadata) must be `causal`: under `window` every frame's guidance channel changes
+    /// as points arrive, so cached features go stale.
+    pub fn new(model: &'m Model<'a>, capacity: usize, memory: &'s mut [f32]) -> Result<Self> {
+        if model.guidance() != GuidanceMode::Causal {
             return Err(Error::Unsupported {
-                what: "streaming a window-guidance model (use causal, or encode every time)",
+                what: "streaming a window-guidance model (only causal models stream; encode every time)",
             });
         }
         Self::open(model, capacity, memory)
@@ -65,23 +89,17 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
                 requested: capacity,
             });
         }
-        let needed = model.stream_len(capacity);
-        if memory.len() < needed {
-            return Err(Error::BufferTooSmall {
-                what: "stream memory",
-                needed,
-                available: memory.len(),
-            });
-        }
-        let stream = Self {
+        let regions = model.stream_regions(capacity);
+        let [_, _, _, packed, _] = regions.split(memory, "stream memory")?;
+        model.pack_convs(packed)?;
+        Ok(Self {
             model,
             memory,
             capacity,
             len: 0,
-        };
-        let (start, len) = stream.packed_range();
-        model.pack_convs(&mut stream.memory[start..start + len])?;
-        Ok(stream)
+            cached: 0,
+            pending: false,
+        })
     }
 
     /// Frames pushed so far.
@@ -99,7 +117,9 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
         self.capacity
     }
 
-    /// Forgets the frames from `len` on (e.g. to seek back); `len` at most [`len`](Self::len).
+    /// Forgets the frames from `len` on (e.g. to seek back). `len` is at most
+    /// [`len`](Self::len), and frame `len - 1` must be one whose output is still held: on
+    /// the stride, or the newest frame.
     pub fn rewind(&mut self, len: usize) -> Result<()> {
         if len > self.len {
             return Err(Error::OutOfRange {
@@ -108,34 +128,59 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
                 value: len as f64,
             });
         }
+        if len == self.len {
+            return Ok(());
+        }
+        let s = self.model.obs_stride();
+        if len > 0 && !(len - 1).is_multiple_of(s) {
+            return Err(Error::OutOfRange {
+                what: "stream rewind length (frame len - 1 is off the stride and was not kept)",
+                index: 0,
+                value: len as f64,
+            });
+        }
         self.len = len;
+        self.cached = if len == 0 { 0 } else { (len - 1) / s + 1 };
+        self.pending = false;
         Ok(())
     }
 
-    /// Where the repacked convolution weights live: after keys/values, features and
-    /// outputs (packed once when the stream opens).
-    fn packed_range(&self) -> (usize, usize) {
-        let a = &self.model.arch;
-        let start = self.kv_len() + self.capacity * (a.cnn_feat + a.d_model);
-        (start, self.model.packed_len())
+    /// The cache slot that holds frame `t`'s data, if it is still held.
+    fn slot_of(&self, t: usize) -> Option<usize> {
+        let s = self.model.obs_stride();
+        if t >= self.len {
+            None
+        } else if self.pending && t + 1 == self.len {
+            Some(self.cached)
+        } else if t.is_multiple_of(s) {
+            Some(t / s)
+        } else {
+            None
+        }
     }
 
-    fn kv_len(&self) -> usize {
-        let a = &self.model.arch;
-        a.n_layers * self.capacity * 2 * a.d_model
+    fn region(&self, which: usize) -> (usize, usize) {
+        let r = self.model.stream_regions(self.capacity);
+        (r.start(which), r.len(which))
     }
 
-    /// The CNN feature (`F` values) of frame `t`.
+    /// The CNN feature (`F` values) of frame `t` (`None` unless it is held: on the
+    /// stride, or the newest frame).
     pub fn features(&self, t: usize) -> Option<&[f32]> {
         let f = self.model.arch.cnn_feat;
-        (t < self.len).then(|| &self.memory[self.kv_len() + t * f..][..f])
+        let k = self.slot_of(t)?;
+        let (start, _) = self.region(region::FEATS);
+        self.memory.get(start + k * f..start + (k + 1) * f)
     }
 
-    /// The output of frame `t` after the final LayerNorm: the `z_ctx` of frames `0..=t`.
+    /// The output of frame `t` after the final LayerNorm: the `z_ctx` of the observation
+    /// that ends at frame `t` (`None` unless it is held, as for
+    /// [`features`](Self::features)).
     pub fn output(&self, t: usize) -> Option<&[f32]> {
-        let a = &self.model.arch;
-        let base = self.kv_len() + self.capacity * a.cnn_feat;
-        (t < self.len).then(|| &self.memory[base + t * a.d_model..][..a.d_model])
+        let d = self.model.arch.d_model;
+        let k = self.slot_of(t)?;
+        let (start, _) = self.region(region::OUTS);
+        self.memory.get(start + k * d..start + (k + 1) * d)
     }
 
     /// `z_ctx` of all frames so far (`None` before the first).
@@ -145,9 +190,15 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
 
     /// Appends frame `image` (`4 S²` values, CHW) observed at normalised `coord`.
     pub fn push(&mut self, image: &[f32], coord: Point) -> Result<()> {
+        self.push_at(self.len, image, coord)
+    }
+
+    /// Appends frame `t` (at least [`len`](Self::len)); frames skipped on the way must lie
+    /// off the stride (a full encode skips them; they would not enter the cache).
+    pub(crate) fn push_at(&mut self, t: usize, image: &[f32], coord: Point) -> Result<()> {
         let m = self.model;
         let a = &m.arch;
-        let t = self.len;
+        let stride = m.obs_stride();
         if t >= self.capacity {
             return Err(Error::CapacityExceeded {
                 what: if self.capacity == a.max_len {
@@ -159,6 +210,15 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
                 requested: t + 1,
             });
         }
+        // Every on-stride frame from `len` up to (excluding) `t` would be missing.
+        let next_on_stride = self.len.div_ceil(stride) * stride;
+        if next_on_stride < t {
+            return Err(Error::OutOfRange {
+                what: "frame index (an on-stride frame before it was not pushed)",
+                index: t,
+                value: t as f64,
+            });
+        }
         if image.len() != m.frame_len() {
             return Err(Error::LengthMismatch {
                 what: "frame values vs 4 S²",
@@ -168,24 +228,25 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
         }
         check_finite("frame", image)?;
         check_point("coordinate", coord)?;
-        let (d, f, oc) = (a.d_model, a.cnn_feat, a.coord_out);
-        let cap = self.capacity;
-        let (kv, rest) = self.memory.split_at_mut(self.kv_len());
-        let (feats, rest) = rest.split_at_mut(cap * f);
-        let (outs, rest) = rest.split_at_mut(cap * d);
-        let (packed, work) = rest.split_at_mut(m.packed_len());
-        let feat = &mut feats[t * f..][..f];
+        let (d, f) = (a.d_model, a.cnn_feat);
+        let slots = slots(self.capacity, stride);
+        let k = self.cached; // the slot this frame uses (replacing an off-stride newest)
+        let [kv, feats, outs, packed, work] = m
+            .stream_regions(self.capacity)
+            .split(self.memory, "stream memory")?;
+        let feat = &mut feats[k * f..][..f];
         m.cnn(image, packed, work, feat)?;
 
         let after = a.after_convs();
-        let (h, rest) = take(work, d, "hidden row")?;
+        let [h, union] = m.frame_regions(slots).split(work, "frame work")?;
         {
-            let (cat, cw) = take(rest, f + oc, "frame embedding input")?;
+            let [cat, cw] = m.embed_regions().split(union, "frame embedding")?;
             let (cat_f, cat_c) = cat.split_at_mut(f);
             cat_f.copy_from_slice(feat);
             m.coord(after + slot::COORD_OBS, coord, cw, cat_c)?;
-            m.linear(after + slot::OBS_PROJ, f + oc, d)?
+            m.linear(after + slot::OBS_PROJ, f + a.coord_out, d)?
                 .forward(cat, h)?;
+            // The position-embedding row is the frame index (data-format.md §4).
             let pos = m.tensors[after + slot::POS_TABLE].slice(t * d, d).ok_or(
                 Error::CapacityExceeded {
                     what: "observed frames (position table rows)",
@@ -197,17 +258,14 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
                 *x += p;
             }
         }
-        let (qkv, rest) = take(rest, 3 * d, "attention q, k, v")?;
-        let (o, rest) = take(rest, d, "attention output")?;
-        let (tmp, rest) = take(rest, d, "layer output")?;
-        let (ff, rest) = take(rest, a.d_ff, "feed-forward hidden")?;
-        let (scores, _) = take(rest, t + 1, "attention scores")?;
+        let [qkv, o, tmp, ff, scores] = m.attn_regions(slots).split(union, "attention work")?;
+        let scores = &mut scores[..k + 1];
         for l in 0..a.n_layers {
             let base = a.layer_slot(l);
             m.linear(base + slot::IN_PROJ, d, 3 * d)?.forward(h, qkv)?;
-            let kvl = &mut kv[l * cap * 2 * d..][..cap * 2 * d];
-            kvl[t * 2 * d..][..2 * d].copy_from_slice(&qkv[d..]);
-            nn::attend(&qkv[..d], &kvl[..(t + 1) * 2 * d], a.n_heads, scores, o)?;
+            let kvl = &mut kv[l * slots * 2 * d..][..slots * 2 * d];
+            kvl[k * 2 * d..][..2 * d].copy_from_slice(&qkv[d..]);
+            nn::attend(&qkv[..d], &kvl[..(k + 1) * 2 * d], a.n_heads, scores, o)?;
             m.linear(base + slot::OUT_PROJ, d, d)?.forward(o, tmp)?;
             for (x, y) in h.iter_mut().zip(tmp.iter()) {
                 *x += y;
@@ -221,10 +279,29 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
             }
             m.norm(base + slot::NORM2, h)?;
         }
-        let out = &mut outs[t * d..][..d];
+        let out = &mut outs[k * d..][..d];
         out.copy_from_slice(h);
         m.norm(a.after_layers() + slot::FINAL_NORM, out)?;
-        self.len += 1;
+        self.len = t + 1;
+        self.pending = !t.is_multiple_of(stride);
+        if !self.pending {
+            self.cached += 1;
+        }
         Ok(())
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::slots;
+
+    #[test]
+    fn slot_counts() {
+        assert_eq!(slots(0, 3), 0);
+        assert_eq!(slots(5, 1), 5);
+        // Frames 0..5 at stride 3: 0 and 3 cached, plus one off-stride newest.
+        assert_eq!(slots(5, 3), 3);
+        assert_eq!(slots(1, 3), 2);
+        assert_eq!(slots(4, 3), 3);
     }
 }

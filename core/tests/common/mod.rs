@@ -1,10 +1,12 @@
 //! Test and bench helper: seeded random `weights.safetensors` bytes for any architecture,
-//! written the way `models/train/sutureformer_train/st.py` writes them (compact header,
-//! `__metadata__` first, tensors sorted by name, header padded with spaces to a multiple
-//! of 8, data in header order).
+//! written by the `safetensors` crate (the format's reference implementation), and a
+//! reader of every tensor by name.
 
 #![allow(dead_code)]
 
+use std::collections::HashMap;
+
+use safetensors::tensor::{Dtype, SafeTensors, TensorView, serialize};
 use sutureformer_core::model::Architecture;
 
 /// The `architecture` metadata object of `a` (sizes only plus the fixed choices).
@@ -60,26 +62,25 @@ impl Rng {
 /// scales in `1 ± 0.1`, the position table in `±0.5`. With `meta`, the header carries
 /// the `__metadata__` of a bundle.
 pub fn random_weights(a: &Architecture, seed: u64, meta: bool) -> Vec<u8> {
+    random_weights_with(a, seed, meta.then_some(&[][..]))
+}
+
+/// [`random_weights`] with the bundle's `__metadata__` plus the `extra` keys (e.g.
+/// `guidance_mode`, `obs_stride`) when `meta` is given, none when it is `None`. Written by
+/// the `safetensors` crate, so core's reader is checked against the format's own
+/// implementation.
+pub fn random_weights_with(a: &Architecture, seed: u64, meta: Option<&[(&str, &str)]>) -> Vec<u8> {
     let mut rng = Rng(seed.wrapping_mul(0x9e37_79b9_7f4a_7c15) | 1);
-    let mut specs: Vec<_> = (0..a.tensor_count())
+    let specs: Vec<_> = (0..a.tensor_count())
         .map(|k| a.tensor(k).unwrap())
         .collect();
-    specs.sort_by(|x, y| x.name.as_str().cmp(y.name.as_str()));
-    let mut header = String::from("{");
-    if meta {
-        let arch = arch_json(a).replace('"', "\\\"");
-        header.push_str(&format!(
-            "\"__metadata__\":{{\"architecture\":\"{arch}\",\"format\":\"sutureformer\",\"format_version\":\"1\"}},"
-        ));
-    }
-    let mut data = Vec::new();
-    for (i, s) in specs.iter().enumerate() {
-        let name = s.name.as_str();
-        let dims = s.shape.as_slice();
-        let n = s.shape.numel();
+    let mut tensors = Vec::new();
+    for s in &specs {
+        let name = s.name.as_str().to_string();
+        let dims = s.shape.as_slice().to_vec();
         let fan_in: usize = dims[1..].iter().product();
-        let begin = data.len();
-        for _ in 0..n {
+        let mut data = Vec::new();
+        for _ in 0..s.shape.numel() {
             let u = rng.uniform();
             let v = if name == "pos_table" {
                 0.5 * u
@@ -92,24 +93,38 @@ pub fn random_weights(a: &Architecture, seed: u64, meta: bool) -> Vec<u8> {
             };
             data.extend_from_slice(&v.to_le_bytes());
         }
-        let shape: Vec<String> = dims.iter().map(|d| d.to_string()).collect();
-        header.push_str(&format!(
-            "\"{name}\":{{\"dtype\":\"F32\",\"shape\":[{}],\"data_offsets\":[{begin},{}]}}",
-            shape.join(","),
-            data.len()
-        ));
-        if i + 1 < specs.len() {
-            header.push(',');
-        }
+        tensors.push((name, dims, data));
     }
-    header.push('}');
-    while !(8 + header.len()).is_multiple_of(8) {
-        header.push(' ');
-    }
-    let mut out = (header.len() as u64).to_le_bytes().to_vec();
-    out.extend_from_slice(header.as_bytes());
-    out.extend_from_slice(&data);
-    out
+    let views = tensors.iter().map(|(name, dims, data)| {
+        let view = TensorView::new(Dtype::F32, dims.clone(), data).unwrap();
+        (name.clone(), view)
+    });
+    let info = meta.map(|extra| {
+        let mut m = HashMap::from([
+            ("architecture".to_string(), arch_json(a)),
+            ("format".to_string(), "sutureformer".to_string()),
+            ("format_version".to_string(), "1".to_string()),
+        ]);
+        m.extend(extra.iter().map(|(k, v)| (k.to_string(), v.to_string())));
+        m
+    });
+    serialize(views, info).unwrap()
+}
+
+/// Every tensor of a weights file by name, as `f32`s (read with the `safetensors` crate).
+pub fn tensors(bytes: &[u8]) -> HashMap<String, Vec<f32>> {
+    let st = SafeTensors::deserialize(bytes).unwrap();
+    st.tensors()
+        .into_iter()
+        .map(|(name, view)| {
+            let v = view
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            (name, v)
+        })
+        .collect()
 }
 
 /// A small architecture for fast tests (crop 16 or so).

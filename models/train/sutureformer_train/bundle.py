@@ -106,14 +106,18 @@ def export_policy(model: SutureFormer, path: Path) -> None:
         )
 
 
-def write_weights(model: SutureFormer, path: Path) -> None:
-    """weights.safetensors: folded f32 tensors; __metadata__ repeats the architecture."""
+def write_weights(model: SutureFormer, path: Path, spec: ModelSpec | None = None) -> None:
+    """weights.safetensors: folded f32 tensors; __metadata__ repeats the architecture and,
+    given the spec, the guidance mode and observation stride the runtime must use."""
     tensors = bundle_state(model)
     meta = {
         "format": "sutureformer",
         "format_version": str(FORMAT_VERSION),
         "architecture": model.arch.to_json(),
     }
+    if spec is not None:
+        meta["guidance_mode"] = spec.guidance_mode
+        meta["obs_stride"] = str(spec.obs_stride)
     st.write(path, tensors, meta)
 
 
@@ -124,6 +128,7 @@ def manifest(spec: ModelSpec, name: str, training: dict, evaluation: dict, files
         "architecture": spec.arch.to_dict(),
         "crop_size": spec.crop_size,
         "guidance_mode": spec.guidance_mode,
+        "obs_stride": spec.obs_stride,
         "delta_max": spec.delta_max,
         "setting": spec.setting,
         "extrapolator": spec.extrapolator,
@@ -155,7 +160,7 @@ def write_bundle(
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     m = inference_copy(model)
-    write_weights(m, out_dir / "weights.safetensors")
+    write_weights(m, out_dir / "weights.safetensors", spec)
     export_encoder(m, out_dir / "encoder.onnx")
     export_policy(m, out_dir / "policy.onnx")
     files = {f: {"sha256": sha256(out_dir / f), "bytes": (out_dir / f).stat().st_size} for f in BUNDLE_FILES}

@@ -148,6 +148,9 @@ class ModelSpec:
     delta_max: float
     extrapolator: str = "quadratic"
     crop_size: int = CROP_SIZE
+    #: Observation stride S (data-format.md §4): frames 0, S, 2S, … and the last enter
+    #: the encoder, each at its frame index's position-embedding row.
+    obs_stride: int = 1
 
     def __post_init__(self) -> None:
         if self.setting not in SETTINGS:
@@ -156,6 +159,8 @@ class ModelSpec:
             raise ValueError(f"guidance_mode must be one of {GUIDANCE_MODES}")
         if self.extrapolator not in EXTRAPOLATORS:
             raise ValueError(f"extrapolator must be one of {EXTRAPOLATORS}")
+        if not 1 <= self.obs_stride <= 512:
+            raise ValueError("obs_stride must be in 1..=512")
         if self.crop_size != CROP_SIZE:
             raise ValueError("the ONNX contract fixes the crop at 128x128")
 

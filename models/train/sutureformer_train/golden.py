@@ -16,7 +16,7 @@ from . import st
 from .bundle import compare_bundle, inference_copy, write_bundle
 from .config import CROP_SIZE, DELTA_MAX, Architecture, ModelSpec
 from .model import SutureFormer
-from .reference import guidance_channel, quadratic_guidance, rollout
+from .reference import circle_guidance, guidance_bytes, kept_frames, quadratic_guidance, rollout
 
 #: Reduced-width variants of the two topologies, so four bundles total about 3 MB.
 #: Teacher-shaped: the reference topology (6 convs with strides 1,2,1,2,1,2 at full
@@ -39,15 +39,31 @@ WEIGHT_SEED = {"teacher": 1001, "student": 1002}
 INPUT_SEED = 2001
 MODES = ("window", "causal")
 
+#: Every golden folder: (shape, guidance mode, extrapolator, observation stride). The
+#: first four are the two topologies in both modes; `student-causal-s3` streams with
+#: observation stride 3 (data-format.md §4); `student-window-circle` is guided by the
+#: circle extrapolator (its sample 1 is near-collinear, so the quadratic fallback runs too).
+GOLDEN = {
+    "teacher-window": ("teacher", "window", "quadratic", 1),
+    "teacher-causal": ("teacher", "causal", "quadratic", 1),
+    "student-window": ("student", "window", "quadratic", 1),
+    "student-causal": ("student", "causal", "quadratic", 1),
+    "student-causal-s3": ("student", "causal", "quadratic", 3),
+    "student-window-circle": ("student", "window", "circle", 1),
+}
+
 #: Frame size of the golden clip (W, H); coordinates divide by (W-1, H-1).
 FRAME_SIZE = (320, 240)
-#: Observed tip pixels (x, y) and confidences as multiples of 1/255 (q/255), per sample.
+#: Observed tip pixels (x, y) and confidences, per sample. The confidences are not
+#: multiples of 1/255 (they are densification confidences, method.md §3), so the guidance
+#: channel is quantised to round(255 c) / 255 on every runtime (method.md §4): the native
+#: f32 path must reproduce the stored bytes.
 #: Sample 0: 5 frames; its last point lands on the crop's right border seen from frame 0.
 #: Sample 1: 3 frames (2 padded); its third point lies outside frame 0's crop, and the
 #: linear extrapolation runs off the bottom edge (tests clamping).
 TRAJECTORIES = [
-    ([(150, 120), (163, 112), (178, 103), (196, 96), (213, 92)], [255, 200, 150, 180, 255]),
-    ([(60, 170), (100, 205), (140, 236)], [255, 128, 255]),
+    ([(150, 120), (163, 112), (178, 103), (196, 96), (213, 92)], [1.0, 0.9, 0.6375, 0.7875, 1.0]),
+    ([(60, 170), (100, 205), (140, 236)], [1.0, 0.45, 1.0]),
 ]
 T_MAX = 5
 N_PRED = 7
@@ -87,15 +103,14 @@ def golden_inputs(shape: str, mode: str) -> dict[str, torch.Tensor]:
     for i, (pts, q) in enumerate(TRAJECTORIES):
         n = len(pts)
         px = np.array(pts, np.int64)
-        conf = np.array(q, np.float32) / np.float32(255.0)
+        conf = np.array(q, np.float32)
         n_obs[i] = n
         mask[i, :n] = 1.0
         obs_px[i, :n] = torch.from_numpy(px.astype(np.int32))
         obs_conf[i, :n] = torch.from_numpy(conf)
         for t in range(n):
-            guid = guidance_channel(px, conf, t, mode)
             crops[i, t, :3] = rgb[i, t]
-            crops[i, t, 3] = torch.from_numpy(np.rint(guid * 255.0).astype(np.uint8))
+            crops[i, t, 3] = torch.from_numpy(guidance_bytes(px, conf, t, mode))
     scale = torch.tensor([W - 1, H - 1], dtype=torch.float32)
     coords = obs_px.to(torch.float32) / scale * mask[..., None]
     d = GOLDEN_ARCHS[shape].d_model
@@ -123,22 +138,47 @@ def images_from_crops(crops: torch.Tensor) -> torch.Tensor:
     return crops.to(torch.float32) / 255.0
 
 
+def stride_mask(mask: torch.Tensor, n_obs: torch.Tensor, stride: int) -> torch.Tensor:
+    """The encoder's mask for observations of `n_obs` frames under observation stride
+    `stride`: valid and kept (reference.kept_frames)."""
+    out = torch.zeros_like(mask)
+    for i in range(mask.shape[0]):
+        out[i, kept_frames(int(n_obs[i]), stride)] = 1.0
+    return out * mask
+
+
 @torch.no_grad()
-def golden_outputs(model: SutureFormer, inputs: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+def golden_outputs(
+    model: SutureFormer, inputs: dict[str, torch.Tensor], extrapolator: str, stride: int
+) -> dict[str, torch.Tensor]:
     m = inference_copy(model)
     images = images_from_crops(inputs["crops"])
-    coords, mask = inputs["coords"], inputs["mask"]
+    coords, mask, n_obs = inputs["coords"], inputs["mask"], inputs["n_obs"]
     cnn = m.encoder.cnn_features(images, mask)
-    z_frames = m.encoder.frame_outputs(images, coords, mask)
-    z_ctx = m.encoder(images, coords, mask)
+    z_ctx = m.encoder(images, coords, stride_mask(mask, n_obs, stride))
+    # z_frames[t]: the z_ctx of the observation that ends at frame t (what a stream holds
+    # after frame t); padded frames stay 0.
+    z_frames = torch.zeros(*mask.shape, model.arch.d_model)
+    for i in range(mask.shape[0]):
+        for t in range(int(n_obs[i])):
+            sl = slice(i, i + 1)
+            prefix = stride_mask(mask[sl, : t + 1], torch.tensor([t + 1]), stride)
+            z_frames[i, t] = m.encoder(images[sl, : t + 1], coords[sl, : t + 1], prefix)[0]
     logits, magnitude = m.policy(
         inputs["policy_z_ctx"], inputs["policy_pos"], inputs["policy_goal"], inputs["policy_step_ratio"]
     )
     n_pred = int(inputs["n_pred"][0])
+    frame_size = tuple(int(v) for v in inputs["frame_size"])
     guid, p0 = [], []
     for i in range(coords.shape[0]):
-        n = int(inputs["n_obs"][i])
-        guid.append(quadratic_guidance(coords[i, :n].numpy(), n_pred))
+        n = int(n_obs[i])
+        obs = coords[i, :n].numpy()
+        if extrapolator == "quadratic":
+            guid.append(quadratic_guidance(obs, n_pred))
+        elif extrapolator == "circle":
+            guid.append(circle_guidance(obs, n_pred, frame_size))
+        else:
+            raise ValueError(extrapolator)
         p0.append(coords[i, n - 1])
     guidance = torch.from_numpy(np.stack(guid).astype(np.float32))
     positions, r_logits, r_mag = rollout(m.policy, z_ctx, torch.stack(p0), guidance, n_pred)
@@ -155,29 +195,33 @@ def golden_outputs(model: SutureFormer, inputs: dict[str, torch.Tensor]) -> dict
     }
 
 
-def write_golden(out_root: Path, shape: str, mode: str, check_backends: bool = True) -> dict:
-    """Write tests/golden/<shape>-<mode>/ and return the measured ONNX parity."""
-    out = Path(out_root) / f"{shape}-{mode}"
+def write_golden(out_root: Path, folder: str, check_backends: bool = True) -> dict:
+    """Write tests/golden/<folder>/ (see GOLDEN) and return the measured ONNX parity."""
+    shape, mode, extrapolator, stride = GOLDEN[folder]
+    out = Path(out_root) / folder
     model = golden_model(shape)
     arch = GOLDEN_ARCHS[shape]
-    spec = ModelSpec.for_setting(arch, GOLDEN_SETTING[shape], mode)
+    spec = ModelSpec.for_setting(
+        arch, GOLDEN_SETTING[shape], mode, extrapolator=extrapolator, obs_stride=stride
+    )
     training = {
         "preset": "random-init golden",
         "data": "none: seeded random weights (reduced-width "
         f"{shape} topology), seed {WEIGHT_SEED[shape]}",
         "generator": "models/train/make_golden.py",
     }
-    write_bundle(model, spec, out, f"golden-{shape}-{mode}", training, {})
+    write_bundle(model, spec, out, f"golden-{folder}", training, {})
     inputs = golden_inputs(shape, mode)
-    outputs = golden_outputs(model, inputs)
-    meta = {"golden": f"{shape}-{mode}", "guidance_mode": mode,
-            "images": "crops.to(f32) / 255 (all four channels)"}
+    outputs = golden_outputs(model, inputs, extrapolator, stride)
+    meta = {"golden": folder, "guidance_mode": mode, "extrapolator": extrapolator,
+            "obs_stride": str(stride), "images": "crops.to(f32) / 255 (all four channels)"}
     st.write(out / "inputs.safetensors", inputs, meta)
     st.write(out / "outputs.safetensors", outputs, meta)
     if not check_backends:
         return {}
     images = images_from_crops(inputs["crops"])
-    enc_in = (images, inputs["coords"], inputs["mask"])
+    enc_mask = stride_mask(inputs["mask"], inputs["n_obs"], stride)
+    enc_in = (images, inputs["coords"], enc_mask)
     pol_in = (inputs["policy_z_ctx"], inputs["policy_pos"], inputs["policy_goal"], inputs["policy_step_ratio"])
     return compare_bundle(out, model, enc_in, pol_in)
 

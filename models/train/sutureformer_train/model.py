@@ -207,10 +207,18 @@ class ObservationEncoder(nn.Module):
         return feat.reshape(b, t, self.arch.cnn_feat)
 
     def frame_outputs(
-        self, images: torch.Tensor, coords: torch.Tensor, mask: torch.Tensor
+        self, images: torch.Tensor, coords: torch.Tensor, mask: torch.Tensor,
+        frame_index: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Per-frame outputs after the final LayerNorm, [B,T,d_model]. With the causal mask,
-        frame t depends only on frames 0..t."""
+        frame t depends only on frames 0..t.
+
+        ``frame_index`` [B,T] (int64, optional) is the position-embedding row of each input
+        frame: the video-frame index of observation-subsampled (strided) frames packed
+        densely (data-format.md §4). Without it row t is used for input t — which is also
+        how a strided observation runs through the exported graph: every frame at its own
+        index, the frames the stride drops marked 0 in ``mask`` (padding is a key mask, so
+        it may have holes)."""
         t = images.shape[1]
         if not torch.compiler.is_exporting():
             check_input_shapes(images, coords, mask)
@@ -218,14 +226,20 @@ class ObservationEncoder(nn.Module):
             raise ValueError(f"{t} observed frames exceed the position table ({self.arch.max_len})")
         feat = self.cnn_features(images, mask)
         h = self.obs_proj(torch.cat([feat, self.coord_obs(coords)], dim=-1))
-        h = h + self.pos_table[:t].unsqueeze(0)
+        if frame_index is None:
+            h = h + self.pos_table[:t].unsqueeze(0)
+        else:
+            h = h + self.pos_table[frame_index]
         bias = attention_bias(mask)
         for layer in self.layers:
             h = layer(h, bias)
         return self.final_norm(h)
 
-    def forward(self, images: torch.Tensor, coords: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        return last_valid(self.frame_outputs(images, coords, mask), mask)
+    def forward(
+        self, images: torch.Tensor, coords: torch.Tensor, mask: torch.Tensor,
+        frame_index: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        return last_valid(self.frame_outputs(images, coords, mask, frame_index), mask)
 
 
 class Policy(nn.Module):

@@ -20,8 +20,9 @@ ACTION_VECTORS = np.array(
 )
 
 
-def guidance_channel(px: np.ndarray, conf: np.ndarray, t: int, mode: str) -> np.ndarray:
-    """Guidance channel of observed frame `t` (method.md §4).
+def guidance_bytes(px: np.ndarray, conf: np.ndarray, t: int, mode: str) -> np.ndarray:
+    """Guidance channel of observed frame `t` (method.md §4) as the training tensors store
+    it: uint8 round(255 c), rounded half away from zero like core (255 c in float32).
 
     px: [n_obs, 2] integer tip pixels (x, y) of the observation; conf: [n_obs] confidences.
     Mode ``window`` draws every observed point, ``causal`` only points j <= t. Each point
@@ -32,19 +33,26 @@ def guidance_channel(px: np.ndarray, conf: np.ndarray, t: int, mode: str) -> np.
         raise ValueError(mode)
     n = len(px) if mode == "window" else t + 1
     half = CROP_SIZE // 2
-    g = np.zeros((CROP_SIZE, CROP_SIZE), np.float32)
+    q = np.floor((np.asarray(conf, np.float32) * np.float32(255.0)).astype(np.float64) + 0.5)
+    g = np.zeros((CROP_SIZE, CROP_SIZE), np.uint8)
     for j in range(n):
         r = int(px[j, 1]) - int(px[t, 1]) + half
         c = int(px[j, 0]) - int(px[t, 0]) + half
         if 0 <= r < CROP_SIZE and 0 <= c < CROP_SIZE:
-            g[r, c] = max(g[r, c], np.float32(conf[j]))
-    padded = np.full((CROP_SIZE + 2, CROP_SIZE + 2), -np.inf, np.float32)
+            g[r, c] = max(g[r, c], np.uint8(q[j]))
+    padded = np.zeros((CROP_SIZE + 2, CROP_SIZE + 2), np.uint8)
     padded[1:-1, 1:-1] = g
-    out = np.full_like(g, -np.inf)
+    out = np.zeros_like(g)
     for dr in range(3):
         for dc in range(3):
             out = np.maximum(out, padded[dr : dr + CROP_SIZE, dc : dc + CROP_SIZE])
     return out
+
+
+def guidance_channel(px: np.ndarray, conf: np.ndarray, t: int, mode: str) -> np.ndarray:
+    """The float32 guidance channel a model sees: :func:`guidance_bytes` / 255, at training
+    and at inference alike (method.md §4)."""
+    return guidance_bytes(px, conf, t, mode).astype(np.float32) / np.float32(255.0)
 
 
 def quadratic_guidance(obs: np.ndarray, n_pred: int) -> np.ndarray:
@@ -74,6 +82,56 @@ def quadratic_guidance(obs: np.ndarray, n_pred: int) -> np.ndarray:
     else:
         g = np.repeat(pts[-1][None, :], n_pred, axis=0)
     return np.clip(g, 0.0, 1.0)
+
+
+def kept_frames(n_obs: int, stride: int) -> list[int]:
+    """Observed frames that enter the encoder under observation stride `stride`
+    (data-format.md §4): 0, S, 2S, … and always the last."""
+    return [t for t in range(n_obs) if t % stride == 0 or t == n_obs - 1]
+
+
+def circle_guidance(obs: np.ndarray, n_pred: int, frame_size: tuple[int, int]) -> np.ndarray:
+    """Circle extrapolator (method.md §7, core's `extrapolate::circle`), in float64 pixels.
+
+    The last L = min(10, n) points, in pixels (x (W-1), y (H-1)). Falls back to the
+    quadratic when L < 3, when the points lie within max(1 px, 2 % of their extent) of the
+    line from the first point to the farthest one, or when the fit has no positive radius.
+    Otherwise: least-squares x² + y² + D x + E y + F = 0 on the centred points, centre
+    (-D/2, -E/2), and the tip continues from the last point's angle at the mean wrapped
+    angular step, one step per frame. Normalised back and clamped to [0, 1].
+    """
+    obs32 = np.asarray(obs, np.float32)
+    pts = obs32[-min(10, len(obs32)):]
+    sx, sy = frame_size[0] - 1, frame_size[1] - 1
+    px = pts.astype(np.float64) * np.array([sx, sy], np.float64)
+    if len(px) < 3:
+        return quadratic_guidance(obs32, n_pred)
+    d = np.hypot(*(px - px[0]).T)
+    far = int(np.argmax(d))
+    extent = d[far]
+    if not extent > 1e-9:
+        return quadratic_guidance(obs32, n_pred)
+    u = (px[far] - px[0]) / extent
+    dev = np.abs((px[:, 0] - px[0, 0]) * u[1] - (px[:, 1] - px[0, 1]) * u[0]).max()
+    if dev < max(1.0, 0.02 * extent):
+        return quadratic_guidance(obs32, n_pred)
+    m = px.mean(axis=0)
+    c = px - m
+    A = np.stack([c[:, 0], c[:, 1], np.ones(len(c))], axis=1)
+    coef, *_ = np.linalg.lstsq(A, -(c * c).sum(axis=1), rcond=None)
+    cx, cy = -coef[0] / 2, -coef[1] / 2
+    r2 = cx * cx + cy * cy - coef[2]
+    if not (np.isfinite(r2) and r2 > 0):
+        return quadratic_guidance(obs32, n_pred)
+    r = np.sqrt(r2)
+    ang = np.arctan2(c[:, 1] - cy, c[:, 0] - cx)
+    steps = np.diff(ang)
+    steps = np.where(steps > np.pi, steps - 2 * np.pi, steps)
+    steps = np.where(steps <= -np.pi, steps + 2 * np.pi, steps)
+    omega = steps.mean()
+    th = ang[-1] + omega * np.arange(1, n_pred + 1)
+    g = np.stack([(m[0] + cx + r * np.cos(th)) / sx, (m[1] + cy + r * np.sin(th)) / sy], axis=1)
+    return np.clip(g.astype(np.float32), 0.0, 1.0)
 
 
 @torch.no_grad()

@@ -16,11 +16,12 @@ from sutureformer_train.bundle import (
     write_bundle,
 )
 from sutureformer_train.golden import (
+    GOLDEN,
     GOLDEN_ARCHS,
-    MODES,
     golden_model,
     golden_outputs,
     images_from_crops,
+    stride_mask,
 )
 
 TOL = 1e-4
@@ -93,34 +94,55 @@ def test_export_is_deterministic(small_bundle, tmp_path):
         assert (tmp_path / f).read_bytes() == (out / f).read_bytes(), f
 
 
-@pytest.mark.parametrize("shape", list(GOLDEN_ARCHS))
-@pytest.mark.parametrize("mode", MODES)
-def test_golden_files_match_pytorch(golden_root, shape, mode):
-    folder = golden_root / f"{shape}-{mode}"
-    if not folder.exists():
-        pytest.skip("golden files not generated")
+@pytest.mark.parametrize("folder", list(GOLDEN))
+def test_golden_files_match_pytorch(golden_root, folder):
+    shape, mode, extrapolator, stride = GOLDEN[folder]
+    folder = golden_root / folder
+    assert folder.exists(), f"{folder} is missing: run models/train/make_golden.py"
     man = verify_manifest(folder)
-    assert man["guidance_mode"] == mode
+    assert (man["guidance_mode"], man["extrapolator"], man["obs_stride"]) == (mode, extrapolator, stride)
     inputs = {k: torch.from_numpy(v) for k, v in load_file(str(folder / "inputs.safetensors")).items()}
     want = load_file(str(folder / "outputs.safetensors"))
     tensors = {k: torch.from_numpy(v) for k, v in load_file(str(folder / "weights.safetensors")).items()}
     arch = GOLDEN_ARCHS[shape]
     model = load_bundle_state(SutureFormer(arch, man["delta_max"]).eval(), tensors)
-    got = golden_outputs(model, inputs)
+    got = golden_outputs(model, inputs, extrapolator, stride)
     assert set(got) == set(want)
     for k, v in got.items():
         np.testing.assert_allclose(v.numpy(), want[k], rtol=1e-5, atol=1e-6, err_msg=k)
-    # And the ONNX graphs of the bundle reproduce them.
-    feeds = {"images": images_from_crops(inputs["crops"]).numpy(),
-             "coords": inputs["coords"].numpy(), "mask": inputs["mask"].numpy()}
+    # And the ONNX graphs of the bundle reproduce them (strided: dropped frames masked).
+    images = images_from_crops(inputs["crops"]).numpy()
+    mask = stride_mask(inputs["mask"], inputs["n_obs"], stride).numpy()
+    feeds = {"images": images, "coords": inputs["coords"].numpy(), "mask": mask}
     (z,) = run_onnxruntime(folder / "encoder.onnx", feeds)
     assert errors(z, want["z_ctx"])["max_rel"] < TOL
-    if mode == "causal":
-        # Streaming property: each frame's output is the z_ctx of the prefix ending there.
-        n0 = int(inputs["n_obs"][0])
-        feeds3 = {k: v[:1, :3] for k, v in feeds.items()}
-        (z3,) = run_onnxruntime(folder / "encoder.onnx", feeds3)
-        assert n0 >= 3 and errors(z3[0], want["z_frames"][0, 2])["max_rel"] < TOL
+    # Each frame's z_frames entry is the z_ctx of the observation ending there.
+    n0 = int(inputs["n_obs"][0])
+    prefix = stride_mask(inputs["mask"][:1, :3], torch.tensor([3]), stride).numpy()
+    feeds3 = {"images": images[:1, :3], "coords": feeds["coords"][:1, :3], "mask": prefix}
+    (z3,) = run_onnxruntime(folder / "encoder.onnx", feeds3)
+    assert n0 >= 3 and errors(z3[0], want["z_frames"][0, 2])["max_rel"] < TOL
+
+
+def test_strided_encoder_equals_packed_frames_at_their_rows():
+    """A strided observation through the export path (every frame at its own index, dropped
+    frames masked) equals the packed kept frames with their frame indices (the trainer's
+    path)."""
+    model = golden_model("student").eval()
+    g = torch.Generator().manual_seed(5)
+    images = torch.rand(1, 8, 4, 128, 128, generator=g)
+    coords = torch.rand(1, 8, 2, generator=g)
+    kept = [0, 3, 6, 7]
+    mask = torch.zeros(1, 8)
+    mask[0, kept] = 1.0
+    with torch.no_grad():
+        dense = model.encoder(images, coords, mask)
+        packed = model.encoder(images[:, kept], coords[:, kept], torch.ones(1, 4),
+                               torch.tensor([kept]))
+        plain = model.encoder(images[:, kept], coords[:, kept], torch.ones(1, 4))
+    np.testing.assert_allclose(dense.numpy(), packed.numpy(), rtol=1e-5, atol=1e-6)
+    # Without the frame indices the rows differ, and so does z_ctx.
+    assert errors(plain.numpy(), dense.numpy())["max_rel"] > 1e-3
 
 
 def test_reference_teacher_export(tmp_path):
@@ -133,25 +155,39 @@ def test_reference_teacher_export(tmp_path):
             assert err["max_rel"] < TOL, (name, err)
 
 
-@pytest.mark.parametrize("shape", list(GOLDEN_ARCHS))
-@pytest.mark.parametrize("mode", MODES)
-def test_golden_guidance_channel(golden_root, shape, mode):
-    """Channel 3 of the golden crops is exactly round(255 g) of the folder's guidance mode."""
-    from sutureformer_train.reference import guidance_channel
+@pytest.mark.parametrize("folder", list(GOLDEN))
+def test_golden_guidance_channel(golden_root, folder):
+    """Channel 3 of the golden crops is exactly round(255 c) of the folder's guidance mode,
+    and the f32 channel is those bytes / 255 (method.md §4)."""
+    from sutureformer_train.reference import guidance_bytes, guidance_channel
 
-    folder = golden_root / f"{shape}-{mode}"
-    if not folder.exists():
-        pytest.skip("golden files not generated")
+    mode = GOLDEN[folder][1]
+    folder = golden_root / folder
+    assert folder.exists(), f"{folder} is missing: run models/train/make_golden.py"
     inputs = load_file(str(folder / "inputs.safetensors"))
     other = "causal" if mode == "window" else "window"
     differs = False
+    quantised = False
     for i, n in enumerate(inputs["n_obs"]):
         px, conf = inputs["obs_px"][i, :n], inputs["obs_conf"][i, :n]
+        # The confidences are not multiples of 1/255: quantisation matters.
+        quantised |= bool((np.abs(conf * 255 - np.round(conf * 255)) > 1e-3).any())
         for t in range(n):
             got = inputs["crops"][i, t, 3]
-            assert np.array_equal(got, np.rint(guidance_channel(px, conf, t, mode) * 255).astype(np.uint8))
-            differs |= not np.array_equal(got, np.rint(guidance_channel(px, conf, t, other) * 255).astype(np.uint8))
+            assert np.array_equal(got, guidance_bytes(px, conf, t, mode))
+            differs |= not np.array_equal(got, guidance_bytes(px, conf, t, other))
             np.testing.assert_array_equal(got.astype(np.float32) / np.float32(255),
                                           guidance_channel(px, conf, t, mode))
         assert not inputs["crops"][i, n:].any() and not inputs["mask"][i, n:].any()
-    assert differs
+    assert differs and quantised
+
+
+def test_guidance_rounds_half_away_from_zero():
+    """As core's libm::roundf: 255 c = 2.5 exactly (f32) gives 3, where rint would give 2."""
+    from sutureformer_train.reference import guidance_bytes
+
+    px = np.array([[10, 10]])
+    c25 = np.float32(2.5) / np.float32(255)
+    assert np.float32(255) * c25 == np.float32(2.5)
+    for c, q in [(c25, 3), (0.5, 128), (1.0, 255), (0.45, 115), (0.9, 229), (0.0, 0)]:
+        assert guidance_bytes(px, np.array([c], np.float32), 0, "window")[64, 64] == q, c

@@ -1,0 +1,335 @@
+//! Model bundles (data-format.md §3): `model.json`, `weights.safetensors`,
+//! `encoder.onnx`, `policy.onnx`.
+//!
+//! [`Bundle::verify`] takes the manifest's bytes and the other files' bytes (from a
+//! folder, an HTTP response or `include_bytes!`: this crate does no I/O, so the CLI and
+//! the wasm layer verify bundles with the same code) and checks the manifest's format
+//! version, the size and SHA-256 of every file it lists, and the values the runtime
+//! relies on; any mismatch is refused with the file named.
+//!
+//! ```no_run
+//! use sutureformer_bundle::{Bundle, FILES};
+//! let dir = std::path::Path::new("tests/golden/student-causal");
+//! let manifest = std::fs::read(dir.join("model.json"))?;
+//! let bundle = Bundle::verify(&manifest, |name| std::fs::read(dir.join(name)).ok())?;
+//! let model = bundle.native()?;
+//! assert_eq!(model.guidance(), bundle.guidance());
+//! # Ok::<(), Box<dyn std::error::Error>>(())
+//! ```
+
+use std::collections::BTreeMap;
+
+use serde::Deserialize;
+use sha2::{Digest, Sha256};
+use sutureformer_core::extrapolate::Extrapolator;
+use sutureformer_core::model::Model;
+use sutureformer_core::observe::GuidanceMode;
+use sutureformer_core::split::Setting;
+
+/// The manifest format version this build reads.
+pub const FORMAT_VERSION: u32 = 1;
+
+/// The manifest's file name.
+pub const MANIFEST: &str = "model.json";
+
+/// The files every bundle holds besides `model.json`, in the order [`Bundle`] keeps them.
+pub const FILES: [&str; 3] = ["weights.safetensors", "encoder.onnx", "policy.onnx"];
+
+/// A bundle that cannot be used, naming the file and what is wrong.
+#[derive(Debug, thiserror::Error)]
+#[non_exhaustive]
+pub enum BundleError {
+    /// `model.json` is not a valid manifest.
+    #[error("{MANIFEST}: {message}")]
+    Manifest {
+        /// What is wrong.
+        message: String,
+    },
+    /// A file the manifest lists is not there.
+    #[error("{file}: missing (the bundle is incomplete)")]
+    Missing {
+        /// The file.
+        file: &'static str,
+    },
+    /// A file does not match the manifest's hash or size.
+    #[error("{file}: {message} (the bundle was modified or is incomplete)")]
+    Integrity {
+        /// The file.
+        file: &'static str,
+        /// What differs.
+        message: String,
+    },
+    /// The native runtime rejected the weights (or they contradict the manifest).
+    #[error("{}: {source}", FILES[0])]
+    Weights {
+        /// The core's error.
+        #[source]
+        source: sutureformer_core::Error,
+    },
+}
+
+#[derive(Debug, Clone, Deserialize)]
+struct FileEntry {
+    sha256: String,
+    bytes: u64,
+}
+
+fn one() -> usize {
+    1
+}
+
+/// The parts of `model.json` the runtime needs (the rest is kept as JSON).
+#[derive(Debug, Clone, Deserialize)]
+pub struct Manifest {
+    /// Manifest format version.
+    pub format_version: u32,
+    /// The model's name.
+    pub name: String,
+    /// Crop size `S`.
+    pub crop_size: usize,
+    /// Guidance mode it was trained with (`window` or `causal`).
+    pub guidance_mode: String,
+    /// Observation stride (data-format.md §4); absent means 1.
+    #[serde(default = "one")]
+    pub obs_stride: usize,
+    /// Magnitude scale `δ_max`.
+    pub delta_max: f32,
+    /// Setting it was trained for (`kf6` or `kf3`).
+    pub setting: String,
+    /// Test-time extrapolator.
+    pub extrapolator: String,
+    files: BTreeMap<String, FileEntry>,
+    /// Everything else (architecture, training, evaluation, …).
+    #[serde(flatten)]
+    pub rest: BTreeMap<String, serde_json::Value>,
+}
+
+/// A verified bundle with its files in memory.
+#[derive(Debug, Clone)]
+pub struct Bundle {
+    manifest: Manifest,
+    guidance: GuidanceMode,
+    setting: Setting,
+    extrapolator: Extrapolator,
+    weights: Vec<u8>,
+    encoder: Vec<u8>,
+    policy: Vec<u8>,
+}
+
+/// The lowercase hex SHA-256 of `bytes`.
+pub fn sha256_hex(bytes: &[u8]) -> String {
+    Sha256::digest(bytes)
+        .iter()
+        .map(|b| format!("{b:02x}"))
+        .collect()
+}
+
+impl Bundle {
+    /// Verifies a bundle from its manifest bytes and a source of the other files'
+    /// bytes (`file(name)` for each of [`FILES`]; `None` when it is missing). The
+    /// weights are also opened by the native runtime, so a bundle whose weights the
+    /// runtime rejects, or whose weights' metadata contradicts the manifest, is refused
+    /// here.
+    pub fn verify(
+        manifest: &[u8],
+        mut file: impl FnMut(&'static str) -> Option<Vec<u8>>,
+    ) -> Result<Self, BundleError> {
+        let bad = |message: String| BundleError::Manifest { message };
+        let manifest: Manifest =
+            serde_json::from_slice(manifest).map_err(|e| bad(e.to_string()))?;
+        if manifest.format_version != FORMAT_VERSION {
+            return Err(bad(format!(
+                "format version {} (this build reads {FORMAT_VERSION})",
+                manifest.format_version
+            )));
+        }
+        let parse_err = |e: sutureformer_core::Error| bad(e.to_string());
+        let guidance = manifest.guidance_mode.parse().map_err(parse_err)?;
+        let setting = manifest.setting.parse().map_err(parse_err)?;
+        let extrapolator = manifest.extrapolator.parse().map_err(parse_err)?;
+        if !(manifest.delta_max.is_finite() && manifest.delta_max > 0.0) {
+            return Err(bad(format!(
+                "delta_max {} must be positive",
+                manifest.delta_max
+            )));
+        }
+        let mut contents = Vec::with_capacity(FILES.len());
+        for name in FILES {
+            let entry = manifest
+                .files
+                .get(name)
+                .ok_or_else(|| bad(format!("files lists no {name}")))?;
+            let bytes = file(name).ok_or(BundleError::Missing { file: name })?;
+            let integrity = |message: String| BundleError::Integrity {
+                file: name,
+                message,
+            };
+            if bytes.len() as u64 != entry.bytes {
+                return Err(integrity(format!(
+                    "{} bytes, the manifest says {}",
+                    bytes.len(),
+                    entry.bytes
+                )));
+            }
+            let digest = sha256_hex(&bytes);
+            if !digest.eq_ignore_ascii_case(&entry.sha256) {
+                return Err(integrity(format!(
+                    "SHA-256 {digest}, the manifest says {}",
+                    entry.sha256
+                )));
+            }
+            contents.push(bytes);
+        }
+        let [weights, encoder, policy]: [Vec<u8>; 3] = contents
+            .try_into()
+            .map_err(|_| bad("internal: file count".into()))?;
+        let bundle = Self {
+            manifest,
+            guidance,
+            setting,
+            extrapolator,
+            weights,
+            encoder,
+            policy,
+        };
+        bundle.native()?;
+        Ok(bundle)
+    }
+
+    /// The manifest.
+    pub fn manifest(&self) -> &Manifest {
+        &self.manifest
+    }
+
+    /// The guidance mode the model must be fed.
+    pub fn guidance(&self) -> GuidanceMode {
+        self.guidance
+    }
+
+    /// The setting it was trained for.
+    pub fn setting(&self) -> Setting {
+        self.setting
+    }
+
+    /// The test-time extrapolator its manifest names.
+    pub fn extrapolator(&self) -> Extrapolator {
+        self.extrapolator
+    }
+
+    /// The observation stride (data-format.md §4).
+    pub fn obs_stride(&self) -> usize {
+        self.manifest.obs_stride
+    }
+
+    /// `weights.safetensors`.
+    pub fn weights(&self) -> &[u8] {
+        &self.weights
+    }
+
+    /// `encoder.onnx`.
+    pub fn encoder_onnx(&self) -> &[u8] {
+        &self.encoder
+    }
+
+    /// `policy.onnx`.
+    pub fn policy_onnx(&self) -> &[u8] {
+        &self.policy
+    }
+
+    /// The native model, borrowing the weights zero-copy, with the manifest's `δ_max`,
+    /// crop, guidance mode and observation stride (which the weights' metadata, where it
+    /// states them, must not contradict).
+    pub fn native(&self) -> Result<Model<'_>, BundleError> {
+        let m = &self.manifest;
+        Model::from_safetensors(&self.weights, m.delta_max)
+            .and_then(|model| model.with_crop(m.crop_size))
+            .and_then(|model| model.with_guidance(self.guidance))
+            .and_then(|model| model.with_obs_stride(m.obs_stride))
+            .map_err(|source| BundleError::Weights { source })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use std::path::{Path, PathBuf};
+
+    fn golden(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/golden")
+            .join(name)
+    }
+
+    fn files(dir: &Path) -> (Vec<u8>, BTreeMap<&'static str, Vec<u8>>) {
+        let manifest = std::fs::read(dir.join(MANIFEST)).unwrap();
+        let files = FILES
+            .iter()
+            .map(|&f| (f, std::fs::read(dir.join(f)).unwrap()))
+            .collect();
+        (manifest, files)
+    }
+
+    #[test]
+    fn verifies_golden_bundles_and_reads_their_manifest() {
+        let (manifest, files) = files(&golden("student-causal"));
+        let b = Bundle::verify(&manifest, |f| files.get(f).cloned()).unwrap();
+        assert_eq!(b.guidance(), GuidanceMode::Causal);
+        assert_eq!(b.setting(), Setting::Kf3);
+        assert_eq!(b.extrapolator(), Extrapolator::Quadratic);
+        assert_eq!(b.manifest().delta_max, 0.07);
+        let model = b.native().unwrap();
+        assert_eq!(model.delta_max(), 0.07);
+        assert_eq!(model.guidance(), GuidanceMode::Causal);
+        assert_eq!(model.obs_stride(), b.obs_stride());
+    }
+
+    #[test]
+    fn tampered_bundles_are_refused() {
+        let (manifest, files) = files(&golden("student-window"));
+        assert!(Bundle::verify(&manifest, |f| files.get(f).cloned()).is_ok());
+        let mut bytes = files["weights.safetensors"].clone();
+        let n = bytes.len();
+        bytes[n - 1] ^= 1;
+        let with = |w: Vec<u8>| {
+            let mut f = files.clone();
+            f.insert("weights.safetensors", w);
+            f
+        };
+        let tampered = with(bytes.clone());
+        let e = Bundle::verify(&manifest, |f| tampered.get(f).cloned())
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("weights.safetensors") && e.contains("SHA-256"),
+            "{e}"
+        );
+        let short = with(bytes[..n - 4].to_vec());
+        let e = Bundle::verify(&manifest, |f| short.get(f).cloned())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("bytes, the manifest says"), "{e}");
+        let e = Bundle::verify(&manifest, |f| {
+            (f != "policy.onnx").then(|| files[f].clone())
+        })
+        .unwrap_err()
+        .to_string();
+        assert!(e.contains("policy.onnx: missing"), "{e}");
+        let text = String::from_utf8(manifest.clone())
+            .unwrap()
+            .replace("\"format_version\": 1", "\"format_version\": 2");
+        let e = Bundle::verify(text.as_bytes(), |f| files.get(f).cloned())
+            .unwrap_err()
+            .to_string();
+        assert!(e.contains("format version 2"), "{e}");
+        // A manifest contradicting the weights' metadata (guidance mode) is refused.
+        let text = String::from_utf8(manifest).unwrap().replace(
+            "\"guidance_mode\": \"window\"",
+            "\"guidance_mode\": \"causal\"",
+        );
+        let result = Bundle::verify(text.as_bytes(), |f| files.get(f).cloned());
+        assert!(
+            matches!(result, Err(BundleError::Weights { .. })),
+            "{result:?}"
+        );
+    }
+}
