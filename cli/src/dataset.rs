@@ -10,6 +10,12 @@
 //! missing or non-integer `pos_x/pos_y`, points outside the frame, confidence outside
 //! [0, 1], fewer than two keyframes, non-increasing `frame_index`, missing frame files and
 //! PNGs of another size than declared (the last two only when frames are needed).
+//!
+//! A trajectory's frame size comes from, in this order: the `width`/`height` of its labels
+//! file, `dataset.json`, a size the user declares ([`Dataset::with_frame_size`], the
+//! commands' `--frame-size WxH`, for labels-only datasets), its first frame PNG. A declared
+//! size must agree with every source that is present: `dataset.json`, the labels' size and,
+//! when neither exists, the first PNG; a disagreement is an error naming both sources.
 
 use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
@@ -64,11 +70,26 @@ pub enum DatasetError {
         /// What is wrong.
         message: String,
     },
-    /// The frame size can be found neither in `dataset.json`, the labels, nor a PNG.
-    #[error("{}: cannot determine the frame size: no {MANIFEST}, no width/height in the labels and no frame image", root.display())]
+    /// The frame size can be found neither in `dataset.json`, the labels, a declared size
+    /// nor a PNG.
+    #[error("{}: cannot determine the frame size: no {MANIFEST} in {}, no width/height in the labels and no frame image; declare it with --frame-size WxH", path.display(), root.display())]
     NoFrameSize {
         /// The dataset root.
         root: PathBuf,
+        /// The labels file whose frame size is unknown.
+        path: PathBuf,
+    },
+    /// Two sources of a frame size disagree.
+    #[error("frame size disagreement: {first} says {}x{}, {second} says {}x{}", first_size.0, first_size.1, second_size.0, second_size.1)]
+    FrameSizeConflict {
+        /// The first source (a file, or `--frame-size`).
+        first: String,
+        /// Its width and height.
+        first_size: (u32, u32),
+        /// The second source.
+        second: String,
+        /// Its width and height.
+        second_size: (u32, u32),
     },
     /// A split name that the dataset does not define.
     #[error("unknown split {name:?}: the dataset defines {known}")]
@@ -263,6 +284,53 @@ pub struct Dataset {
     splits: Option<Splits>,
     trajectories: Vec<TrajectoryRef>,
     frame: Option<FrameSize>,
+    declared: Option<FrameSize>,
+}
+
+/// The name of a user-declared frame size in messages.
+pub const DECLARED: &str = "--frame-size";
+
+/// Parses a frame size written `WxH` (e.g. `1264x902`).
+pub fn parse_frame_size(s: &str) -> Result<FrameSize, String> {
+    let bad = || format!("expected a frame size WxH such as 1264x902, got {s:?}");
+    let (w, h) = s.split_once(['x', 'X']).ok_or_else(bad)?;
+    let (w, h): (u32, u32) = (w.parse().map_err(|_| bad())?, h.parse().map_err(|_| bad())?);
+    FrameSize::new(w, h).map_err(|e| e.to_string())
+}
+
+fn conflict(first: String, a: FrameSize, second: String, b: FrameSize) -> DatasetError {
+    DatasetError::FrameSizeConflict {
+        first,
+        first_size: (a.width(), a.height()),
+        second,
+        second_size: (b.width(), b.height()),
+    }
+}
+
+/// A labels file's own `width`/`height`: both or neither, positive integers.
+fn labels_frame_size(doc: &Value, path: &Path) -> Result<Option<FrameSize>, DatasetError> {
+    let invalid = |message: String| DatasetError::Invalid {
+        path: path.to_path_buf(),
+        message,
+    };
+    let dim = |name: &str| -> Result<Option<u32>, DatasetError> {
+        match doc.get(name) {
+            None | Some(Value::Null) => Ok(None),
+            Some(v) => v
+                .as_u64()
+                .and_then(|n| u32::try_from(n).ok())
+                .map(Some)
+                .ok_or_else(|| invalid(format!("{name} is not a frame size in pixels (got {v})"))),
+        }
+    };
+    match (dim("width")?, dim("height")?) {
+        (Some(w), Some(h)) => FrameSize::new(w, h)
+            .map(Some)
+            .map_err(|e| invalid(e.to_string())),
+        (None, None) => Ok(None),
+        (Some(_), None) => Err(invalid("width without height".to_string())),
+        (None, Some(_)) => Err(invalid("height without width".to_string())),
+    }
 }
 
 /// The labels file name of a trajectory: `<patient>_<trajectory>_labels.json`.
@@ -362,7 +430,33 @@ impl Dataset {
             splits,
             trajectories,
             frame,
+            declared: None,
         })
+    }
+
+    /// Declares the frame size (`--frame-size`) of a dataset that may record it nowhere
+    /// (no `dataset.json`, no `width`/`height` in the labels, no frames). Where the dataset
+    /// does record it, the two must agree: `dataset.json` is checked here, the labels and
+    /// (when they are the only other source) the first PNG of each trajectory when it is
+    /// loaded.
+    pub fn with_frame_size(mut self, frame: FrameSize) -> Result<Self, DatasetError> {
+        if let Some(m) = self.frame {
+            if m != frame {
+                return Err(conflict(
+                    DECLARED.to_string(),
+                    frame,
+                    self.root.join(MANIFEST).display().to_string(),
+                    m,
+                ));
+            }
+        }
+        self.declared = Some(frame);
+        Ok(self)
+    }
+
+    /// The declared frame size, if any.
+    pub fn declared_frame_size(&self) -> Option<FrameSize> {
+        self.declared
     }
 
     /// The dataset's root folder.
@@ -427,20 +521,7 @@ impl Dataset {
             .get("labels")
             .and_then(Value::as_array)
             .ok_or_else(|| invalid("no \"labels\" array".to_string()))?;
-        let frame = match (
-            doc.get("width").and_then(Value::as_u64),
-            doc.get("height").and_then(Value::as_u64),
-        ) {
-            (Some(w), Some(h)) => FrameSize::new(
-                u32::try_from(w).unwrap_or(u32::MAX),
-                u32::try_from(h).unwrap_or(u32::MAX),
-            )
-            .map_err(|e| invalid(e.to_string()))?,
-            _ => match self.frame {
-                Some(f) => f,
-                None => self.frame_size_from_png(t, entries)?,
-            },
-        };
+        let frame = self.frame_size(t, &doc, entries)?;
         let mut labels = Vec::with_capacity(entries.len());
         for (index, entry) in entries.iter().enumerate() {
             let label = parse_label(entry, frame).map_err(|message| DatasetError::Entry {
@@ -493,25 +574,63 @@ impl Dataset {
         })
     }
 
-    fn frame_size_from_png(
+    /// A trajectory's frame size: its labels' own, else `dataset.json`'s, else the declared
+    /// one, else its first PNG's; a declared size must agree with the source it meets.
+    fn frame_size(
         &self,
         t: &TrajectoryRef,
+        doc: &Value,
         entries: &[Value],
     ) -> Result<FrameSize, DatasetError> {
+        let path = &t.labels_path;
+        if let Some(own) = labels_frame_size(doc, path)? {
+            match self.declared {
+                Some(d) if d != own => {
+                    return Err(conflict(
+                        DECLARED.to_string(),
+                        d,
+                        path.display().to_string(),
+                        own,
+                    ));
+                }
+                _ => return Ok(own),
+            }
+        }
+        if let Some(m) = self.frame {
+            // `with_frame_size` checked the declared size against the manifest.
+            return Ok(m);
+        }
         let first = entries
             .first()
             .and_then(|e| e.get("frame_file"))
             .and_then(Value::as_str)
             .map(|f| t.dir.join(f))
-            .filter(|p| p.is_file())
-            .ok_or_else(|| DatasetError::NoFrameSize {
+            .filter(|p| p.is_file());
+        let png = match first {
+            Some(first) => {
+                let (w, h) = png_size(&first)?;
+                let f = FrameSize::new(w, h).map_err(|e| DatasetError::Image {
+                    path: first.clone(),
+                    message: e.to_string(),
+                })?;
+                Some((first, f))
+            }
+            None => None,
+        };
+        match (self.declared, png) {
+            (Some(d), Some((first, f))) if d != f => Err(conflict(
+                DECLARED.to_string(),
+                d,
+                first.display().to_string(),
+                f,
+            )),
+            (Some(d), _) => Ok(d),
+            (None, Some((_, f))) => Ok(f),
+            (None, None) => Err(DatasetError::NoFrameSize {
                 root: self.root.clone(),
-            })?;
-        let (w, h) = png_size(&first)?;
-        FrameSize::new(w, h).map_err(|e| DatasetError::Image {
-            path: first,
-            message: e.to_string(),
-        })
+                path: path.clone(),
+            }),
+        }
     }
 }
 

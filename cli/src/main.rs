@@ -12,6 +12,7 @@ use sutureformer::prepare;
 use sutureformer::score::{self, Format};
 use sutureformer::synth;
 use sutureformer_core::extrapolate::Extrapolator;
+use sutureformer_core::geometry::FrameSize;
 use sutureformer_core::metrics::Protocol;
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::split::Setting;
@@ -55,6 +56,10 @@ enum Command {
         /// Split file for datasets without dataset.json (or to override its split).
         #[arg(long)]
         splits: Option<PathBuf>,
+        /// Frame size WxH for datasets that record it nowhere (no dataset.json, no
+        /// width/height in the labels, no frames); must agree with any that do.
+        #[arg(long, value_parser = sutureformer::dataset::parse_frame_size)]
+        frame_size: Option<FrameSize>,
     },
     /// Generate a synthetic suturing dataset in the reference layout.
     Synth {
@@ -111,6 +116,15 @@ enum Command {
         /// Trajectories per shard.
         #[arg(long, default_value_t = 32)]
         shard_trajectories: usize,
+        /// Keep observed frames 0, S, 2S, ... and always the last observed one (their crops,
+        /// coordinates and frame indices); guidance and extrapolation still use every
+        /// observed point.
+        #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..))]
+        obs_stride: u32,
+        /// Frame size WxH for datasets that record it nowhere (no dataset.json, no
+        /// width/height in the labels, no frames); must agree with any that do.
+        #[arg(long, value_parser = sutureformer::dataset::parse_frame_size)]
+        frame_size: Option<FrameSize>,
         /// Where crops come from: `auto` renders them for synthetic datasets and reads
         /// PNGs otherwise.
         #[arg(long, value_enum, default_value_t = FrameInput::Auto)]
@@ -158,6 +172,10 @@ enum Command {
         /// Output format.
         #[arg(long, value_enum, default_value_t = Format::Table)]
         format: Format,
+        /// Frame size WxH for datasets that record it nowhere (no dataset.json, no
+        /// width/height in the labels, no frames); must agree with any that do.
+        #[arg(long, value_parser = sutureformer::dataset::parse_frame_size)]
+        frame_size: Option<FrameSize>,
     },
 }
 
@@ -201,6 +219,19 @@ fn parse_protocol(s: &str) -> Result<Protocol, String> {
         .map_err(|e: sutureformer_core::Error| e.to_string())
 }
 
+/// Opens a dataset, with the user's split file and declared frame size if given.
+fn open_dataset(
+    root: &std::path::Path,
+    splits: Option<&std::path::Path>,
+    frame_size: Option<FrameSize>,
+) -> Result<Dataset, sutureformer::dataset::DatasetError> {
+    let dataset = Dataset::open(root, splits)?;
+    match frame_size {
+        Some(f) => dataset.with_frame_size(f),
+        None => Ok(dataset),
+    }
+}
+
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     match cli.command {
         Command::Densify { keyframes, out } => {
@@ -214,8 +245,9 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             out,
             split,
             splits,
+            frame_size,
         } => {
-            let dataset = Dataset::open(&data, splits.as_deref())?;
+            let dataset = open_dataset(&data, splits.as_deref(), frame_size)?;
             let result = baseline::predict(&dataset, split.as_deref(), setting, method)?;
             for (id, reason) in &result.skipped {
                 eprintln!("skipped {id}: {reason}");
@@ -283,9 +315,11 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             splits,
             crop,
             shard_trajectories,
+            obs_stride,
+            frame_size,
             frames,
         } => {
-            let dataset = Dataset::open(&data, splits.as_deref())?;
+            let dataset = open_dataset(&data, splits.as_deref(), frame_size)?;
             let generator = dataset.manifest().and_then(synth::generator_of);
             let source: Box<dyn prepare::FrameSource> = match (frames, generator) {
                 (FrameInput::Png, _) | (FrameInput::Auto, None) => Box::new(prepare::PngFrames),
@@ -306,6 +340,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 guidance,
                 crop,
                 shard_trajectories,
+                obs_stride: obs_stride as usize,
             };
             for name in &split_names {
                 let n = dataset.select(name.as_deref())?.len() as u64;
@@ -359,8 +394,9 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             splits,
             protocol,
             format,
+            frame_size,
         } => {
-            let dataset = Dataset::open(&data, splits.as_deref())?;
+            let dataset = open_dataset(&data, splits.as_deref(), frame_size)?;
             let predictions = score::read_predictions(&pred)?;
             let report = score::score(&dataset, split.as_deref(), setting, protocol, &predictions)?;
             for (id, reason) in &report.skipped {

@@ -3,8 +3,18 @@
 //! For every selected trajectory the setting does not skip: the observed frames' `u8`
 //! crops with the guidance channel (`[F,4,S,S]`), their normalised coordinates, the
 //! predicted frames' ground truth, confidence and keyframe flags, the expert actions,
-//! magnitudes, rewards and done flags, and the default extrapolator's test guidance — all
-//! computed by `sutureformer-core`, so training and inference cannot drift apart.
+//! magnitudes, rewards and done flags, the default extrapolator's test guidance and every
+//! extrapolator's guidance (`guidance_<name>`, the `matched` training guidance of
+//! method.md §8.1) — all computed by `sutureformer-core`, so training and inference cannot
+//! drift apart.
+//!
+//! Observation stride `S` ([`Options::obs_stride`], default 1): only observed frames
+//! `0, S, 2S, …` and always the last observed frame get a crop, a coordinate row and an
+//! `obs_frame_index` row (the frame's index within the trajectory, which is its
+//! position-embedding row); see [`kept_frames`]. The stride drops crops and nothing else:
+//! a kept crop's guidance channel is drawn from the observation-phase points exactly as
+//! without stride (`window`: every `j < n_obs`; `causal`: `j <= t`), and the expert
+//! transitions and extrapolations use every observed point.
 //!
 //! Layout: `<out>/<setting>-<guidance>/<split>/shard-NNNNN.safetensors`, a fixed number of
 //! trajectories per shard (so a re-run knows which shard holds which trajectories), and
@@ -13,9 +23,12 @@
 //! run resumes. At most one shard is held in memory.
 //!
 //! The safetensors `__metadata__` holds one key, `sutureformer`, whose value is a JSON
-//! object (`dataset`, `setting`, `guidance`, `crop`, `frame_width`, `frame_height`,
-//! `extrapolator`, `trajectories`: the `"<patient>/<trajectory>"` of each row). One key
-//! keeps the header bytes deterministic (the container's metadata map has no fixed order).
+//! object (`dataset`, `setting`, `guidance`, `crop`, `obs_stride`, `frame_width`,
+//! `frame_height`, `extrapolator`, `trajectories`: the `"<patient>/<trajectory>"` of each
+//! row). One key keeps the header bytes deterministic (the container's metadata map has no
+//! fixed order). A shard whose metadata differs in anything (the stride included) from
+//! what the run would write is rewritten, never kept; `index.json` is removed when a run
+//! starts and written when it ends, so its presence means the folder is complete.
 
 use std::path::{Path, PathBuf};
 
@@ -56,6 +69,14 @@ pub enum PrepareError {
         /// Index of the frame within the trajectory.
         index: usize,
         /// What went wrong.
+        message: String,
+    },
+    /// An option is out of range.
+    #[error("invalid option {name}: {message}")]
+    Option {
+        /// The option.
+        name: &'static str,
+        /// What is wrong.
         message: String,
     },
     /// A shard could not be written.
@@ -224,6 +245,29 @@ pub struct Options {
     pub crop: usize,
     /// Trajectories per shard.
     pub shard_trajectories: usize,
+    /// Observation stride `S >= 1`: keep observed frames `0, S, 2S, …` and the last.
+    pub obs_stride: usize,
+}
+
+/// The observed frames kept under stride `stride`: `0, S, 2S, …` below `n_obs`, and always
+/// the last observed frame `n_obs - 1` (once). Empty when `n_obs` is 0; every frame when
+/// `stride <= 1`.
+pub fn kept_frames(n_obs: usize, stride: usize) -> Vec<usize> {
+    let stride = stride.max(1);
+    let mut kept: Vec<usize> = (0..n_obs).step_by(stride).collect();
+    if n_obs > 0 && kept.last() != Some(&(n_obs - 1)) {
+        kept.push(n_obs - 1);
+    }
+    kept
+}
+
+/// The number of extrapolators, each with its `guidance_<name>` tensor.
+pub const N_EXTRAPOLATORS: usize = Extrapolator::ALL.len();
+
+/// The tensor name of an extrapolator's guidance: `guidance_<name>` with `-` as `_`
+/// (`guidance_hold`, `guidance_constant_velocity`, `guidance_quadratic`, `guidance_circle`).
+pub fn guidance_tensor_name(e: Extrapolator) -> String {
+    format!("guidance_{}", e.name().replace('-', "_"))
 }
 
 /// One trajectory's tensors.
@@ -231,10 +275,12 @@ pub struct Options {
 pub struct Record {
     /// `"<patient>/<trajectory>"`.
     pub id: String,
-    /// `[n_obs, 4, S, S]` bytes.
+    /// `[F, 4, S, S]` bytes, one crop per kept observed frame.
     pub obs_crops: Vec<u8>,
-    /// `[n_obs, 2]` normalised observed coordinates.
+    /// `[F, 2]` normalised coordinates of the kept observed frames.
     pub obs_coords: Vec<f32>,
+    /// `[F]` index within the trajectory of each kept observed frame.
+    pub obs_frame_index: Vec<i64>,
     /// `[n_pred, 2]` normalised ground truth of the predicted frames.
     pub pred_coords: Vec<f32>,
     /// `[n_pred]` confidences.
@@ -245,10 +291,12 @@ pub struct Record {
     pub transitions: Vec<Transition>,
     /// `[n_pred, 2]` test-time guidance of the default extrapolator.
     pub test_guidance: Vec<f32>,
+    /// `[n_pred, 2]` guidance of each extrapolator, in [`Extrapolator::ALL`] order.
+    pub guidance: [Vec<f32>; N_EXTRAPOLATORS],
 }
 
 impl Record {
-    /// Number of observed frames.
+    /// Number of kept observed frames (rows of `obs_crops`).
     pub fn n_obs(&self) -> usize {
         self.obs_coords.len() / 2
     }
@@ -283,13 +331,15 @@ pub fn record(
         points: &points,
         confidence: &conf_obs,
     };
+    let kept = kept_frames(s.n_obs, options.obs_stride);
     let plane = 4 * crop * crop;
-    let mut obs_crops = vec![0u8; s.n_obs * plane];
+    let mut obs_crops = vec![0u8; kept.len() * plane];
     let mut rgb = vec![0u8; 3 * crop * crop];
     let mut frames = source.open(t)?;
-    for (i, chunk) in obs_crops.chunks_exact_mut(plane).enumerate() {
+    for (&i, chunk) in kept.iter().zip(obs_crops.chunks_exact_mut(plane)) {
         let (x, y) = points[i];
         frames.rgb_crop(i, x, y, crop, &mut rgb)?;
+        // The whole observed track: the stride drops crops, not guidance points.
         observation_u8(&rgb, track, i, options.guidance, crop, chunk).map_err(core)?;
     }
     let norm = |range: std::ops::Range<usize>| -> Vec<Point> {
@@ -313,20 +363,32 @@ pub fn record(
         &mut transitions,
     )
     .map_err(core)?;
-    let mut guidance = vec![Point::default(); s.n_pred];
-    Extrapolator::default()
-        .extrapolate(&obs, t.frame, &mut guidance)
-        .map_err(core)?;
     let flat = |v: &[Point]| v.iter().flat_map(|p| [p.x, p.y]).collect::<Vec<f32>>();
+    let mut goals = vec![Point::default(); s.n_pred];
+    let mut extrapolate = |e: Extrapolator| -> Result<Vec<f32>, PrepareError> {
+        e.extrapolate(&obs, t.frame, &mut goals).map_err(core)?;
+        Ok(flat(&goals))
+    };
+    let mut guidance: [Vec<f32>; N_EXTRAPOLATORS] = Default::default();
+    for (g, e) in guidance.iter_mut().zip(Extrapolator::ALL) {
+        *g = extrapolate(e)?;
+    }
+    let default = Extrapolator::ALL
+        .iter()
+        .position(|&e| e == Extrapolator::default())
+        .unwrap_or(0);
+    let kept_obs: Vec<Point> = kept.iter().map(|&i| obs[i]).collect();
     Ok(Some(Record {
         id: key.clone(),
         obs_crops,
-        obs_coords: flat(&obs),
+        obs_coords: flat(&kept_obs),
+        obs_frame_index: kept.iter().map(|&i| i as i64).collect(),
         pred_coords: flat(&pred),
         pred_conf,
         pred_is_kf: is_kf.iter().map(|&k| u8::from(k)).collect(),
         transitions,
-        test_guidance: flat(&guidance),
+        test_guidance: guidance[default].clone(),
+        guidance,
     }))
 }
 
@@ -341,6 +403,8 @@ pub struct ShardMeta {
     pub guidance: String,
     /// Crop size.
     pub crop: usize,
+    /// Observation stride `S` (1: every observed frame has a crop).
+    pub obs_stride: usize,
     /// Frame width of the rows (every row of a shard shares it).
     pub frame_width: u32,
     /// Frame height of the rows.
@@ -407,6 +471,15 @@ pub fn write_shard(path: &Path, meta: &ShardMeta, records: &[Record]) -> Result<
             cat_f32(&|r| r.obs_coords.clone()),
         ),
         (
+            "obs_frame_index",
+            Dtype::I64,
+            vec![f],
+            records
+                .iter()
+                .flat_map(|r| le_bytes(&r.obs_frame_index, i64::to_le_bytes))
+                .collect(),
+        ),
+        (
             "obs_offsets",
             Dtype::I64,
             vec![n + 1],
@@ -468,8 +541,25 @@ pub fn write_shard(path: &Path, meta: &ShardMeta, records: &[Record]) -> Result<
             cat_f32(&|r| r.test_guidance.clone()),
         ),
     ];
+    let names: Vec<String> = Extrapolator::ALL
+        .into_iter()
+        .map(guidance_tensor_name)
+        .collect();
+    let per_extrapolator: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)> = names
+        .iter()
+        .enumerate()
+        .map(|(e, name)| {
+            (
+                name.as_str(),
+                Dtype::F32,
+                vec![fp, 2],
+                cat_f32(&|r| r.guidance[e].clone()),
+            )
+        })
+        .collect();
     let views = tensors
         .iter()
+        .chain(&per_extrapolator)
         .map(|(name, dtype, shape, data)| {
             TensorView::new(*dtype, shape.clone(), data)
                 .map(|v| (name.to_string(), v))
@@ -518,11 +608,13 @@ pub struct Index {
     pub split: String,
     /// Crop size.
     pub crop: usize,
+    /// Observation stride.
+    pub obs_stride: usize,
     /// Shard file names, in order.
     pub shards: Vec<String>,
     /// Rows written.
     pub trajectories: usize,
-    /// Observed frames written.
+    /// Observed frames written (kept under the stride).
     pub observed_frames: usize,
     /// Predicted frames written.
     pub predicted_frames: usize,
@@ -542,6 +634,12 @@ pub fn prepare_split(
     out: &Path,
     progress: Progress<'_>,
 ) -> Result<Index, PrepareError> {
+    if options.obs_stride == 0 {
+        return Err(PrepareError::Option {
+            name: "obs_stride",
+            message: "must be at least 1".to_string(),
+        });
+    }
     let refs: Vec<&TrajectoryRef> = data.select(split)?;
     let dataset = data.manifest().map(|m| m.name.clone()).unwrap_or_else(|| {
         data.root()
@@ -564,12 +662,25 @@ pub fn prepare_split(
         .join(format!("{}-{}", options.setting, options.guidance))
         .join(&split_name);
     let per = options.shard_trajectories.max(1);
+    // The index marks a finished folder: drop it until this run has finished.
+    let index_path = dir.join("index.json");
+    match std::fs::remove_file(&index_path) {
+        Ok(()) => {}
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+        Err(e) => {
+            return Err(PrepareError::Shard {
+                path: index_path,
+                message: e.to_string(),
+            });
+        }
+    }
     let mut index = Index {
         dataset: dataset.clone(),
         setting: options.setting.to_string(),
         guidance: options.guidance.to_string(),
         split: split_name,
         crop: options.crop,
+        obs_stride: options.obs_stride,
         shards: Vec::new(),
         trajectories: kept.len(),
         observed_frames: 0,
@@ -592,6 +703,7 @@ pub fn prepare_split(
             setting: options.setting.to_string(),
             guidance: options.guidance.to_string(),
             crop: options.crop,
+            obs_stride: options.obs_stride,
             frame_width: frame.width(),
             frame_height: frame.height(),
             extrapolator: Extrapolator::default().name().to_string(),
@@ -600,7 +712,7 @@ pub fn prepare_split(
         for t in chunk {
             // Sizes follow from the labels alone.
             if let Ok(s) = t.split(options.setting) {
-                index.observed_frames += s.n_obs;
+                index.observed_frames += kept_frames(s.n_obs, options.obs_stride).len();
                 index.predicted_frames += s.n_pred;
             }
         }
@@ -620,6 +732,6 @@ pub fn prepare_split(
         }
         index.shards.push(name);
     }
-    write_json(&dir.join("index.json"), &index)?;
+    write_json(&index_path, &index)?;
     Ok(index)
 }

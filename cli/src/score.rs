@@ -10,7 +10,7 @@ use std::path::{Path, PathBuf};
 
 use serde_json::Value;
 use sutureformer_core::geometry::PixelPoint;
-use sutureformer_core::metrics::{self, Aggregate, Protocol, Scores};
+use sutureformer_core::metrics::{self, Aggregate, Mean, Protocol};
 use sutureformer_core::split::Setting;
 
 use crate::dataset::{Dataset, DatasetError, Trajectory};
@@ -108,10 +108,9 @@ pub fn read_predictions(path: &Path) -> Result<Predictions, ScoreError> {
 /// What a scoring run found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Report {
-    /// Mean scores over the scored trajectories.
-    pub scores: Scores,
-    /// Number of scored trajectories.
-    pub n: usize,
+    /// Mean scores over the scored trajectories (ADE and FDE over all `n` of them, FD over
+    /// the `fd_n` with at least two scored frames), with both counts.
+    pub scores: Mean,
     /// Number of selected trajectories skipped, with the reasons (trajectory id, reason).
     pub skipped: Vec<(String, String)>,
     /// Predictions for trajectories that were not scored (not selected or skipped).
@@ -187,7 +186,6 @@ pub fn score(
     })?;
     Ok(Report {
         scores,
-        n: agg.count(),
         skipped,
         unused_predictions: predictions.len() - used,
     })
@@ -198,14 +196,16 @@ pub fn score(
 pub enum Format {
     /// A Markdown table for people.
     Table,
-    /// One JSON object `{"ade", "fde", "fd", "n", "skipped"}`.
+    /// One JSON object `{"ade", "fde", "fd", "fd_n", "n", "skipped"}`; `fd` is `null` when
+    /// no trajectory has a Fréchet distance.
     Json,
-    /// A CSV header and one row.
+    /// A CSV header `ade,fde,fd,fd_n,n,skipped` and one row (`fd` empty when absent).
     Csv,
 }
 
 impl Report {
-    /// Renders the report.
+    /// Renders the report. `fd_n` is the number of trajectories FD's mean covers (those
+    /// with at least two scored frames), `n` the number ADE's and FDE's cover.
     pub fn render(&self, format: Format, setting: Setting, protocol: Protocol) -> String {
         let s = &self.scores;
         match format {
@@ -214,31 +214,45 @@ impl Report {
                     "ade": s.ade,
                     "fde": s.fde,
                     "fd": s.fd,
-                    "n": self.n,
+                    "fd_n": s.fd_n,
+                    "n": s.n,
                     "skipped": self.skipped.len(),
                 });
                 format!("{v}\n")
             }
             Format::Csv => format!(
-                "ade,fde,fd,n,skipped\n{},{},{},{},{}\n",
+                "ade,fde,fd,fd_n,n,skipped\n{},{},{},{},{},{}\n",
                 s.ade,
                 s.fde,
-                s.fd,
-                self.n,
+                s.fd.map(|fd| fd.to_string()).unwrap_or_default(),
+                s.fd_n,
+                s.n,
                 self.skipped.len()
             ),
             Format::Table => {
                 let mut out = format!("setting {setting}, protocol {protocol} (pixels)\n\n");
-                out.push_str("| ADE | FDE | FD | n | skipped |\n|---:|---:|---:|---:|---:|\n");
+                out.push_str(
+                    "| ADE | FDE | FD | FD n | n | skipped |\n|---:|---:|---:|---:|---:|---:|\n",
+                );
+                let fd =
+                    s.fd.map(|fd| format!("{fd:.2}"))
+                        .unwrap_or_else(|| "-".into());
                 let _ = writeln!(
                     out,
-                    "| {:.2} | {:.2} | {:.2} | {} | {} |",
+                    "| {:.2} | {:.2} | {fd} | {} | {} | {} |",
                     s.ade,
                     s.fde,
-                    s.fd,
-                    self.n,
+                    s.fd_n,
+                    s.n,
                     self.skipped.len()
                 );
+                if s.fd_n < s.n {
+                    let _ = writeln!(
+                        out,
+                        "\nFD covers the {} of {} trajectories with at least two scored frames.",
+                        s.fd_n, s.n
+                    );
+                }
                 out
             }
         }

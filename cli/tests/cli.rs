@@ -127,7 +127,7 @@ fn perfect_predictions_score_zero() {
     let r = score_json(d.path(), &pred, &["--setting", "kf6"]);
     assert_eq!(
         r,
-        json!({"ade": 0.0, "fde": 0.0, "fd": 0.0, "n": 3, "skipped": 1})
+        json!({"ade": 0.0, "fde": 0.0, "fd": 0.0, "fd_n": 3, "n": 3, "skipped": 1})
     );
 }
 
@@ -264,9 +264,13 @@ fn table_and_csv_formats() {
         assert!(out.status.success());
         String::from_utf8(out.stdout).unwrap()
     };
-    assert_eq!(run("csv"), "ade,fde,fd,n,skipped\n5,5,5,3,1\n");
+    assert_eq!(run("csv"), "ade,fde,fd,fd_n,n,skipped\n5,5,5,3,3,1\n");
     let table = run("table");
-    assert!(table.contains("| 5.00 | 5.00 | 5.00 | 3 | 1 |"), "{table}");
+    assert!(
+        table.contains("| 5.00 | 5.00 | 5.00 | 3 | 3 | 1 |"),
+        "{table}"
+    );
+    assert!(!table.contains("FD covers"), "{table}");
 }
 
 #[test]
@@ -376,10 +380,77 @@ fn reader_rejects_corrupted_labels() {
     assert!(e.contains("001_010_labels.json"), "{e}");
     let e = msg(corrupt(|v| v["labels"] = json!({})));
     assert!(e.contains("no \"labels\" array"), "{e}");
-    // Integral floats are accepted as integers.
-    let d = dataset();
+}
+
+/// Writes a labels file as raw text, so that number spellings like `3.0` reach the reader
+/// exactly as written (a `serde_json::Value` round trip decides spellings itself).
+fn write_raw_labels(root: &Path, pos_x_3: &str, frame_index_4: &str) -> std::path::PathBuf {
+    let mut entries = Vec::new();
+    for i in 0..8 {
+        let x = match i {
+            3 => pos_x_3.to_string(),
+            _ => (100 + i).to_string(),
+        };
+        let fi = match i {
+            4 => frame_index_4.to_string(),
+            _ => i.to_string(),
+        };
+        let kf = i % 2 == 0;
+        entries.push(format!(
+            r#"{{"frame_file": "{i:06}.png", "pos_x": {x}, "pos_y": 50, "is_keyframe": {kf}, "confidence": {}, "frame_index": {fi}}}"#,
+            if kf { "1.0" } else { "0.45" }
+        ));
+    }
+    let text = format!(
+        "{{\"width\": {W}, \"height\": {H}, \"labels\": [\n{}\n]}}\n",
+        entries.join(",\n")
+    );
+    let dir = root.join("001/001");
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("001_001_labels.json");
+    std::fs::write(&path, text).unwrap();
+    path
+}
+
+#[test]
+fn reader_accepts_integral_floats_as_integers() {
+    let d = tempfile::tempdir().unwrap();
+    let path = write_raw_labels(d.path(), "3.0", "4.0");
+    // The spelling survives to the parser: the file says 3.0, and JSON parses it as a float
+    // (so the reader's integral-float branch, not its integer branch, is exercised).
+    let text = std::fs::read_to_string(&path).unwrap();
+    assert!(
+        text.contains(r#""pos_x": 3.0,"#) && text.contains(r#""frame_index": 4.0}"#),
+        "{text}"
+    );
+    let v: Value = serde_json::from_str(&text).unwrap();
+    assert!(v["labels"][3]["pos_x"].is_f64() && v["labels"][3]["pos_x"].as_i64().is_none());
     let data = Dataset::open(d.path(), None).unwrap();
-    assert!(data.load(&data.trajectories()[0], false).is_ok());
+    let t = data.load(&data.trajectories()[0], false).unwrap();
+    assert_eq!((t.labels[3].x, t.labels[2].x), (3, 102));
+    assert_eq!(t.labels[4].frame_index, Some(4));
+    // A non-integral float, or one beyond the exactly representable integers, is not.
+    for (bad, field) in [("3.5", "3.5"), ("1e300", "1e300")] {
+        let d = tempfile::tempdir().unwrap();
+        write_raw_labels(d.path(), bad, "4");
+        let data = Dataset::open(d.path(), None).unwrap();
+        let e = data
+            .load(&data.trajectories()[0], false)
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("entry 3: pos_x is not an integer"),
+            "{field}: {e}"
+        );
+    }
+    let d = tempfile::tempdir().unwrap();
+    write_raw_labels(d.path(), "3", "4.25");
+    let data = Dataset::open(d.path(), None).unwrap();
+    let e = data
+        .load(&data.trajectories()[0], false)
+        .unwrap_err()
+        .to_string();
+    assert!(e.contains("entry 4: frame_index is not an integer"), "{e}");
 }
 
 #[test]
@@ -527,4 +598,225 @@ fn bench_reports_both_backends_on_a_golden_bundle() {
     assert!((r["ratio"].as_f64().unwrap() - ratio).abs() < 1e-9);
     assert_eq!(r["guidance"], "causal");
     assert!(r["stream"]["ratio"].as_f64().unwrap() > 0.0);
+}
+
+/// Predictions = ground truth of the predicted frames shifted by a per-trajectory offset.
+fn shifted(root: &Path, k: usize, offsets: &[(&str, f64, f64)]) -> Value {
+    let mut pred = predictions(root, k, 0.0, 0.0);
+    for &(id, dx, dy) in offsets {
+        for p in pred[id].as_array_mut().unwrap() {
+            *p = json!([p[0].as_f64().unwrap() + dx, p[1].as_f64().unwrap() + dy]);
+        }
+    }
+    pred
+}
+
+#[test]
+fn frechet_needs_two_scored_points_and_its_mean_says_how_many() {
+    // 001/001: 9 keyframes, kf6 scores 3 predicted keyframes; 001/002: 7 keyframes
+    // (frames 0..=24), kf6 observes 0..=20 and predicts 21..=24, one of them a keyframe.
+    let d = tempfile::tempdir().unwrap();
+    write_manifest(d.path());
+    write_trajectory(d.path(), "001", "001", &labels(0.0, 9));
+    write_trajectory(d.path(), "001", "002", &labels(5.0, 7));
+    let pred = shifted(d.path(), 6, &[("001/001", 3.0, 4.0), ("001/002", 6.0, 8.0)]);
+    assert_eq!(pred["001/002"].as_array().unwrap().len(), 4);
+    // ADE and FDE average both (5 and 10); FD only the first: 5, not 7.5 nor 2.5.
+    let r = score_json(d.path(), &pred, &["--setting", "kf6"]);
+    assert_eq!(
+        r,
+        json!({"ade": 7.5, "fde": 7.5, "fd": 5.0, "fd_n": 1, "n": 2, "skipped": 0})
+    );
+    // Dense scores 4 frames of 001/002: both have FD.
+    let r = score_json(
+        d.path(),
+        &pred,
+        &["--setting", "kf6", "--protocol", "dense"],
+    );
+    assert_eq!((r["fd"].clone(), r["fd_n"].clone()), (json!(7.5), json!(2)));
+
+    // Only the one-keyframe trajectory: FD is absent, in every format.
+    let d = tempfile::tempdir().unwrap();
+    write_manifest(d.path());
+    write_trajectory(d.path(), "001", "002", &labels(5.0, 7));
+    let pred = shifted(d.path(), 6, &[("001/002", 6.0, 8.0)]);
+    let r = score_json(d.path(), &pred, &["--setting", "kf6"]);
+    assert_eq!(
+        r,
+        json!({"ade": 10.0, "fde": 10.0, "fd": null, "fd_n": 0, "n": 1, "skipped": 0})
+    );
+    let pred_path = d.path().join("pred.json");
+    let run = |format: &str| {
+        let out = Command::cargo_bin("sutureformer")
+            .unwrap()
+            .args(["score", "--setting", "kf6", "--format", format, "--data"])
+            .arg(d.path())
+            .arg("--pred")
+            .arg(&pred_path)
+            .output()
+            .unwrap();
+        assert!(out.status.success());
+        String::from_utf8(out.stdout).unwrap()
+    };
+    assert_eq!(run("csv"), "ade,fde,fd,fd_n,n,skipped\n10,10,,0,1,0\n");
+    let table = run("table");
+    assert!(
+        table.contains("| 10.00 | 10.00 | - | 0 | 1 | 0 |"),
+        "{table}"
+    );
+    assert!(
+        table.contains("FD covers the 0 of 1 trajectories with at least two scored frames"),
+        "{table}"
+    );
+}
+
+/// Rewrites every labels file of the `dataset()` without `width`/`height` and removes
+/// `dataset.json`: nothing on disk records the frame size.
+fn labels_only() -> tempfile::TempDir {
+    let d = dataset();
+    std::fs::remove_file(d.path().join("dataset.json")).unwrap();
+    for (p, t) in [
+        ("001", "010"),
+        ("001", "011"),
+        ("002", "020"),
+        ("002", "021"),
+    ] {
+        let id = TrajectoryId {
+            patient: p.into(),
+            trajectory: t.into(),
+        };
+        let path = d.path().join(p).join(t).join(labels_file_name(&id));
+        let mut v: Value = serde_json::from_slice(&std::fs::read(&path).unwrap()).unwrap();
+        let o = v.as_object_mut().unwrap();
+        assert!(o.remove("width").is_some() && o.remove("height").is_some());
+        std::fs::write(&path, v.to_string()).unwrap();
+    }
+    d
+}
+
+#[test]
+fn frame_size_flag_for_labels_only_datasets() {
+    // The same labels with their sizes make the predictions.
+    let src = dataset();
+    let pred = predictions(src.path(), 6, 3.0, 4.0);
+    let d = labels_only();
+    // Nothing records the size: an error that says how to declare it.
+    let e = score_err(d.path(), &pred, &["--setting", "kf6"]);
+    assert!(
+        e.contains("cannot determine the frame size")
+            && e.contains("--frame-size WxH")
+            && e.contains("001_010_labels.json"),
+        "{e}"
+    );
+    // Declared, it scores as the dataset with its sizes did.
+    let r = score_json(
+        d.path(),
+        &pred,
+        &["--setting", "kf6", "--frame-size", "640x480"],
+    );
+    assert_eq!((r["ade"].clone(), r["n"].clone()), (json!(5.0), json!(3)));
+    // The declared size is the frame the points must lie in.
+    let e = score_err(
+        d.path(),
+        &pred,
+        &["--setting", "kf6", "--frame-size", "200x480"],
+    );
+    assert!(e.contains("is outside the 200x480 frame"), "{e}");
+    // Malformed sizes are refused by the parser.
+    for bad in ["640", "640x", "x480", "640x480x3", "1x480", "0x480"] {
+        let e = score_err(d.path(), &pred, &["--setting", "kf6", "--frame-size", bad]);
+        assert!(e.contains("--frame-size"), "{bad}: {e}");
+    }
+    // baseline reads the dataset with the same rule.
+    let out = d.path().join("hold.json");
+    let run = |size: Option<&str>| {
+        let mut c = Command::cargo_bin("sutureformer").unwrap();
+        c.args(["baseline", "--setting", "kf6", "--method", "hold", "--data"])
+            .arg(d.path())
+            .arg("--out")
+            .arg(&out);
+        if let Some(size) = size {
+            c.args(["--frame-size", size]);
+        }
+        c.output().unwrap()
+    };
+    let o = run(None);
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("cannot determine the frame size"));
+    let o = run(Some("640x480"));
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let hold: Value = serde_json::from_slice(&std::fs::read(&out).unwrap()).unwrap();
+    assert_eq!(hold.as_object().unwrap().len(), 3);
+}
+
+#[test]
+fn frame_size_flag_must_agree_with_every_source() {
+    // dataset.json says 640x480.
+    let d = dataset();
+    let pred = predictions(d.path(), 6, 0.0, 0.0);
+    let e = score_err(
+        d.path(),
+        &pred,
+        &["--setting", "kf6", "--frame-size", "800x600"],
+    );
+    assert!(
+        e.contains("--frame-size says 800x600") && e.contains("dataset.json says 640x480"),
+        "{e}"
+    );
+    let r = score_json(
+        d.path(),
+        &pred,
+        &["--setting", "kf6", "--frame-size", "640x480"],
+    );
+    assert_eq!(r["n"], 3);
+    // The labels say 640x480 (no dataset.json).
+    std::fs::remove_file(d.path().join("dataset.json")).unwrap();
+    let e = score_err(
+        d.path(),
+        &pred,
+        &["--setting", "kf6", "--frame-size", "800x600"],
+    );
+    assert!(
+        e.contains("--frame-size says 800x600") && e.contains("001_010_labels.json says 640x480"),
+        "{e}"
+    );
+    // Only a PNG says it (no dataset.json, no size in the labels).
+    let d = labels_only();
+    let data = Dataset::open(d.path(), None)
+        .unwrap()
+        .with_frame_size(FrameSize::new(640, 480).unwrap())
+        .unwrap();
+    for r in data.trajectories() {
+        let t = data.load(r, false).unwrap();
+        image::RgbImage::new(W, H)
+            .save(r.dir.join(&t.labels[0].frame_file))
+            .unwrap();
+    }
+    let e = score_err(
+        d.path(),
+        &pred,
+        &["--setting", "kf6", "--frame-size", "800x600"],
+    );
+    assert!(
+        e.contains("--frame-size says 800x600") && e.contains("000000.png says 640x480"),
+        "{e}"
+    );
+    assert_eq!(score_json(d.path(), &pred, &["--setting", "kf6"])["n"], 3);
+    let r = score_json(
+        d.path(),
+        &pred,
+        &["--setting", "kf6", "--frame-size", "640x480"],
+    );
+    assert_eq!(r["n"], 3);
+    // A labels file with half a size is invalid, not silently ignored.
+    let e = corrupt(|v| {
+        v.as_object_mut().unwrap().remove("height");
+    })
+    .to_string();
+    assert!(
+        e.contains("001_010_labels.json: width without height"),
+        "{e}"
+    );
+    let e = corrupt(|v| v["width"] = json!("640")).to_string();
+    assert!(e.contains("width is not a frame size in pixels"), "{e}");
 }

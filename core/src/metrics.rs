@@ -4,6 +4,10 @@
 //! the default) or the `dense` protocol (every predicted frame), and their aggregation over
 //! trajectories (the unweighted mean of per-trajectory values).
 //!
+//! FD is defined for a trajectory only where at least two frames are scored (a single
+//! point is not a polyline): [`Scores::fd`] is then `None`, and FD's mean is over the
+//! trajectories that have it ([`Mean::fd_n`] of them), as the release's evaluator does.
+//!
 //! Nothing allocates: the Fréchet distance keeps one row of the coupling table, of length
 //! `min(n, m)`, in a caller buffer.
 //!
@@ -73,15 +77,35 @@ impl FromStr for Protocol {
     }
 }
 
-/// The three metrics of one trajectory, or their means over many.
+/// The fewest scored frames for which a trajectory has a Fréchet distance.
+pub const FD_MIN_POINTS: usize = 2;
+
+/// The metrics of one trajectory.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Scores {
     /// Average displacement error, pixels.
     pub ade: f64,
     /// Final displacement error, pixels.
     pub fde: f64,
-    /// Discrete Fréchet distance, pixels.
-    pub fd: f64,
+    /// Discrete Fréchet distance, pixels; `None` when fewer than [`FD_MIN_POINTS`] frames
+    /// are scored.
+    pub fd: Option<f64>,
+}
+
+/// The means of per-trajectory scores.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Mean {
+    /// Mean ADE over all `n` trajectories, pixels.
+    pub ade: f64,
+    /// Mean FDE over all `n` trajectories, pixels.
+    pub fde: f64,
+    /// Mean FD over the `fd_n` trajectories that have one; `None` when none has.
+    pub fd: Option<f64>,
+    /// Number of trajectories averaged for ADE and FDE.
+    pub n: usize,
+    /// Number of trajectories averaged for FD (those with at least [`FD_MIN_POINTS`]
+    /// scored frames).
+    pub fd_n: usize,
 }
 
 fn check_points(what: &'static str, pts: &[PixelPoint]) -> Result<()> {
@@ -182,7 +206,8 @@ where
 ///
 /// `pred`, `truth` and `is_keyframe` are aligned per predicted frame. `row` must hold at
 /// least as many values as there are scored frames. Under the keyframe protocol at least
-/// one predicted frame must be a keyframe.
+/// one predicted frame must be a keyframe. With a single scored frame, `fd` is `None`
+/// (method.md §10).
 pub fn score(
     pred: &[PixelPoint],
     truth: &[PixelPoint],
@@ -226,11 +251,13 @@ pub fn score(
         fde = p.distance(*t);
         sum += fde;
     }
-    let fd = frechet_iter(
-        selected().map(|(p, _)| *p),
-        selected().map(|(_, t)| *t),
-        &mut row[..n],
-    );
+    let fd = (n >= FD_MIN_POINTS).then(|| {
+        frechet_iter(
+            selected().map(|(p, _)| *p),
+            selected().map(|(_, t)| *t),
+            &mut row[..n],
+        )
+    });
     Ok(Scores {
         ade: sum / n as f64,
         fde,
@@ -238,32 +265,38 @@ pub fn score(
     })
 }
 
-/// Running unweighted mean of per-trajectory scores.
+/// Running unweighted mean of per-trajectory scores: ADE and FDE over every trajectory
+/// added, FD over those that have it.
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct Aggregate {
-    sum: Scores,
+    ade: f64,
+    fde: f64,
+    fd: f64,
     n: usize,
+    fd_n: usize,
 }
 
 impl Aggregate {
     /// An empty aggregate.
     pub const fn new() -> Self {
         Self {
-            sum: Scores {
-                ade: 0.0,
-                fde: 0.0,
-                fd: 0.0,
-            },
+            ade: 0.0,
+            fde: 0.0,
+            fd: 0.0,
             n: 0,
+            fd_n: 0,
         }
     }
 
     /// Adds one trajectory's scores.
     pub fn push(&mut self, s: Scores) {
-        self.sum.ade += s.ade;
-        self.sum.fde += s.fde;
-        self.sum.fd += s.fd;
+        self.ade += s.ade;
+        self.fde += s.fde;
         self.n += 1;
+        if let Some(fd) = s.fd {
+            self.fd += fd;
+            self.fd_n += 1;
+        }
     }
 
     /// Number of trajectories added.
@@ -271,16 +304,23 @@ impl Aggregate {
         self.n
     }
 
-    /// The mean over the trajectories added, or `None` when there are none.
-    pub fn mean(&self) -> Option<Scores> {
+    /// Number of trajectories added that have a Fréchet distance.
+    pub const fn fd_count(&self) -> usize {
+        self.fd_n
+    }
+
+    /// The means over the trajectories added, or `None` when there are none.
+    pub fn mean(&self) -> Option<Mean> {
         if self.n == 0 {
             return None;
         }
         let n = self.n as f64;
-        Some(Scores {
-            ade: self.sum.ade / n,
-            fde: self.sum.fde / n,
-            fd: self.sum.fd / n,
+        Some(Mean {
+            ade: self.ade / n,
+            fde: self.fde / n,
+            fd: (self.fd_n > 0).then(|| self.fd / self.fd_n as f64),
+            n: self.n,
+            fd_n: self.fd_n,
         })
     }
 }
@@ -388,7 +428,7 @@ mod tests {
             Scores {
                 ade: 3.0,
                 fde: 4.0,
-                fd: 4.0
+                fd: Some(4.0)
             }
         );
         let d = score(&pred[..4], &truth[..4], &kf, Protocol::Dense, &mut row).unwrap();
@@ -397,7 +437,35 @@ mod tests {
             Scores {
                 ade: 7.0 / 4.0,
                 fde: 4.0,
-                fd: 4.0
+                fd: Some(4.0)
+            }
+        );
+        // One scored frame: ADE = FDE = its distance, and no Fréchet distance (a single
+        // point is not a polyline; method.md §10).
+        let one = [false, true, false, false];
+        let k1 = score(&pred[..4], &truth[..4], &one, Protocol::Keyframe, &mut row).unwrap();
+        assert_eq!(
+            k1,
+            Scores {
+                ade: 2.0,
+                fde: 2.0,
+                fd: None
+            }
+        );
+        let d1 = score(
+            &pred[..1],
+            &truth[..1],
+            &one[..1],
+            Protocol::Dense,
+            &mut row,
+        )
+        .unwrap();
+        assert_eq!(
+            d1,
+            Scores {
+                ade: 1.0,
+                fde: 1.0,
+                fd: None
             }
         );
         // Keyframe protocol with no predicted keyframe is an error, not a silent zero.
@@ -432,20 +500,60 @@ mod tests {
         agg.push(Scores {
             ade: 1.0,
             fde: 2.0,
-            fd: 3.0,
+            fd: Some(3.0),
         });
         agg.push(Scores {
             ade: 3.0,
             fde: 4.0,
-            fd: 5.0,
+            fd: Some(5.0),
         });
         assert_eq!(agg.count(), 2);
         assert_eq!(
             agg.mean(),
-            Some(Scores {
+            Some(Mean {
                 ade: 2.0,
                 fde: 3.0,
-                fd: 4.0
+                fd: Some(4.0),
+                n: 2,
+                fd_n: 2,
+            })
+        );
+        // A trajectory without FD counts for ADE and FDE only: ADE (1 + 3 + 8) / 3 = 4,
+        // FDE (2 + 4 + 12) / 3 = 6, FD still (3 + 5) / 2 = 4.
+        agg.push(Scores {
+            ade: 8.0,
+            fde: 12.0,
+            fd: None,
+        });
+        assert_eq!((agg.count(), agg.fd_count()), (3, 2));
+        assert_eq!(
+            agg.mean(),
+            Some(Mean {
+                ade: 4.0,
+                fde: 6.0,
+                fd: Some(4.0),
+                n: 3,
+                fd_n: 2,
+            })
+        );
+    }
+
+    #[test]
+    fn fd_mean_is_absent_when_no_trajectory_has_it() {
+        let mut agg = Aggregate::new();
+        agg.push(Scores {
+            ade: 2.0,
+            fde: 2.0,
+            fd: None,
+        });
+        assert_eq!(
+            agg.mean(),
+            Some(Mean {
+                ade: 2.0,
+                fde: 2.0,
+                fd: None,
+                n: 1,
+                fd_n: 0,
             })
         );
     }
