@@ -440,15 +440,15 @@ impl Dataset {
     /// (when they are the only other source) the first PNG of each trajectory when it is
     /// loaded.
     pub fn with_frame_size(mut self, frame: FrameSize) -> Result<Self, DatasetError> {
-        if let Some(m) = self.frame {
-            if m != frame {
-                return Err(conflict(
-                    DECLARED.to_string(),
-                    frame,
-                    self.root.join(MANIFEST).display().to_string(),
-                    m,
-                ));
-            }
+        if let Some(m) = self.frame
+            && m != frame
+        {
+            return Err(conflict(
+                DECLARED.to_string(),
+                frame,
+                self.root.join(MANIFEST).display().to_string(),
+                m,
+            ));
         }
         self.declared = Some(frame);
         Ok(self)

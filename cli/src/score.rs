@@ -3,6 +3,9 @@
 //!
 //! Predictions are `{"<patient>/<trajectory>": [[x, y], ...]}` in pixels, one point per
 //! predicted frame of the setting, in order.
+//!
+//! ADE and FDE are averaged over every scored trajectory (`n`), FD over those with at
+//! least two scored frames (`fd_n`; method.md §10), and the report says both counts.
 
 use std::collections::BTreeMap;
 use std::fmt::Write as _;

@@ -248,9 +248,9 @@ fn check_folder(dir: &Path, written: &Written, options: &Options) -> Index {
                         } else {
                             [0, 0, 0]
                         };
-                        for ch in 0..3 {
+                        for (ch, want) in want.iter().enumerate() {
                             let at = ch * plane + (r * crop as i64 + col) as usize;
-                            assert_eq!(c[at], want[ch], "{id} frame {t} rgb");
+                            assert_eq!(c[at], *want, "{id} frame {t} rgb");
                         }
                     }
                 }
@@ -429,8 +429,9 @@ fn shards_equal_an_independent_recomputation_with_and_without_stride() {
         let index_b = i64s(b.tensor("obs_frame_index").unwrap().data());
         let offsets_b = i64s(b.tensor("obs_offsets").unwrap().data());
         for row in 0..offsets.len() - 1 {
-            for fb in offsets_b[row] as usize..offsets_b[row + 1] as usize {
-                let fa = offsets[row] as usize + index_b[fb] as usize;
+            let rows_b = offsets_b[row] as usize..offsets_b[row + 1] as usize;
+            for (fb, &t) in rows_b.clone().zip(&index_b[rows_b]) {
+                let fa = offsets[row] as usize + t as usize;
                 assert_eq!(
                     &ca.data()[fa * plane..(fa + 1) * plane],
                     &cb.data()[fb * plane..(fb + 1) * plane]
