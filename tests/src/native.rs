@@ -124,9 +124,11 @@ impl Native {
     }
 }
 
-/// Runs the native runtime on one folder ([`run::run`]): per-frame features, the streamed
-/// per-frame outputs, `encode` (checked bit-equal to the stream), the policy batch and the
-/// rollout.
+/// Runs the native runtime on one folder ([`run::run`]): per-frame features, the per-frame
+/// outputs (the `z_ctx` of the observation ending at each frame: streamed for `causal`
+/// models, checked bit-equal to `encode` of that prefix; `encode` of each prefix for
+/// `window` models, which do not stream), `encode` of the whole observation, the policy
+/// batch and the rollout.
 pub fn run_bundle(b: &Bundle) -> Result<Native> {
     let mut work = vec![0.0f32; run::work_len(b)?];
     let (o, _) = run::run(b, &mut work, &mut || 0)?;

@@ -61,8 +61,8 @@ impl Bundle {
     }
 }
 
-/// Calls macro `$callback!` with the names of the golden folders of `tests/golden/`: the
-/// one list of them (a new folder is one more name here and one more line in
+/// Calls macro `$callback!` with the names of the golden folders of `tests/golden/`
+/// (models/train/sutureformer_train/golden.py, `GOLDEN`): the one list of them (a new folder is one more name here and one more line in
 /// `tests/golden/native-hash.txt`). [`BUNDLES`] is built from it, and so is the bare-metal
 /// harness's own table, which places the files in a memory region of its choice.
 #[macro_export]
@@ -73,6 +73,8 @@ macro_rules! golden_folders {
             "teacher-causal",
             "student-window",
             "student-causal",
+            "student-causal-s3",
+            "student-window-circle",
         )
     };
 }
@@ -150,12 +152,15 @@ pub enum Error {
         /// What is wrong.
         what: &'static str,
     },
-    /// The streamed `z_ctx` of a sample differs from its full recompute.
+    /// After pushing a frame, the stream's `z_ctx` or CNN feature differs from `encode` of
+    /// the same prefix (or `frame_features`).
     StreamMismatch {
         /// The golden folder.
         bundle: &'static str,
         /// The sample.
         sample: usize,
+        /// The frame.
+        frame: usize,
     },
     /// The work buffer is shorter than [`work_len`].
     WorkTooSmall {
@@ -182,9 +187,13 @@ impl fmt::Display for Error {
                 name,
                 what,
             } => write!(f, "{bundle}/{file}: `{name}`: {what}"),
-            Error::StreamMismatch { bundle, sample } => write!(
+            Error::StreamMismatch {
+                bundle,
+                sample,
+                frame,
+            } => write!(
                 f,
-                "{bundle} sample {sample}: streamed z_ctx differs from the full recompute"
+                "{bundle} sample {sample} frame {frame}: the stream differs from encode"
             ),
             Error::WorkTooSmall {
                 bundle,
@@ -229,6 +238,8 @@ pub struct Manifest {
     pub extrapolator: Extrapolator,
     /// `crop_size`.
     pub crop: usize,
+    /// `obs_stride`.
+    pub obs_stride: usize,
 }
 
 /// Reads the manifest fields of `b`'s `model.json` (top-level keys; each exactly once).
@@ -244,7 +255,8 @@ pub fn manifest(b: &Bundle) -> Result<Manifest> {
         during: "reading model.json",
         error,
     };
-    let (mut delta_max, mut mode, mut extrapolator, mut crop) = (None, None, None, None);
+    let (mut delta_max, mut mode, mut extrapolator) = (None, None, None);
+    let (mut crop, mut obs_stride) = (None, None);
     let mut c = JsonCursor::new(b.manifest.as_bytes(), 0);
     c.object(|c, key, at| {
         let raw = c.value()?;
@@ -259,6 +271,7 @@ pub fn manifest(b: &Bundle) -> Result<Manifest> {
                 .replace(unquoted.map(str::parse::<Extrapolator>))
                 .is_some(),
             b"crop_size" => crop.replace(text.parse::<usize>()).is_some(),
+            b"obs_stride" => obs_stride.replace(text.parse::<usize>()).is_some(),
             _ => false,
         };
         if duplicate {
@@ -288,6 +301,9 @@ pub fn manifest(b: &Bundle) -> Result<Manifest> {
         crop: crop
             .ok_or(bad("crop_size", missing))?
             .map_err(|_| bad("crop_size", "not a non-negative integer"))?,
+        obs_stride: obs_stride
+            .ok_or(bad("obs_stride", missing))?
+            .map_err(|_| bad("obs_stride", "not a non-negative integer"))?,
     })
 }
 
@@ -498,7 +514,7 @@ pub fn hash(parts: [&[f32]; 7]) -> u64 {
 pub struct Timings {
     /// Every streamed push, `[B, T]` (0 for padded frames).
     pub push: [u64; B * T],
-    /// [`Model::encode`] of each sample's valid frames.
+    /// [`Model::encode`] of each sample's whole observation (its valid frames).
     pub encode: [u64; B],
     /// The rollout of each sample (`n_pred` policy steps and the extrapolator).
     pub rollout: [u64; B],
@@ -517,7 +533,7 @@ pub struct Sizes {
     pub stream: usize,
     /// The outputs.
     pub outputs: usize,
-    /// Two `D`-vectors (a recomputed `z_ctx`, a policy input).
+    /// One `D`-vector (a prefix's `z_ctx`, a policy input).
     pub vectors: usize,
     /// All of it: [`work_len`].
     pub total: usize,
@@ -527,22 +543,26 @@ fn output_len(d: usize, f: usize, n_pred: usize) -> [usize; 7] {
     [B * T * f, B * T * d, B * d, P * 9, P, B * n_pred * 2, B * n_pred * 2]
 }
 
-fn load(b: &Bundle) -> Result<(Manifest, Model<'static>)> {
+/// The native model of a golden folder, configured from its manifest as a bundle loader
+/// does (`δ_max`, crop, guidance mode, observation stride).
+pub fn model(b: &Bundle) -> Result<(Manifest, Model<'static>)> {
     let m = manifest(b)?;
     let model = Model::from_safetensors(b.weights, m.delta_max)
         .and_then(|model| model.with_crop(m.crop))
+        .and_then(|model| model.with_guidance(m.mode))
+        .and_then(|model| model.with_obs_stride(m.obs_stride))
         .during(b.name, "loading weights.safetensors")?;
     Ok((m, model))
 }
 
 /// The buffer sizes of a run on `b`.
 pub fn sizes(b: &Bundle) -> Result<Sizes> {
-    let (m, model) = load(b)?;
+    let (m, model) = model(b)?;
     let (d, f) = (model.d_model(), model.architecture().cnn_feat);
     let inp = inputs(b, m.crop, d)?;
     let outputs = output_len(d, f, inp.n_pred).iter().sum::<usize>();
     let (frame, scratch, stream) = (model.frame_len(), model.scratch_len(T), model.stream_len(T));
-    let vectors = 2 * d;
+    let vectors = d;
     let total = [outputs, vectors, T.saturating_mul(frame), scratch, stream]
         .iter()
         .fold(0usize, |a, &n| a.saturating_add(n));
@@ -568,8 +588,10 @@ fn take<'w>(buf: &mut &'w mut [f32], n: usize) -> &'w mut [f32] {
     head
 }
 
-/// Runs the native runtime on one folder: per-frame features, the streamed per-frame
-/// outputs, `encode` (checked bit-equal to the stream), the policy batch and the rollout.
+/// Runs the native runtime on one folder: per-frame features, the per-frame outputs (the
+/// `z_ctx` of the observation ending at each frame: `encode` of that prefix, and for
+/// `causal` models the stream after that push, checked bit-equal), the policy batch and
+/// the rollout.
 /// `clock` is read around the streamed pushes, each `encode`, the policy batch and each
 /// rollout (pass `|| 0` when nothing is measured).
 pub fn run<'w>(
@@ -577,7 +599,7 @@ pub fn run<'w>(
     work: &'w mut [f32],
     clock: &mut dyn FnMut() -> u64,
 ) -> Result<(Outputs<'w>, Timings)> {
-    let (m, model) = load(b)?;
+    let (m, model) = model(b)?;
     let (d, f) = (model.d_model(), model.architecture().cnn_feat);
     let fl = model.frame_len();
     let inp = inputs(b, m.crop, d)?;
@@ -598,7 +620,6 @@ pub fn run<'w>(
     let magnitude = take(&mut rest, l4);
     let rollout_guidance = take(&mut rest, l5);
     let rollout_positions = take(&mut rest, l6);
-    let full = take(&mut rest, d);
     let z = take(&mut rest, d);
     let images = take(&mut rest, T * fl);
     let scratch = take(&mut rest, model.scratch_len(T));
@@ -615,55 +636,56 @@ pub fn run<'w>(
         v.fill(0.0);
     }
     let mut timings = Timings::default();
+    let causal = m.mode == GuidanceMode::Causal;
+    let same = |a: &[f32], b: &[f32]| {
+        a.len() == b.len() && a.iter().zip(b).all(|(x, y)| x.to_bits() == y.to_bits())
+    };
     for s in 0..B {
         let n = inp.n_obs[s];
         for (x, &v) in images.iter_mut().zip(&inp.crops[s * T * fl..][..T * fl]) {
             *x = f32::from(v) / 255.0;
         }
         let coords = &inp.coords[s * T..][..n];
-        // Both modes use the causal attention mask, so the per-frame outputs of a full
-        // sequence are those of its prefixes: the stream's outputs.
-        let mut stream = Stream::new(&model, GuidanceMode::Causal, T, memory)
-            .during(b.name, "opening the stream")?;
-        for t in 0..n {
-            let start = clock();
-            stream
-                .push(&images[t * fl..][..fl], coords[t])
-                .during(b.name, "streamed push")?;
-            timings.push[s * T + t] = clock().wrapping_sub(start);
-            let lost = Error::Input {
-                bundle: b.name,
-                file: "inputs.safetensors",
-                name: "crops",
-                what: "the stream lost a frame",
-            };
-            cnn_features[(s * T + t) * f..][..f]
-                .copy_from_slice(stream.features(t).ok_or(lost)?);
-            z_frames[(s * T + t) * d..][..d].copy_from_slice(stream.output(t).ok_or(lost)?);
-        }
-        let streamed = stream.z_ctx().ok_or(Error::StreamMismatch {
-            bundle: b.name,
-            sample: s,
-        })?;
-        let zs = &mut z_ctx[s * d..][..d];
-        zs.copy_from_slice(streamed);
-        for t in n..T {
+        for t in 0..T {
             let dst = &mut cnn_features[(s * T + t) * f..][..f];
             model
                 .frame_features(&images[t * fl..][..fl], scratch, dst)
                 .during(b.name, "frame_features")?;
         }
-        let start = clock();
-        model
-            .encode(&images[..n * fl], coords, scratch, &mut *full)
-            .during(b.name, "encode")?;
-        timings.encode[s] = clock().wrapping_sub(start);
-        if full.iter().zip(&*zs).any(|(x, y)| x.to_bits() != y.to_bits()) {
-            return Err(Error::StreamMismatch {
-                bundle: b.name,
-                sample: s,
-            });
+        let mut stream = if causal {
+            Some(Stream::new(&model, T, memory).during(b.name, "opening the stream")?)
+        } else {
+            None
+        };
+        for t in 0..n {
+            // The z_ctx of the observation ending at frame t: `encode` of the prefix ...
+            let start = clock();
+            model
+                .encode(&images[..(t + 1) * fl], &coords[..=t], scratch, &mut *z)
+                .during(b.name, "encode")?;
+            timings.encode[s] = clock().wrapping_sub(start);
+            // ... and, for causal models, the stream after pushing frame t: the same bits.
+            if let Some(stream) = stream.as_mut() {
+                let start = clock();
+                stream
+                    .push(&images[t * fl..][..fl], coords[t])
+                    .during(b.name, "streamed push")?;
+                timings.push[s * T + t] = clock().wrapping_sub(start);
+                let mismatch = Error::StreamMismatch {
+                    bundle: b.name,
+                    sample: s,
+                    frame: t,
+                };
+                let feature = &cnn_features[(s * T + t) * f..][..f];
+                if !stream.z_ctx().is_some_and(|zs| same(zs, z))
+                    || !stream.features(t).is_some_and(|fs| same(fs, feature))
+                {
+                    return Err(mismatch);
+                }
+            }
+            z_frames[(s * T + t) * d..][..d].copy_from_slice(z);
         }
+        z_ctx[s * d..][..d].copy_from_slice(z);
     }
     let start = clock();
     for i in 0..P {

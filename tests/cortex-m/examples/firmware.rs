@@ -3,8 +3,9 @@
 //!
 //! Order of calls:
 //! 1. [`Model::from_safetensors`] on the `weights.safetensors` bytes (borrowed, zero-copy:
-//!    keep them in flash), with `δ_max` from the bundle's `model.json`, then
-//!    [`Model::with_crop`] if the crop is not 128.
+//!    keep them in flash), with `δ_max` from the bundle's `model.json`, then the rest of
+//!    `model.json`: [`Model::with_crop`], [`Model::with_guidance`] and (when not 1)
+//!    [`Model::with_obs_stride`].
 //! 2. Buffers, sized from the model (check them once at start-up):
 //!    - stream memory, [`Model::stream_len`]`(MAX_T)` `f32` (keys/values and features of
 //!      up to `MAX_T` observed frames, the CNN's working space);
@@ -106,7 +107,9 @@ fn capture(t: usize, frame: &mut [u8]) {
 }
 
 fn run() -> sutureformer_core::Result<()> {
-    let model = Model::from_safetensors(WEIGHTS, DELTA_MAX)?.with_crop(CROP)?;
+    let model = Model::from_safetensors(WEIGHTS, DELTA_MAX)?
+        .with_crop(CROP)?
+        .with_guidance(MODE)?;
     let b = buffers().ok_or(sutureformer_core::Error::Unsupported {
         what: "taking the buffers twice",
     })?;
@@ -130,7 +133,7 @@ fn run() -> sutureformer_core::Result<()> {
     let mut track = [(0i64, 0i64); MAX_T];
     let confidence = [1.0f32; MAX_T];
     let mut observed = [Point::default(); MAX_T];
-    let mut stream = Stream::new(&model, MODE, MAX_T, &mut b.memory)?;
+    let mut stream = Stream::new(&model, MAX_T, &mut b.memory)?;
     for t in 0..MAX_T {
         capture(t, &mut b.camera);
         let (x, y) = tip(t);

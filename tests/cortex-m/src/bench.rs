@@ -5,8 +5,7 @@
 //! equals a full `encode` bit for bit).
 
 use sutureformer_core::geometry::{FrameSize, Point};
-use sutureformer_core::model::{Model, Runtime, Stream};
-use sutureformer_core::observe::GuidanceMode;
+use sutureformer_core::model::{Runtime, Stream};
 use sutureformer_core::rollout::rollout;
 use sutureformer_golden::run::{self, Bundle, Error};
 
@@ -63,10 +62,7 @@ pub fn bench(work: &mut [f32], clock: &mut dyn FnMut() -> u64) -> Result<Report,
             error,
         }
     };
-    let m = run::manifest(&BUNDLE)?;
-    let model = Model::from_safetensors(&WEIGHTS, m.delta_max)
-        .and_then(|model| model.with_crop(m.crop))
-        .map_err(core("loading weights"))?;
+    let (m, model) = run::model(&BUNDLE)?;
     let (stream_len, fl, step, d) = (
         model.stream_len(FRAMES),
         model.frame_len(),
@@ -95,8 +91,7 @@ pub fn bench(work: &mut [f32], clock: &mut dyn FnMut() -> u64) -> Result<Report,
         push: [0; FRAMES],
         rollout: 0,
     };
-    let mut stream = Stream::new(&model, GuidanceMode::Causal, FRAMES, memory)
-        .map_err(core("opening the stream"))?;
+    let mut stream = Stream::new(&model, FRAMES, memory).map_err(core("opening the stream"))?;
     for (t, &c) in coords.iter().enumerate() {
         synthesize(t, frame);
         let start = clock();
@@ -106,6 +101,7 @@ pub fn bench(work: &mut [f32], clock: &mut dyn FnMut() -> u64) -> Result<Report,
     z.copy_from_slice(stream.z_ctx().ok_or(Error::StreamMismatch {
         bundle: "bench",
         sample: 0,
+        frame: FRAMES - 1,
     })?);
     let mut rt = Runtime::new(&model, scratch);
     let mut goals = [Point::default(); N_PRED];

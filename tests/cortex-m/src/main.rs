@@ -190,16 +190,23 @@ fn report(b: &Bundle, sizes: &run::Sizes, t: &Timings, stack: usize) {
         stack
     );
     let pushes = &t.push[..T];
-    hprintln!(
-        "# {}: instructions: streamed push (sample 0, frames 1..{}) {:?}, mean {}",
-        name,
-        T,
-        pushes,
-        mean(pushes)
-    );
+    if pushes.iter().all(|&p| p == 0) {
+        hprintln!(
+            "# {}: instructions: no streamed push (window guidance does not stream)",
+            name
+        );
+    } else {
+        hprintln!(
+            "# {}: instructions: streamed push (sample 0, frames 1..{}) {:?}, mean {}",
+            name,
+            T,
+            pushes,
+            mean(pushes)
+        );
+    }
     for s in 0..B {
         hprintln!(
-            "# {}: instructions: sample {}: encode {}, rollout {}, full prediction (encode + rollout) {}",
+            "# {}: instructions: sample {}: encode of its observation {}, rollout {}, full prediction (encode + rollout) {}",
             name,
             s,
             t.encode[s],
