@@ -751,3 +751,85 @@ pub fn run<'w>(
     };
     Ok((outputs, timings))
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn with_manifest(manifest: &'static str) -> Bundle {
+        Bundle::new("t", manifest, &[], &[], &[])
+    }
+
+    #[test]
+    fn manifest_fields_are_read_exactly_once() {
+        let good = r#"{"x": {"y": [1, null]}, "delta_max": 0.07, "guidance_mode": "causal",
+            "extrapolator": "circle", "crop_size": 64, "obs_stride": 3}"#;
+        let m = manifest(&with_manifest(good)).unwrap();
+        assert_eq!(m.delta_max, 0.07f32);
+        assert_eq!(m.mode, GuidanceMode::Causal);
+        assert_eq!(m.extrapolator, Extrapolator::Circle);
+        assert_eq!((m.crop, m.obs_stride), (64, 3));
+        let bad = [
+            // a key twice, a key missing, wrong types, a bad name, trailing text
+            r#"{"delta_max": 0.07, "delta_max": 0.05, "guidance_mode": "causal", "extrapolator": "circle", "crop_size": 64, "obs_stride": 3}"#,
+            r#"{"guidance_mode": "causal", "extrapolator": "circle", "crop_size": 64, "obs_stride": 3}"#,
+            r#"{"delta_max": "0.07", "guidance_mode": "causal", "extrapolator": "circle", "crop_size": 64, "obs_stride": 3}"#,
+            r#"{"delta_max": 0.07, "guidance_mode": 1, "extrapolator": "circle", "crop_size": 64, "obs_stride": 3}"#,
+            r#"{"delta_max": 0.07, "guidance_mode": "causal", "extrapolator": "spiral", "crop_size": 64, "obs_stride": 3}"#,
+            r#"{"delta_max": 0.07, "guidance_mode": "causal", "extrapolator": "circle", "crop_size": 6.5, "obs_stride": 3}"#,
+            r#"{"delta_max": 0.07, "guidance_mode": "causal", "extrapolator": "circle", "crop_size": 64, "obs_stride": 3} x"#,
+        ];
+        for text in bad {
+            assert!(manifest(&with_manifest(text)).is_err(), "{text}");
+        }
+    }
+
+    /// A safetensors file of one header and `data`.
+    fn file(header: &str, data: &[u8]) -> std::vec::Vec<u8> {
+        let mut f = (header.len() as u64).to_le_bytes().to_vec();
+        f.extend_from_slice(header.as_bytes());
+        f.extend_from_slice(data);
+        f
+    }
+
+    #[test]
+    fn tensors_are_found_and_checked() {
+        let f = file(
+            r#"{"__metadata__": {"k": "v"}, "a": {"dtype": "U8", "shape": [1, 2, 1, 1, 1], "data_offsets": [0, 2]}, "b": {"dtype": "F32", "shape": [1], "data_offsets": [2, 6]}}"#,
+            &[7, 8, 0, 0, 128, 63],
+        );
+        let a = find(&f, "a").unwrap();
+        assert_eq!((a.dtype, a.numel, a.data), (&b"U8"[..], 2, &[7u8, 8][..]));
+        let b = find(&f, "b").unwrap();
+        assert_eq!(f32_at(b.data, 0), 1.0);
+        assert_eq!(find(&f, "c").err(), Some("tensor missing"));
+        assert!(find(&f[..7], "a").is_err());
+        assert!(find(&f[..20], "a").is_err());
+        let outside = file(
+            r#"{"a": {"dtype": "U8", "shape": [4], "data_offsets": [0, 4]}}"#,
+            &[1, 2],
+        );
+        assert_eq!(
+            find(&outside, "a").err(),
+            Some("data offsets outside the file")
+        );
+        let overflow = file(
+            r#"{"a": {"dtype": "U8", "shape": [65536, 65536, 65536, 65536, 65536], "data_offsets": [0, 0]}}"#,
+            &[],
+        );
+        assert_eq!(find(&overflow, "a").err(), Some("shape overflows"));
+        let partial = file(r#"{"a": {"dtype": "U8", "shape": [0]}}"#, &[]);
+        assert!(find(&partial, "a").is_err());
+    }
+
+    #[test]
+    fn work_buffers_too_small_are_errors() {
+        let b = &BUNDLES[3];
+        let n = work_len(b).unwrap();
+        let mut work = std::vec![0.0f32; n - 1];
+        assert!(matches!(
+            run(b, &mut work, &mut || 0),
+            Err(Error::WorkTooSmall { .. })
+        ));
+    }
+}
