@@ -37,6 +37,7 @@ use safetensors::{Dtype, tensor::TensorView};
 use serde::{Deserialize, Serialize};
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::Point;
+use sutureformer_core::model::kept_frame;
 use sutureformer_core::observe::{GuidanceMode, Track, crop_rgb, observation_u8, window_to_chw};
 use sutureformer_core::reward::{Transition, expert_transitions};
 use sutureformer_core::split::Setting;
@@ -249,16 +250,13 @@ pub struct Options {
     pub obs_stride: usize,
 }
 
-/// The observed frames kept under stride `stride`: `0, S, 2S, …` below `n_obs`, and always
-/// the last observed frame `n_obs - 1` (once). Empty when `n_obs` is 0; every frame when
-/// `stride <= 1`.
+/// The observed frames kept under stride `stride`: those [`kept_frame`] selects (`0, S,
+/// 2S, …` and always the last), the rule every runtime applies. Empty when `n_obs` is 0;
+/// every frame when `stride <= 1`.
 pub fn kept_frames(n_obs: usize, stride: usize) -> Vec<usize> {
-    let stride = stride.max(1);
-    let mut kept: Vec<usize> = (0..n_obs).step_by(stride).collect();
-    if n_obs > 0 && kept.last() != Some(&(n_obs - 1)) {
-        kept.push(n_obs - 1);
-    }
-    kept
+    (0..n_obs)
+        .filter(|&t| kept_frame(t, n_obs, stride))
+        .collect()
 }
 
 /// The number of extrapolators, each with its `guidance_<name>` tensor.
