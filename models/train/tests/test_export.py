@@ -189,5 +189,5 @@ def test_guidance_rounds_half_away_from_zero():
     px = np.array([[10, 10]])
     c25 = np.float32(2.5) / np.float32(255)
     assert np.float32(255) * c25 == np.float32(2.5)
-    for c, q in [(c25, 3), (0.5, 128), (1.0, 255), (0.45, 115), (0.9, 229), (0.0, 0)]:
+    for c, q in [(c25, 3), (0.5, 128), (1.0, 255), (0.45, 115), (0.9, 230), (0.0, 0)]:
         assert guidance_bytes(px, np.array([c], np.float32), 0, "window")[64, 64] == q, c

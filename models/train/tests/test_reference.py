@@ -4,24 +4,31 @@ import torch
 from sutureformer_train.reference import ACTION_VECTORS, guidance_channel, quadratic_guidance, rollout
 
 
+def q(byte: int) -> np.float32:
+    """A quantised guidance value (method.md §4): round(255 c) / 255 in float32."""
+    return np.float32(byte) / np.float32(255)
+
+
 def test_guidance_window_causal_and_border():
     px = np.array([[100, 100], [110, 95], [163, 100], [300, 300]])
     conf = np.array([1.0, 0.5, 0.7, 0.9], np.float32)
     g = guidance_channel(px, conf, 0, "window")
     assert g[64, 64] == 1.0 and g[63, 63] == 1.0 and g[65, 65] == 1.0  # 3x3 max filter
-    assert g[59, 74] == 0.5 and g[60, 74] == 0.5 and g[62, 74] == 0.0
-    assert g[64, 127] == np.float32(0.7) and g[64, 126] == np.float32(0.7)  # clipped at border
+    # 255 * 0.5 = 127.5 -> 128 (half away from zero); 255 * f32(0.7) = 178.5 -> 179.
+    assert g[59, 74] == q(128) and g[60, 74] == q(128) and g[62, 74] == 0.0
+    assert g[64, 127] == q(179) and g[64, 126] == q(179)  # clipped at border
     assert np.count_nonzero(g) == 9 + 9 + 6  # point 3 is outside the crop
     c = guidance_channel(px, conf, 1, "causal")
-    assert np.count_nonzero(c) == 18 and c[64, 64] == 0.5 and c[69, 54] == 1.0
+    assert np.count_nonzero(c) == 18 and c[64, 64] == q(128) and c[69, 54] == 1.0
     assert np.count_nonzero(guidance_channel(px, conf, 0, "causal")) == 9
 
 
 def test_guidance_keeps_maximum_on_collision():
     px = np.array([[50, 50], [51, 50], [50, 50]])
     g = guidance_channel(px, np.array([0.6, 0.6, 0.9], np.float32), 0, "window")
-    assert g[64, 64] == np.float32(0.9) and g[64, 65] == np.float32(0.9)  # same pixel: maximum
-    assert g[64, 66] == np.float32(0.6) and g[64, 67] == 0.0
+    # Same pixel: the maximum; 255 * f32(0.9) = 229.5 -> 230, 255 * f32(0.6) = 153.
+    assert g[64, 64] == q(230) and g[64, 65] == q(230)
+    assert g[64, 66] == q(153) and g[64, 67] == 0.0
 
 
 def test_quadratic_branches():
