@@ -11,6 +11,7 @@ use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::model::Model;
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::split::Setting;
+#[cfg(feature = "onnx")]
 use sutureformer_onnx::{OnnxBackend, OnnxError};
 
 /// The manifest format version this build reads.
@@ -58,6 +59,7 @@ pub enum BundleError {
         source: sutureformer_core::Error,
     },
     /// tract could not load the graphs.
+    #[cfg(feature = "onnx")]
     #[error(transparent)]
     Onnx(#[from] OnnxError),
 }
@@ -100,7 +102,10 @@ pub struct Bundle {
     setting: Setting,
     extrapolator: Extrapolator,
     weights: Vec<u8>,
+    // Verified even without the `onnx` feature, which is the only reader.
+    #[cfg_attr(not(feature = "onnx"), allow(dead_code))]
     encoder: Vec<u8>,
+    #[cfg_attr(not(feature = "onnx"), allow(dead_code))]
     policy: Vec<u8>,
 }
 
@@ -223,6 +228,7 @@ impl Bundle {
     }
 
     /// The tract backend on the bundle's ONNX graphs.
+    #[cfg(feature = "onnx")]
     pub fn onnx(&self) -> Result<OnnxBackend, BundleError> {
         Ok(OnnxBackend::from_bytes(
             &self.encoder,
@@ -251,6 +257,7 @@ mod tests {
         assert_eq!(b.manifest().delta_max, 0.07);
         let model = b.native().unwrap();
         assert_eq!(model.delta_max(), 0.07);
+        #[cfg(feature = "onnx")]
         assert_eq!(b.onnx().unwrap().z_len(), model.d_model());
     }
 

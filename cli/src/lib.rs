@@ -3,6 +3,7 @@
 
 pub mod atomic;
 pub mod baseline;
+#[cfg(feature = "onnx")]
 pub mod bench;
 pub mod bundle;
 pub mod dataset;

@@ -5,7 +5,9 @@ use std::process::ExitCode;
 
 use clap::{Parser, Subcommand};
 use sutureformer::baseline;
+#[cfg(feature = "onnx")]
 use sutureformer::bench;
+#[cfg(feature = "onnx")]
 use sutureformer::bundle::Bundle;
 use sutureformer::dataset::Dataset;
 use sutureformer::prepare;
@@ -117,6 +119,7 @@ enum Command {
         frames: FrameInput,
     },
     /// Time the native runtime against tract on one bundle (median latencies, ratios).
+    #[cfg(feature = "onnx")]
     Bench {
         /// Model bundle folder (model.json, weights.safetensors, encoder.onnx, policy.onnx).
         #[arg(long)]
@@ -162,6 +165,7 @@ enum Command {
 }
 
 /// Output formats of `bench`.
+#[cfg(feature = "onnx")]
 #[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
 enum BenchFormat {
     /// A Markdown table.
@@ -330,6 +334,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 );
             }
         }
+        #[cfg(feature = "onnx")]
         Command::Bench {
             model,
             frames,

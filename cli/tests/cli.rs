@@ -486,6 +486,7 @@ fn baselines_extrapolate_the_observation() {
     assert_eq!(pred.as_object().unwrap().len(), 3);
 }
 
+#[cfg(feature = "onnx")]
 #[test]
 fn bench_reports_both_backends_on_a_golden_bundle() {
     let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden/student-causal");
