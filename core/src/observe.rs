@@ -150,10 +150,13 @@ pub fn crop_rgb(
 ) -> Result<()> {
     check_crop(crop)?;
     let (w, h) = (size.width() as usize, size.height() as usize);
-    if frame.len() != w * h * 3 {
+    // Checked: W*H*3 of a large frame size overflows `usize` (fuzz finding); no slice can
+    // be that long, so the frame is refused.
+    let expected = w.checked_mul(h).and_then(|n| n.checked_mul(3));
+    if expected != Some(frame.len()) {
         return Err(Error::LengthMismatch {
             what: "RGB frame bytes vs W*H*3",
-            expected: w * h * 3,
+            expected: expected.unwrap_or(usize::MAX),
             found: frame.len(),
         });
     }
@@ -512,5 +515,20 @@ mod tests {
         assert!(guidance(t, 0, GuidanceMode::Window, 4, &mut g).is_ok());
         assert_eq!("causal".parse::<GuidanceMode>(), Ok(GuidanceMode::Causal));
         assert!("both".parse::<GuidanceMode>().is_err());
+    }
+
+    /// Fuzz finding (fuzz/ target `observe`): `W*H*3` overflowed for huge frame sizes
+    /// instead of refusing the frame.
+    #[test]
+    fn huge_frame_sizes_are_refused_not_overflowed() {
+        let mut out = vec![0u8; 3 * 16];
+        for (w, h) in [(u32::MAX, u32::MAX), (u32::MAX, 2), (1 << 31, 1 << 31)] {
+            let size = FrameSize::new(w, h).unwrap();
+            let e = crop_rgb(&[0; 300], size, 0, 0, 4, &mut out).unwrap_err();
+            assert!(
+                matches!(e, Error::LengthMismatch { found: 300, .. }),
+                "{w}x{h}: {e:?}"
+            );
+        }
     }
 }

@@ -49,7 +49,7 @@ fuzz_target!(|data: &[u8]| {
     let len = |k: usize| (k * plane).saturating_sub(short);
 
     if let Ok(size) = FrameSize::new(w, h) {
-        let bytes = u64::from(w) * u64::from(h) * 3;
+        let bytes = (u64::from(w) * u64::from(h)).saturating_mul(3);
         let frame: Vec<u8> = if bytes <= MAX_FRAME_BYTES {
             (0..bytes as usize).map(|i| (i % 251) as u8).collect()
         } else {
