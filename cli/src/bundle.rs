@@ -6,6 +6,7 @@ use std::path::{Path, PathBuf};
 
 use sutureformer_bundle::MANIFEST;
 use sutureformer_core::model::Model;
+#[cfg(feature = "onnx")]
 use sutureformer_onnx::{OnnxBackend, OnnxError};
 
 pub use sutureformer_bundle::{FORMAT_VERSION, Manifest};
@@ -33,6 +34,7 @@ pub enum BundleError {
         source: sutureformer_bundle::BundleError,
     },
     /// tract could not load the graphs.
+    #[cfg(feature = "onnx")]
     #[error(transparent)]
     Onnx(#[from] OnnxError),
 }
@@ -102,6 +104,7 @@ impl Bundle {
 
     /// The tract backend on the bundle's ONNX graphs, with the manifest's crop and
     /// observation stride.
+    #[cfg(feature = "onnx")]
     pub fn onnx(&self) -> Result<OnnxBackend, BundleError> {
         Ok(OnnxBackend::from_bytes(
             self.encoder_onnx(),
@@ -129,6 +132,8 @@ mod tests {
         let b = Bundle::open(&golden("student-causal")).unwrap();
         assert_eq!(b.guidance(), GuidanceMode::Causal);
         let model = b.native().unwrap();
+        assert_eq!(model.guidance(), GuidanceMode::Causal);
+        #[cfg(feature = "onnx")]
         assert_eq!(b.onnx().unwrap().z_len(), model.d_model());
     }
 
