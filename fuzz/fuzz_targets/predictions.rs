@@ -55,7 +55,7 @@ fuzz_target!(|data: &[u8]| {
         for protocol in [Protocol::Keyframe, Protocol::Dense] {
             match score::score(dataset, None, setting, protocol, &predictions) {
                 Ok(report) => {
-                    assert_eq!(report.n, 1);
+                    assert_eq!(report.scores.n, 1);
                     for format in [Format::Table, Format::Json, Format::Csv] {
                         let _ = report.render(format, setting, protocol);
                     }
