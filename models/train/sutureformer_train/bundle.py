@@ -80,6 +80,38 @@ def _quiet():
         logging.disable(logging.NOTSET)
 
 
+#: Node metadata the exporter fills with source file paths and line numbers; removed so
+#: that a bundle's bytes do not depend on where the checkout lives or on line numbers.
+SOURCE_LOCATION_KEYS = ("pkg.torch.onnx.stack_trace",)
+
+
+def strip_source_locations(model) -> None:
+    """Remove SOURCE_LOCATION_KEYS from every node (subgraphs and functions included)."""
+
+    def graph(g) -> None:
+        for node in g.node:
+            keep = [p for p in node.metadata_props if p.key not in SOURCE_LOCATION_KEYS]
+            del node.metadata_props[:]
+            node.metadata_props.extend(keep)
+            for a in node.attribute:
+                if a.HasField("g"):
+                    graph(a.g)
+                for sub in a.graphs:
+                    graph(sub)
+
+    graph(model.graph)
+    for f in model.functions:
+        graph(f)
+
+
+def _finish_onnx(path: Path) -> None:
+    import onnx
+
+    model = onnx.load(str(path))
+    strip_source_locations(model)
+    onnx.save(model, str(path))
+
+
 def export_encoder(model: SutureFormer, path: Path) -> None:
     """encoder.onnx: images [B,T,4,128,128], coords [B,T,2], mask [B,T] → z_ctx [B,D]."""
     enc = model.encoder
@@ -92,6 +124,7 @@ def export_encoder(model: SutureFormer, path: Path) -> None:
             input_names=ENCODER_INPUTS, output_names=ENCODER_OUTPUTS,
             dynamic_shapes=dyn, external_data=False, verbose=False,
         )
+    _finish_onnx(path)
 
 
 def export_policy(model: SutureFormer, path: Path) -> None:
@@ -104,6 +137,7 @@ def export_policy(model: SutureFormer, path: Path) -> None:
             opset_version=OPSET, input_names=POLICY_INPUTS, output_names=POLICY_OUTPUTS,
             dynamic_shapes=dyn, external_data=False, verbose=False,
         )
+    _finish_onnx(path)
 
 
 def write_weights(model: SutureFormer, path: Path) -> None:

@@ -10,7 +10,10 @@ Export-oriented choices (see toolchain.md):
 - attention is plain matmul/softmax with an additive causal+padding bias (no fused
   ``nn.MultiheadAttention`` paths);
 - the last valid token is taken with an explicit one-hot weighted sum over time;
-- exact (erf) GELU, post-norm layers, LayerNorm/BatchNorm eps 1e-5.
+- exact (erf) GELU, post-norm layers, LayerNorm/BatchNorm eps 1e-5;
+- dropout (training mode only) is skipped entirely in eval mode, so exports and the
+  runtimes never contain it; the release's Transformer initialisation is a separate call
+  (:meth:`ObservationEncoder.init_layers_like_release`) made by the trainer.
 """
 
 from __future__ import annotations
@@ -22,6 +25,9 @@ import torch.nn.functional as F
 from torch import nn
 
 from .config import CROP_SIZE, N_ACTIONS, NORM_EPS, Architecture
+
+#: Dropout rate of the Transformer layers in training mode (method.md §5).
+TRAIN_DROPOUT = 0.1
 
 #: Additive attention bias for a masked key. Finite, so a fully masked row cannot make NaN;
 #: exp(score - 1e9 - max) underflows to exactly 0 in f32, i.e. masked keys get weight 0.
@@ -84,10 +90,11 @@ class CoordEncoder(nn.Module):
 class SelfAttention(nn.Module):
     """Multi-head self-attention from plain ops; packed in_proj rows are [q; k; v]."""
 
-    def __init__(self, d_model: int, n_heads: int) -> None:
+    def __init__(self, d_model: int, n_heads: int, dropout: float = 0.0) -> None:
         super().__init__()
         self.n_heads = n_heads
         self.d_head = d_model // n_heads
+        self.dropout = float(dropout)
         self.in_proj = nn.Linear(d_model, 3 * d_model)
         self.out_proj = nn.Linear(d_model, d_model)
 
@@ -98,33 +105,58 @@ class SelfAttention(nn.Module):
         q, k, v = qkv[0], qkv[1], qkv[2]
         scores = torch.matmul(q, k.transpose(-1, -2)) * (1.0 / math.sqrt(self.d_head))
         attn = torch.softmax(scores + bias.unsqueeze(1), dim=-1)
+        attn = training_dropout(attn, self.dropout, self.training)
         out = torch.matmul(attn, v).transpose(1, 2).reshape(b, t, d)
         return self.out_proj(out)
 
+    @torch.no_grad()
+    def reset_like_release(self) -> None:
+        """In-projection Xavier-uniform over the packed [3d, d] matrix, both biases zero
+        (what ``nn.MultiheadAttention`` does); the out-projection weight keeps its init."""
+        nn.init.xavier_uniform_(self.in_proj.weight)
+        nn.init.zeros_(self.in_proj.bias)
+        nn.init.zeros_(self.out_proj.bias)
+
+
+def training_dropout(x: torch.Tensor, p: float, training: bool) -> torch.Tensor:
+    """Dropout in training mode only. In eval mode (and so in every export) it is not even
+    an op of the graph: inference, ONNX and the runtimes never see it (method.md §5)."""
+    if training and p > 0.0:
+        return F.dropout(x, p, training=True)
+    return x
+
 
 class FeedForward(nn.Module):
-    def __init__(self, d_model: int, d_ff: int) -> None:
+    def __init__(self, d_model: int, d_ff: int, dropout: float = 0.0) -> None:
         super().__init__()
+        self.dropout = float(dropout)
         self.l0 = nn.Linear(d_model, d_ff)
         self.l1 = nn.Linear(d_ff, d_model)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.l1(F.gelu(self.l0(x), approximate="none"))
+        hidden = F.gelu(self.l0(x), approximate="none")
+        return self.l1(training_dropout(hidden, self.dropout, self.training))
 
 
 class EncoderLayer(nn.Module):
-    """Post-norm Transformer encoder layer: x = LN1(x + attn(x)); x = LN2(x + ff(x))."""
+    """Post-norm Transformer encoder layer: x = LN1(x + drop(attn(x))); x = LN2(x + drop(ff(x))).
 
-    def __init__(self, d_model: int, n_heads: int, d_ff: int) -> None:
+    Dropout (training only, method.md §5) acts on the attention weights, the feed-forward
+    hidden layer and both residual branches.
+    """
+
+    def __init__(self, d_model: int, n_heads: int, d_ff: int, dropout: float = 0.0) -> None:
         super().__init__()
-        self.attn = SelfAttention(d_model, n_heads)
+        self.dropout = float(dropout)
+        self.attn = SelfAttention(d_model, n_heads, dropout)
         self.norm1 = nn.LayerNorm(d_model, eps=NORM_EPS)
-        self.ff = FeedForward(d_model, d_ff)
+        self.ff = FeedForward(d_model, d_ff, dropout)
         self.norm2 = nn.LayerNorm(d_model, eps=NORM_EPS)
 
     def forward(self, x: torch.Tensor, bias: torch.Tensor) -> torch.Tensor:
-        x = self.norm1(x + self.attn(x, bias))
-        return self.norm2(x + self.ff(x))
+        p, on = self.dropout, self.training
+        x = self.norm1(x + training_dropout(self.attn(x, bias), p, on))
+        return self.norm2(x + training_dropout(self.ff(x), p, on))
 
 
 class MLP(nn.Module):
@@ -173,7 +205,7 @@ def last_valid(h: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
 class ObservationEncoder(nn.Module):
     """images [B,T,4,128,128], coords [B,T,2], mask [B,T] → z_ctx [B,d_model]."""
 
-    def __init__(self, arch: Architecture) -> None:
+    def __init__(self, arch: Architecture, dropout: float = TRAIN_DROPOUT) -> None:
         super().__init__()
         self.arch = arch
         ch, st = arch.cnn_channels, arch.cnn_strides
@@ -183,9 +215,21 @@ class ObservationEncoder(nn.Module):
         self.obs_proj = nn.Linear(arch.cnn_feat + arch.coord_out, arch.d_model)
         self.pos_table = nn.Parameter(torch.randn(arch.max_len, arch.d_model) * 0.02)
         self.layers = nn.ModuleList(
-            EncoderLayer(arch.d_model, arch.n_heads, arch.d_ff) for _ in range(arch.n_layers)
+            EncoderLayer(arch.d_model, arch.n_heads, arch.d_ff, dropout) for _ in range(arch.n_layers)
         )
         self.final_norm = nn.LayerNorm(arch.d_model, eps=NORM_EPS)
+
+    @torch.no_grad()
+    def init_layers_like_release(self) -> None:
+        """Training initialisation of the Transformer (method.md §5): layer 0's attention
+        gets a Xavier-uniform in-projection and zero biases, then every layer becomes a copy
+        of layer 0. Called by the trainer after construction, so that constructing a model
+        draws the same random numbers as before (the golden bundles depend on it)."""
+        first = self.layers[0]
+        first.attn.reset_like_release()
+        state = first.state_dict()
+        for layer in self.layers[1:]:
+            layer.load_state_dict(state)
 
     def frame_features(self, frames: torch.Tensor) -> torch.Tensor:
         """[N,4,H,W] → [N,cnn_feat]: convolutions, global average pool, projection."""
@@ -207,25 +251,54 @@ class ObservationEncoder(nn.Module):
         return feat.reshape(b, t, self.arch.cnn_feat)
 
     def frame_outputs(
-        self, images: torch.Tensor, coords: torch.Tensor, mask: torch.Tensor
+        self,
+        images: torch.Tensor,
+        coords: torch.Tensor,
+        mask: torch.Tensor,
+        frame_index: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Per-frame outputs after the final LayerNorm, [B,T,d_model]. With the causal mask,
-        frame t depends only on frames 0..t."""
+        frame t depends only on frames 0..t. ``frame_index`` [B,T] (int64) picks the
+        position-embedding row of each frame (observed frames subsampled with a stride
+        keep their frame index); ``None`` means rows 0..T-1."""
         t = images.shape[1]
         if not torch.compiler.is_exporting():
             check_input_shapes(images, coords, mask)
         if not torch.compiler.is_exporting() and t > self.arch.max_len:
             raise ValueError(f"{t} observed frames exceed the position table ({self.arch.max_len})")
         feat = self.cnn_features(images, mask)
+        return self.temporal_outputs(feat, coords, mask, frame_index)
+
+    def temporal_outputs(
+        self,
+        feat: torch.Tensor,
+        coords: torch.Tensor,
+        mask: torch.Tensor,
+        frame_index: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        """Everything after the CNN: per-frame CNN features [B,T,cnn_feat] → [B,T,d_model].
+        The trainer calls it with features of packed valid frames (zeros on padding)."""
+        t = feat.shape[1]
         h = self.obs_proj(torch.cat([feat, self.coord_obs(coords)], dim=-1))
-        h = h + self.pos_table[:t].unsqueeze(0)
+        if frame_index is None:
+            h = h + self.pos_table[:t].unsqueeze(0)
+        else:
+            if not torch.compiler.is_exporting():
+                check_frame_index(frame_index, mask, self.arch.max_len)
+            h = h + self.pos_table[frame_index]
         bias = attention_bias(mask)
         for layer in self.layers:
             h = layer(h, bias)
         return self.final_norm(h)
 
-    def forward(self, images: torch.Tensor, coords: torch.Tensor, mask: torch.Tensor) -> torch.Tensor:
-        return last_valid(self.frame_outputs(images, coords, mask), mask)
+    def forward(
+        self,
+        images: torch.Tensor,
+        coords: torch.Tensor,
+        mask: torch.Tensor,
+        frame_index: torch.Tensor | None = None,
+    ) -> torch.Tensor:
+        return last_valid(self.frame_outputs(images, coords, mask, frame_index), mask)
 
 
 class Policy(nn.Module):
@@ -284,10 +357,10 @@ class Critic(nn.Module):
 class SutureFormer(nn.Module):
     """The whole family member: encoder, policy (direction + magnitude heads), twin critics."""
 
-    def __init__(self, arch: Architecture, delta_max: float) -> None:
+    def __init__(self, arch: Architecture, delta_max: float, dropout: float = TRAIN_DROPOUT) -> None:
         super().__init__()
         self.arch = arch
-        self.encoder = ObservationEncoder(arch)
+        self.encoder = ObservationEncoder(arch, dropout)
         self.policy = Policy(arch, delta_max)
         self.critic1 = Critic(arch.d_state, arch.critic_hidden)
         self.critic2 = Critic(arch.d_state, arch.critic_hidden)
@@ -336,3 +409,13 @@ def check_input_shapes(images, coords, mask) -> None:
         raise ValueError(f"images must be [B,T,4,{CROP_SIZE},{CROP_SIZE}], got {tuple(images.shape)}")
     if coords.shape != (*images.shape[:2], 2) or mask.shape != images.shape[:2]:
         raise ValueError("coords must be [B,T,2] and mask [B,T]")
+
+
+def check_frame_index(frame_index: torch.Tensor, mask: torch.Tensor, max_len: int) -> None:
+    """Position rows must be int64 [B,T] inside the table (padding included: use row 0)."""
+    if frame_index.shape != mask.shape or frame_index.dtype != torch.int64:
+        raise ValueError(f"frame_index must be int64 {tuple(mask.shape)}, got "
+                         f"{frame_index.dtype} {tuple(frame_index.shape)}")
+    if frame_index.numel() and (int(frame_index.min()) < 0 or int(frame_index.max()) >= max_len):
+        raise ValueError(f"frame indices {int(frame_index.min())}..{int(frame_index.max())} "
+                         f"outside the position table ({max_len} rows)")

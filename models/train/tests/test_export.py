@@ -97,8 +97,7 @@ def test_export_is_deterministic(small_bundle, tmp_path):
 @pytest.mark.parametrize("mode", MODES)
 def test_golden_files_match_pytorch(golden_root, shape, mode):
     folder = golden_root / f"{shape}-{mode}"
-    if not folder.exists():
-        pytest.skip("golden files not generated")
+    assert folder.is_dir(), f"{folder}: committed golden bundle missing (models/train/make_golden.py)"
     man = verify_manifest(folder)
     assert man["guidance_mode"] == mode
     inputs = {k: torch.from_numpy(v) for k, v in load_file(str(folder / "inputs.safetensors")).items()}
@@ -140,8 +139,7 @@ def test_golden_guidance_channel(golden_root, shape, mode):
     from sutureformer_train.reference import guidance_channel
 
     folder = golden_root / f"{shape}-{mode}"
-    if not folder.exists():
-        pytest.skip("golden files not generated")
+    assert folder.is_dir(), f"{folder}: committed golden bundle missing (models/train/make_golden.py)"
     inputs = load_file(str(folder / "inputs.safetensors"))
     other = "causal" if mode == "window" else "window"
     differs = False

@@ -84,13 +84,101 @@ def test_training_mode_packs_valid_frames():
     images, coords, mask = batch(2, 3, [3, 1])
     images2 = images.clone()
     images2[1, 1:] = 100.0
+    torch.manual_seed(5)  # same dropout masks in both calls
     za = a.encoder(images, coords, mask)
+    torch.manual_seed(5)
     zb = b.encoder(images2, coords, mask)
     torch.testing.assert_close(za, zb)
     for ca, cb in zip(a.encoder.cnn, b.encoder.cnn):
         torch.testing.assert_close(ca.bn.running_mean, cb.bn.running_mean)
         torch.testing.assert_close(ca.bn.running_var, cb.bn.running_var)
-    za.sum().backward()
+    # Padded frames get no gradient: the CNN never saw them.
+    images.requires_grad_(True)
+    torch.manual_seed(5)
+    w = torch.randn(TINY.d_model, generator=torch.Generator().manual_seed(9))
+    (a.encoder(images, coords, mask) * w).sum().backward()  # plain sum() is flat after LayerNorm
+    assert images.grad[1, 1:].abs().max() == 0
+    assert images.grad[0].abs().amax(dim=(1, 2, 3)).min() > 0 and images.grad[1, 0].abs().max() > 0
+    first = a.encoder.cnn[0].weight.grad
+    assert first is not None and torch.isfinite(first).all() and first.abs().max() > 0
+
+
+def test_dropout_training_only():
+    """Dropout 0.1 acts in training mode only; eval mode is deterministic and dropout-free."""
+    torch.manual_seed(0)
+    m = SutureFormer(TINY, 0.05)
+    layer = m.encoder.layers[0]
+    assert layer.dropout == 0.1 and layer.attn.dropout == 0.1 and layer.ff.dropout == 0.1
+    images, coords, mask = batch(2, 3, [3, 2])
+    m.train()
+    torch.manual_seed(1)
+    z1 = m.encoder(images, coords, mask)
+    torch.manual_seed(2)
+    z2 = m.encoder(images, coords, mask)
+    assert not torch.allclose(z1, z2)  # different dropout masks
+    m.eval()
+    with torch.no_grad():
+        torch.manual_seed(1)
+        e1 = m.encoder(images, coords, mask)
+        torch.manual_seed(2)
+        e2 = m.encoder(images, coords, mask)
+        no_drop = SutureFormer(TINY, 0.05, dropout=0.0).eval()
+        no_drop.load_state_dict(m.state_dict())
+        e3 = no_drop.encoder(images, coords, mask)
+    torch.testing.assert_close(e1, e2, rtol=0, atol=0)
+    torch.testing.assert_close(e1, e3, rtol=0, atol=0)
+
+
+def test_release_initialisation():
+    """The trainer's Transformer init: layers are copies of one layer whose attention has a
+    Xavier-uniform in-projection and zero biases; construction itself is unchanged."""
+    torch.manual_seed(0)
+    a = SutureFormer(TINY, 0.05)
+    torch.manual_seed(0)
+    b = SutureFormer(TINY, 0.05)
+    for (ka, va), (kb, vb) in zip(a.state_dict().items(), b.state_dict().items()):
+        assert ka == kb and torch.equal(va, vb)  # construction draws the same numbers
+    before = {k: v.clone() for k, v in a.encoder.state_dict().items()}
+    a.encoder.init_layers_like_release()
+    layers = a.encoder.layers
+    d = TINY.d_model
+    bound = (6.0 / (d + 3 * d)) ** 0.5  # Xavier-uniform for the packed [3d, d] matrix
+    w = layers[0].attn.in_proj.weight
+    assert w.abs().max() <= bound and w.abs().max() > 0.9 * bound
+    assert not torch.equal(w, before["layers.0.attn.in_proj.weight"])
+    assert layers[0].attn.in_proj.bias.abs().max() == 0 and layers[0].attn.out_proj.bias.abs().max() == 0
+    ref = layers[0].state_dict()
+    for layer in layers[1:]:
+        for k, v in layer.state_dict().items():
+            assert torch.equal(v, ref[k]), k
+    assert len(layers) == TINY.n_layers >= 2
+    # Parameters outside the Transformer layers are untouched.
+    for k, v in a.encoder.state_dict().items():
+        if not k.startswith("layers."):
+            assert torch.equal(v, before[k]), k
+
+
+def test_frame_index_selects_position_rows():
+    """frame_index picks position-embedding rows; arange equals the default."""
+    m = golden_model("student")
+    images, coords, mask = batch(2, 3, [3, 2])
+    ar = torch.arange(3).expand(2, 3).contiguous()
+    strided = torch.tensor([[0, 3, 5], [0, 3, 0]])
+    with torch.no_grad():
+        z0 = m.encoder(images, coords, mask)
+        torch.testing.assert_close(m.encoder(images, coords, mask, ar), z0, rtol=0, atol=0)
+        zs = m.encoder(images, coords, mask, strided)
+        # The same computation with the table rows moved to positions 0..2 by hand.
+        table = m.encoder.pos_table.data.clone()
+        m.encoder.pos_table.data[:3] = table[[0, 3, 5]]
+        z_row0 = m.encoder(images[:1], coords[:1], mask[:1])
+        m.encoder.pos_table.data.copy_(table)
+    torch.testing.assert_close(zs[:1], z_row0, rtol=1e-6, atol=1e-6)
+    assert not torch.allclose(zs, z0)
+    with pytest.raises(ValueError, match="position table"):
+        m.encoder(images, coords, mask, torch.full((2, 3), TINY.max_len))
+    with pytest.raises(ValueError, match="int64"):
+        m.encoder(images, coords, mask, ar.to(torch.int32))
 
 
 def test_attention_bias_and_last_valid():
