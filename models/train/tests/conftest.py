@@ -14,3 +14,38 @@ GOLDEN = REPO / "tests" / "golden"
 @pytest.fixture(scope="session")
 def golden_root() -> Path:
     return GOLDEN
+
+
+import os  # noqa: E402
+import subprocess  # noqa: E402
+
+
+def sutureformer_binary() -> Path:
+    """The CLI binary: $SUTUREFORMER_BIN, else $CARGO_TARGET_DIR/debug/sutureformer
+    (CARGO_TARGET_DIR defaults to ~/.cache/sutureformer/target, as in scripts/test)."""
+    env = os.environ.get("SUTUREFORMER_BIN")
+    if env:
+        path = Path(env)
+    else:
+        target = Path(os.environ.get("CARGO_TARGET_DIR", Path.home() / ".cache/sutureformer/target"))
+        path = target / "debug" / "sutureformer"
+    if not path.is_file():
+        pytest.fail(f"the sutureformer binary is needed to build the training test data and "
+                    f"{path} does not exist: run `cargo build -p sutureformer` (with the same "
+                    "CARGO_TARGET_DIR) or set SUTUREFORMER_BIN", pytrace=False)
+    return path
+
+
+@pytest.fixture(scope="session")
+def tiny_tensors(tmp_path_factory) -> Path:
+    """`prepare` shards (kf6, window, train and val) of a 3-patient synthetic dataset."""
+    bin_ = sutureformer_binary()
+    root = tmp_path_factory.mktemp("tiny")
+    data, out = root / "data", root / "tensors"
+    for args in (["synth", "--out", str(data), "--patients", "3", "--trajectories-per-patient", "2"],
+                 ["prepare", "--data", str(data), "--setting", "kf6", "--out", str(out),
+                  "--split", "train,val"]):
+        r = subprocess.run([str(bin_), *args], capture_output=True, text=True)
+        if r.returncode != 0:
+            pytest.fail(f"{bin_} {' '.join(args)} failed:\n{r.stderr}", pytrace=False)
+    return out

@@ -1,0 +1,339 @@
+"""The trainer on a tiny dataset made by the Rust binary (synth + prepare; see conftest)."""
+
+import dataclasses
+import json
+import math
+import shutil
+
+import numpy as np
+import pytest
+import torch
+from safetensors.numpy import load_file
+
+from sutureformer_train import cql
+from sutureformer_train.bundle import verify_manifest
+from sutureformer_train.reference import ACTION_VECTORS, rollout
+from sutureformer_train.shards import ShardError, SplitData, map_safetensors
+from sutureformer_train.trainconfig import (
+    ABLATION_DIR,
+    PRESET_DIR,
+    ConfigError,
+    TrainConfig,
+    config_from_dict,
+    load_config,
+    preset_values,
+)
+from sutureformer_train.trainer import (
+    Learner,
+    buckets_batches,
+    encode,
+    make_batch,
+    open_split,
+    prepare_split,
+    rollout_ragged,
+    train,
+)
+
+#: The golden student widths: a run of a few epochs takes seconds on 2 cores.
+TINY_ARCH = {"base": "student", "cnn_channels": [4, 4, 4, 8, 8, 16, 16], "cnn_feat": 32,
+             "coord_hidden": 16, "coord_out": 8, "d_model": 16, "n_heads": 4, "d_ff": 32,
+             "n_layers": 2, "step_dim": 8, "dir_hidden": [32, 16], "mag_hidden": [16, 8],
+             "critic_hidden": 16}
+#: `ours-kf6` on today's shards (dense observations; quadratic = the shards' test guidance).
+TINY = {"arch": TINY_ARCH, "obs_stride": 1, "training_guidance": "matched:quadratic",
+        "extrapolator": "quadratic", "threads": 1, "epochs": 2, "batch_size": 1}
+
+
+def tiny_config(ablations=(), **kw) -> TrainConfig:
+    return load_config("ours-kf6", list(ablations), {**TINY, **kw})
+
+
+@pytest.fixture(scope="module")
+def splits(tiny_tensors):
+    cfg = tiny_config()
+    return cfg, prepare_split(open_split(tiny_tensors, cfg, "train"), cfg), \
+        prepare_split(open_split(tiny_tensors, cfg, "val"), cfg)
+
+
+# ----------------------------------------------------------------------------- configuration
+
+
+def test_presets_carry_the_method_tables():
+    want = {  # method.md §8 table
+        "reference-kf6": (100, 1e-4, 3e-4, 3e-4, 3e-4, 0.95, 0.2, 0.5, 0.3),
+        "reference-kf3": (200, 2e-4, 1e-4, 3e-4, 5e-4, 0.93, 0.3, 0.005, 0.5),
+        "paper": (100, 1e-4, 3e-4, 3e-4, 3e-4, 0.95, 0.2, 0.01, 1.0),
+    }
+    keys = ("epochs", "lr_encoder", "lr_actor", "lr_critic", "lr_magnitude", "gamma", "alpha",
+            "alpha_cql", "lambda_bc")
+    for name, values in want.items():
+        c = load_config(name)
+        assert tuple(getattr(c, k) for k in keys) == values, name
+        assert c.training_guidance == "oracle" and c.arch["d_model"] == 256 and c.obs_stride == 1
+        assert c.batch_size == 8 and c.buckets == 10 and c.n_step == 3 and c.tau == 0.005
+        assert c.lambda_mag == 100 and c.policy_subset == 2048 and c.grad_clip == 1.0
+    kf3 = load_config("reference-kf3")
+    assert (kf3.temporal_dropout, kf3.delta_max) == (0.1, 0.07)
+    paper_kf3 = load_config("paper", overrides={"setting": "kf3"})
+    assert (paper_kf3.temporal_dropout, paper_kf3.delta_max) == (0.1, 0.07)  # setting constants
+    for name in ("ours-kf6", "ours-kf3"):
+        c = load_config(name)
+        assert c.guidance_kind == "matched" and c.matched_extrapolator == c.extrapolator
+        assert c.device == "cpu" and c.obs_stride > 1 and c.arch["d_model"] < 256
+
+
+def test_ablations_are_one_value_changes_of_ours():
+    names = sorted(p.stem for p in ABLATION_DIR.glob("*.toml"))
+    assert names == ["bc", "no-cql", "no-vision"]
+    for base in ("ours-kf6", "ours-kf3"):
+        ours = load_config(base).to_dict()
+        for ab in names:
+            changed = {k for k, v in load_config(base, [ab]).to_dict().items() if ours[k] != v}
+            assert changed - {"name", "preset"} == {
+                "bc": {"policy_loss"}, "no-cql": {"alpha_cql"}, "no-vision": {"vision"}}[ab]
+    assert load_config("ours-kf6", ["no-cql"]).alpha_cql == 0.0
+    assert load_config("ours-kf6", ["no-cql"]).preset == "ours-kf6+no-cql"
+
+
+def test_config_errors_name_the_problem(tmp_path):
+    with pytest.raises(ConfigError, match="unknown key 'lr'"):
+        load_config("ours-kf6", overrides={"lr": 1.0})
+    with pytest.raises(ConfigError, match="setting"):
+        load_config("ours-kf6", overrides={"temporal_dropout": 0.5})
+    with pytest.raises(ConfigError, match="kinematic"):
+        load_config("ours-kf6", overrides={"training_guidance": "matched:kinematic",
+                                           "extrapolator": "quadratic"})
+    with pytest.raises(ConfigError, match="extrapolator must be 'circle'"):
+        load_config("ours-kf6", overrides={"training_guidance": "matched:circle"})
+    with pytest.raises(ConfigError, match="must be a number"):
+        load_config("ours-kf6", overrides={"gamma": "high"})
+    with pytest.raises(ConfigError, match="no file"):
+        load_config("nonexistent")
+    bad = tmp_path / "loop.toml"
+    bad.write_text(f'extends = "{bad}"\n')
+    with pytest.raises(ConfigError, match="extends itself"):
+        preset_values(str(bad))
+    c = tiny_config()
+    assert config_from_dict(json.loads(json.dumps(c.to_dict()))).to_dict() == c.to_dict()
+    assert {p.stem for p in PRESET_DIR.glob("*.toml")} == {
+        "paper", "reference-kf6", "reference-kf3", "ours-kf6", "ours-kf3"}
+
+
+# ----------------------------------------------------------------------------- data
+
+
+def test_shard_reader(splits, tiny_tensors, tmp_path):
+    cfg, train_set, _ = splits
+    d = train_set.data
+    assert len(d) == 2 and d.setting == "kf6" and d.obs_stride == 1
+    for i, t in enumerate(d.trajectories):
+        assert isinstance(d.obs(i, "obs_crops"), np.memmap)  # mapped, not read
+        assert d.obs(i, "obs_crops").shape == (t.n_obs, 4, 128, 128)
+        np.testing.assert_array_equal(d.frame_index(i), np.arange(t.n_obs))  # no obs_frame_index
+        # quadratic guidance = the shards' test guidance; hold is not in today's shards.
+        np.testing.assert_array_equal(d.guidance(i, "quadratic"), d.pred(i, "test_guidance"))
+        assert d.pred(i, "done")[-1] == 1 and d.pred(i, "done")[:-1].sum() == 0
+    if not d.has_guidance("hold"):
+        with pytest.raises(ShardError, match="guidance_hold"):
+            d.guidance(0, "hold")
+    # Broken files are errors naming the file.
+    src = tiny_tensors / "kf6-window" / "train"
+    broken = tmp_path / "train"
+    shutil.copytree(src, broken)
+    shard = broken / "shard-00000.safetensors"
+    shard.write_bytes(shard.read_bytes()[:5000])
+    with pytest.raises(ShardError, match="shard-00000"):
+        SplitData(broken)
+    shard.write_bytes(b"\xff" * 16)
+    with pytest.raises(ShardError, match="header"):
+        map_safetensors(shard)
+    with pytest.raises(ShardError, match="index.json"):
+        SplitData(tmp_path / "nowhere")
+
+
+def test_buckets_cover_every_trajectory_once():
+    lengths = np.array([5, 3, 9, 9, 1, 7, 2, 8, 4, 6, 10, 11, 3, 3, 12, 40, 2, 5, 7, 1, 30, 9, 9])
+    rng = np.random.default_rng(0)
+    batches = buckets_batches(lengths, 10, 3, rng)
+    flat = np.concatenate(batches)
+    assert sorted(flat.tolist()) == list(range(len(lengths)))
+    assert all(1 <= len(b) <= 3 for b in batches)
+    order = np.argsort(lengths, kind="stable")
+    size = len(lengths) // 10
+    bucket_of = {int(j): k // size for k, j in enumerate(order)}
+    assert all(len({bucket_of[int(j)] for j in b}) == 1 for b in batches)  # one bucket each
+    # The incomplete last batch of a bucket is kept: 11 buckets of 2 (+1 of 1) at size 3.
+    assert len(batches) == 12
+    again = buckets_batches(lengths, 10, 3, np.random.default_rng(0))
+    assert all(np.array_equal(a, b) for a, b in zip(batches, again))
+
+
+def test_batch_and_augmentations(splits):
+    cfg, train_set, _ = splits
+    d = train_set.data
+    rows = np.array([0, 1])
+    plain = make_batch(train_set, rows, cfg, None, 0.0, "quadratic")
+    n = [t.n_obs for t in d.trajectories]
+    assert plain.frames.shape[0] == sum(n) and plain.mask.sum() == sum(n)
+    assert plain.pos.shape[0] == sum(t.n_pred for t in d.trajectories)
+    # Transition k = 0 starts at the last observed point, k >= 1 at GT frame s+k.
+    p0 = np.asarray(d.obs(0, "obs_coords")[-1])
+    np.testing.assert_array_equal(plain.pos[0].numpy(), p0)
+    np.testing.assert_array_equal(plain.pos[1:d.trajectories[0].n_pred].numpy(),
+                                  np.asarray(d.pred(0, "pred_coords"))[:-1])
+    assert torch.equal(plain.ratio[:3, 0], torch.tensor([0.0, 1.0, 2.0]) / d.trajectories[0].n_pred)
+    # Augmented: every sample drops one interior frame (p = 1), positions keep their rows.
+    aug_cfg = dataclasses.replace(cfg, temporal_dropout=1.0, guidance_noise_fraction=1.0)
+    aug = make_batch(train_set, rows, aug_cfg, np.random.default_rng(1), 0.0, "quadratic")
+    assert aug.mask.sum() == sum(n) - 2
+    fi = aug.frame_index[0, : n[0] - 1]
+    assert fi[0] == 0 and fi[-1] == n[0] - 1 and (torch.diff(fi) >= 1).all() and (torch.diff(fi) == 2).sum() == 1
+    np.testing.assert_array_equal(aug.pos[0].numpy(), p0)  # start point: not jittered
+    jitter = (aug.coords[0, 0] - plain.coords[0, 0]).abs().max()
+    assert 0 < jitter < 0.02
+    guid = plain.goal.numpy()
+    assert 0 < np.abs(aug.goal.numpy() - guid).max() < 0.2 and aug.goal.min() >= 0 and aug.goal.max() <= 1
+    rgb_shift = aug.frames[0, :3] - plain.frames[0, :3]
+    assert rgb_shift.abs().max() <= 0.1 + 1e-6 and torch.equal(aug.frames[0, 3], plain.frames[0, 3])
+    # Oracle guidance is the target point itself.
+    oracle = make_batch(train_set, rows, cfg, None, 1.0, "oracle")
+    np.testing.assert_array_equal(oracle.goal[: d.trajectories[0].n_pred].numpy(),
+                                  np.asarray(d.pred(0, "pred_coords")))
+
+
+# ----------------------------------------------------------------------------- learning
+
+
+def test_packed_encoder_equals_the_exported_forward(splits):
+    """encode() (CNN on packed valid frames) = ObservationEncoder.forward on padded input."""
+    cfg, train_set, _ = splits
+    learner = Learner(cfg, torch.device("cpu"))
+    model = learner.model.eval()
+    batch = make_batch(train_set, np.array([0, 1]), cfg, None, 0.0, "quadratic")
+    b, t = batch.mask.shape
+    images = torch.zeros(b * t, 4, 128, 128)
+    images[batch.pack_index] = batch.frames
+    with torch.no_grad():
+        z_pack = encode(model, batch)
+        z_pad = model.encoder(images.reshape(b, t, 4, 128, 128), batch.coords, batch.mask,
+                              batch.frame_index)
+    torch.testing.assert_close(z_pack, z_pad, rtol=1e-5, atol=1e-6)
+
+
+def test_critic_target_by_hand(splits):
+    """y_k = R_k + γ^J (1 - done) Σ_a π(a|s')[min Q'(s',a) - α log π(a|s')], per transition."""
+    cfg, train_set, _ = splits
+    learner = Learner(cfg, torch.device("cpu"))
+    batch = make_batch(train_set, np.array([0, 1]), cfg, None, 0.0, "quadratic")
+    m = learner.model.eval()
+    with torch.no_grad():
+        s = m.policy.state(encode(m, batch)[batch.row], batch.pos, batch.goal, batch.ratio)
+        y = learner.critic_target(s, batch).double()
+    rewards = np.concatenate([np.asarray(train_set.data.pred(i, "reward")) for i in range(2)])
+    starts = np.cumsum([0] + [t.n_pred for t in train_set.data.trajectories])
+    g, a = cfg.gamma, cfg.alpha
+    for k in range(len(y)):
+        end = starts[np.searchsorted(starts, k, side="right")]
+        steps = min(3, end - k)
+        want = sum(g ** j * float(rewards[k + j]) for j in range(steps))
+        if k + 3 < end:
+            with torch.no_grad():
+                sn = s[k + 3: k + 4]
+                pi = torch.softmax(m.policy.dir_head(sn), -1).double()[0]
+                q = torch.minimum(learner.target1(sn), learner.target2(sn)).double()[0]
+            want += g ** 3 * float((pi * (q - a * torch.log(pi))).sum())
+        assert abs(float(y[k]) - want) < 1e-5, k
+
+
+def test_a_few_steps_lower_the_losses(splits):
+    cfg, train_set, _ = splits
+    cfg = dataclasses.replace(cfg, lr_encoder=1e-3, lr_actor=3e-3, lr_critic=3e-3, lr_magnitude=3e-3)
+    learner = Learner(cfg, torch.device("cpu"))
+    batch = make_batch(train_set, np.array([0, 1]), cfg, None, 0.0, "quadratic")
+
+    @torch.no_grad()
+    def losses():
+        m = learner.model.eval()
+        s = m.policy.state(encode(m, batch)[batch.row], batch.pos, batch.goal, batch.ratio)
+        logits, mag = m.policy.heads(s)
+        y = learner.critic_target(s, batch)
+        td = sum(cql.critic_loss(c(s), batch.action, y, 0.0)[1] for c in (m.critic1, m.critic2))
+        return (float(torch.nn.functional.cross_entropy(logits, batch.action)),
+                float(torch.nn.functional.mse_loss(mag, batch.mag)), float(td))
+
+    before = losses()
+    rng = np.random.default_rng(0)
+    for _ in range(12):
+        out = learner.step(batch, rng)
+        assert all(math.isfinite(v) for v in out.values())
+    after = losses()
+    assert after[0] < before[0] and after[1] < before[1] and after[2] < before[2], (before, after)
+
+
+def test_rollout_ragged_matches_reference():
+    torch.manual_seed(0)
+    from sutureformer_train.golden import golden_model
+
+    policy = golden_model("student").policy
+    z = torch.randn(3, 16)
+    p0 = torch.rand(3, 2)
+    g = torch.rand(3, 5, 2)
+    want, _, _ = rollout(policy, z, p0, g, 5)
+    got = rollout_ragged(policy, z, p0, g, torch.tensor([5, 5, 5]))
+    torch.testing.assert_close(got, want, rtol=0, atol=0)
+    short = rollout_ragged(policy, z, p0, g, torch.tensor([5, 3, 5]))
+    w3, _, _ = rollout(policy, z[1:2], p0[1:2], g[1:2, :3], 3)
+    torch.testing.assert_close(short[1, :3], w3[0], rtol=0, atol=0)
+    assert torch.equal(short[1, 3], short[1, 2]) and ACTION_VECTORS.shape == (9, 2)
+
+
+# ----------------------------------------------------------------------------- runs
+
+
+def _checkpoint(run):
+    return torch.load(run / "checkpoint.pt", weights_only=False)
+
+
+def test_resume_equals_an_uninterrupted_run(tiny_tensors, tmp_path):
+    cfg = tiny_config()
+    quiet = lambda *_: None  # noqa: E731
+    full = train(cfg, tiny_tensors, tmp_path / "full", log=quiet, export=False)
+    assert full["epochs_run"] == 2
+    part = tmp_path / "part"
+    assert train(cfg, tiny_tensors, part, stop_after=1, log=quiet, export=False) == {"stopped_after": 1}
+    with pytest.raises(Exception, match="already holds a run"):
+        train(cfg, tiny_tensors, part, log=quiet, export=False)
+    train(None, tiny_tensors, part, resume=True, log=quiet, export=False)
+    a, b = _checkpoint(tmp_path / "full"), _checkpoint(part)
+    assert a["epoch"] == b["epoch"] == 2
+    for key in ("model", "target1", "target2"):
+        for name, v in a["learner"][key].items():
+            assert torch.equal(v, b["learner"][key][name]), (key, name)
+    for g in a["learner"]["opt"]:
+        sa, sb = a["learner"]["opt"][g]["state"], b["learner"]["opt"][g]["state"]
+        assert all(torch.equal(sa[i]["exp_avg_sq"], sb[i]["exp_avg_sq"]) for i in sa)
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
+    assert strip(a["log"]) == strip(b["log"])
+    assert a["best"]["epoch"] == b["best"]["epoch"] and a["best"]["ade"] == b["best"]["ade"]
+    rows = (tmp_path / "full" / "log.csv").read_text().splitlines()
+    assert rows[0].startswith("epoch,steps,seconds,lr_encoder") and len(rows) == 3
+    assert "val_ade" in rows[0] and "cql_penalty" in rows[0]
+    # A different configuration cannot resume this run.
+    with pytest.raises(Exception, match="configured differently"):
+        train(tiny_config(seed=1), tiny_tensors, part, resume=True, log=quiet, export=False)
+
+
+def test_no_vision_bundle_records_its_config(tiny_tensors, tmp_path):
+    """One exported run: model.json's training record is the resolved configuration, and
+    the no-vision bundle's first convolution ignores RGB."""
+    cfg = tiny_config(["no-vision"], epochs=1)
+    train(cfg, tiny_tensors, tmp_path / "run", log=lambda *_: None)
+    man = verify_manifest(tmp_path / "run" / "bundle")
+    rec = man["training"]
+    assert rec["config"] == json.loads(json.dumps(cfg.to_dict()))
+    assert rec["preset"] == "ours-kf6+no-vision" and rec["vision"] is False
+    assert rec["training_guidance"] == "matched:quadratic" and rec["best_epoch"] == 1
+    assert rec["data"]["train"]["trajectories"] == 2 and math.isfinite(rec["validation"]["ade"])
+    assert man["extrapolator"] == "quadratic" and man["setting"] == "kf6" and man["delta_max"] == 0.05
+    w = load_file(str(tmp_path / "run" / "bundle" / "weights.safetensors"))["cnn.0.weight"]
+    assert np.abs(w[:, :3]).max() == 0 and np.abs(w[:, 3]).max() > 0
