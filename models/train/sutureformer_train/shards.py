@@ -256,7 +256,7 @@ class SplitData:
         t = self.trajectories[i]
         tensors = self.shards[t.shard].tensors
         if "obs_frame_index" in tensors:
-            return np.asarray(tensors["obs_frame_index"][t.obs[0]:t.obs[1]])
+            return np.array(tensors["obs_frame_index"][t.obs[0]:t.obs[1]])
         return np.arange(t.n_obs, dtype=np.int64)
 
     def has_guidance(self, extrapolator: str) -> bool:

@@ -36,16 +36,35 @@ def sutureformer_binary() -> Path:
     return path
 
 
+def _run(bin_: Path, args: list[str]) -> None:
+    r = subprocess.run([str(bin_), *args], capture_output=True, text=True)
+    if r.returncode != 0:
+        pytest.fail(f"{bin_} {' '.join(args)} failed:\n{r.stderr}", pytrace=False)
+
+
 @pytest.fixture(scope="session")
-def tiny_tensors(tmp_path_factory) -> Path:
-    """`prepare` shards (kf6, window, train and val) of a 3-patient synthetic dataset."""
-    bin_ = sutureformer_binary()
-    root = tmp_path_factory.mktemp("tiny")
-    data, out = root / "data", root / "tensors"
-    for args in (["synth", "--out", str(data), "--patients", "3", "--trajectories-per-patient", "2"],
-                 ["prepare", "--data", str(data), "--setting", "kf6", "--out", str(out),
-                  "--split", "train,val"]):
-        r = subprocess.run([str(bin_), *args], capture_output=True, text=True)
-        if r.returncode != 0:
-            pytest.fail(f"{bin_} {' '.join(args)} failed:\n{r.stderr}", pytrace=False)
+def tiny_dataset(tmp_path_factory) -> Path:
+    """A 3-patient synthetic dataset (one patient per split, 2 trajectories each)."""
+    data = tmp_path_factory.mktemp("tiny") / "data"
+    _run(sutureformer_binary(), ["synth", "--out", str(data), "--patients", "3",
+                                 "--trajectories-per-patient", "2"])
+    return data
+
+
+def _prepare(data: Path, stride: int) -> Path:
+    out = data.parent / f"tensors-s{stride}"
+    _run(sutureformer_binary(), ["prepare", "--data", str(data), "--setting", "kf6", "--out",
+                                 str(out), "--split", "train,val", "--obs-stride", str(stride)])
     return out
+
+
+@pytest.fixture(scope="session")
+def tiny_tensors(tiny_dataset) -> Path:
+    """`prepare` shards (kf6, window, train and val) with observed-frame stride 2."""
+    return _prepare(tiny_dataset, 2)
+
+
+@pytest.fixture(scope="session")
+def tiny_tensors_dense(tiny_dataset) -> Path:
+    """The same with every observed frame (stride 1)."""
+    return _prepare(tiny_dataset, 1)

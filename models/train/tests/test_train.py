@@ -39,9 +39,8 @@ TINY_ARCH = {"base": "student", "cnn_channels": [4, 4, 4, 8, 8, 16, 16], "cnn_fe
              "coord_hidden": 16, "coord_out": 8, "d_model": 16, "n_heads": 4, "d_ff": 32,
              "n_layers": 2, "step_dim": 8, "dir_hidden": [32, 16], "mag_hidden": [16, 8],
              "critic_hidden": 16}
-#: `ours-kf6` on today's shards (dense observations; quadratic = the shards' test guidance).
-TINY = {"arch": TINY_ARCH, "obs_stride": 1, "training_guidance": "matched:quadratic",
-        "extrapolator": "quadratic", "threads": 1, "epochs": 2, "batch_size": 1}
+#: `ours-kf6` (matched:hold) at tiny sizes on the stride-2 test shards.
+TINY = {"arch": TINY_ARCH, "obs_stride": 2, "threads": 1, "epochs": 2, "batch_size": 1}
 
 
 def tiny_config(ablations=(), **kw) -> TrainConfig:
@@ -122,20 +121,29 @@ def test_config_errors_name_the_problem(tmp_path):
 # ----------------------------------------------------------------------------- data
 
 
-def test_shard_reader(splits, tiny_tensors, tmp_path):
+def test_shard_reader(splits, tiny_tensors, tiny_tensors_dense, tmp_path):
     cfg, train_set, _ = splits
     d = train_set.data
-    assert len(d) == 2 and d.setting == "kf6" and d.obs_stride == 1
+    assert len(d) == 2 and d.setting == "kf6" and d.obs_stride == 2
+    dense = SplitData(tiny_tensors_dense / "kf6-window" / "train")
     for i, t in enumerate(d.trajectories):
         assert isinstance(d.obs(i, "obs_crops"), np.memmap)  # mapped, not read
         assert d.obs(i, "obs_crops").shape == (t.n_obs, 4, 128, 128)
-        np.testing.assert_array_equal(d.frame_index(i), np.arange(t.n_obs))  # no obs_frame_index
-        # quadratic guidance = the shards' test guidance; hold is not in today's shards.
+        # Frames 0, 2, 4, ... and always the last observed frame, with their frame index.
+        n_full = dense.trajectories[i].n_obs
+        want = sorted(set(range(0, n_full, 2)) | {n_full - 1})
+        np.testing.assert_array_equal(d.frame_index(i), want)
+        np.testing.assert_array_equal(dense.frame_index(i), np.arange(n_full))
+        np.testing.assert_array_equal(d.obs(i, "obs_coords"), dense.obs(i, "obs_coords")[want])
+        np.testing.assert_array_equal(d.obs(i, "obs_crops")[1], dense.obs(i, "obs_crops")[2])
+        # Guidance tensors: quadratic is the default test guidance; hold repeats the last point.
         np.testing.assert_array_equal(d.guidance(i, "quadratic"), d.pred(i, "test_guidance"))
+        np.testing.assert_array_equal(d.guidance(i, "hold"),
+                                      np.repeat(d.obs(i, "obs_coords")[-1:], t.n_pred, axis=0))
         assert d.pred(i, "done")[-1] == 1 and d.pred(i, "done")[:-1].sum() == 0
-    if not d.has_guidance("hold"):
-        with pytest.raises(ShardError, match="guidance_hold"):
-            d.guidance(0, "hold")
+    assert all(d.has_guidance(e) for e in ("hold", "constant-velocity", "quadratic", "circle"))
+    with pytest.raises(ShardError, match="guidance_kinematic"):
+        d.guidance(0, "kinematic")
     # Broken files are errors naming the file.
     src = tiny_tensors / "kf6-window" / "train"
     broken = tmp_path / "train"
@@ -172,22 +180,25 @@ def test_batch_and_augmentations(splits):
     cfg, train_set, _ = splits
     d = train_set.data
     rows = np.array([0, 1])
-    plain = make_batch(train_set, rows, cfg, None, 0.0, "quadratic")
+    plain = make_batch(train_set, rows, cfg, None, 0.0, "hold")
     n = [t.n_obs for t in d.trajectories]
     assert plain.frames.shape[0] == sum(n) and plain.mask.sum() == sum(n)
     assert plain.pos.shape[0] == sum(t.n_pred for t in d.trajectories)
     # Transition k = 0 starts at the last observed point, k >= 1 at GT frame s+k.
     p0 = np.asarray(d.obs(0, "obs_coords")[-1])
     np.testing.assert_array_equal(plain.pos[0].numpy(), p0)
+    np.testing.assert_array_equal(plain.goal[0].numpy(), p0)  # hold guidance
+    assert torch.equal(plain.frame_index[0, : n[0]], torch.from_numpy(d.frame_index(0)))
     np.testing.assert_array_equal(plain.pos[1:d.trajectories[0].n_pred].numpy(),
                                   np.asarray(d.pred(0, "pred_coords"))[:-1])
     assert torch.equal(plain.ratio[:3, 0], torch.tensor([0.0, 1.0, 2.0]) / d.trajectories[0].n_pred)
     # Augmented: every sample drops one interior frame (p = 1), positions keep their rows.
     aug_cfg = dataclasses.replace(cfg, temporal_dropout=1.0, guidance_noise_fraction=1.0)
-    aug = make_batch(train_set, rows, aug_cfg, np.random.default_rng(1), 0.0, "quadratic")
+    aug = make_batch(train_set, rows, aug_cfg, np.random.default_rng(1), 0.0, "hold")
     assert aug.mask.sum() == sum(n) - 2
-    fi = aug.frame_index[0, : n[0] - 1]
-    assert fi[0] == 0 and fi[-1] == n[0] - 1 and (torch.diff(fi) >= 1).all() and (torch.diff(fi) == 2).sum() == 1
+    for b in range(2):  # one interior frame gone; the others keep their frame index
+        fi, full = aug.frame_index[b, : n[b] - 1].numpy(), d.frame_index(b)
+        assert any(np.array_equal(fi, np.delete(full, j)) for j in range(1, n[b] - 1))
     np.testing.assert_array_equal(aug.pos[0].numpy(), p0)  # start point: not jittered
     jitter = (aug.coords[0, 0] - plain.coords[0, 0]).abs().max()
     assert 0 < jitter < 0.02
@@ -209,7 +220,7 @@ def test_packed_encoder_equals_the_exported_forward(splits):
     cfg, train_set, _ = splits
     learner = Learner(cfg, torch.device("cpu"))
     model = learner.model.eval()
-    batch = make_batch(train_set, np.array([0, 1]), cfg, None, 0.0, "quadratic")
+    batch = make_batch(train_set, np.array([0, 1]), cfg, None, 0.0, "hold")
     b, t = batch.mask.shape
     images = torch.zeros(b * t, 4, 128, 128)
     images[batch.pack_index] = batch.frames
@@ -224,7 +235,7 @@ def test_critic_target_by_hand(splits):
     """y_k = R_k + γ^J (1 - done) Σ_a π(a|s')[min Q'(s',a) - α log π(a|s')], per transition."""
     cfg, train_set, _ = splits
     learner = Learner(cfg, torch.device("cpu"))
-    batch = make_batch(train_set, np.array([0, 1]), cfg, None, 0.0, "quadratic")
+    batch = make_batch(train_set, np.array([0, 1]), cfg, None, 0.0, "hold")
     m = learner.model.eval()
     with torch.no_grad():
         s = m.policy.state(encode(m, batch)[batch.row], batch.pos, batch.goal, batch.ratio)
@@ -249,7 +260,7 @@ def test_a_few_steps_lower_the_losses(splits):
     cfg, train_set, _ = splits
     cfg = dataclasses.replace(cfg, lr_encoder=1e-3, lr_actor=3e-3, lr_critic=3e-3, lr_magnitude=3e-3)
     learner = Learner(cfg, torch.device("cpu"))
-    batch = make_batch(train_set, np.array([0, 1]), cfg, None, 0.0, "quadratic")
+    batch = make_batch(train_set, np.array([0, 1]), cfg, None, 0.0, "hold")
 
     @torch.no_grad()
     def losses():
@@ -323,17 +334,19 @@ def test_resume_equals_an_uninterrupted_run(tiny_tensors, tmp_path):
         train(tiny_config(seed=1), tiny_tensors, part, resume=True, log=quiet, export=False)
 
 
-def test_no_vision_bundle_records_its_config(tiny_tensors, tmp_path):
+def test_no_vision_bundle_records_its_config(tiny_tensors_dense, tmp_path):
     """One exported run: model.json's training record is the resolved configuration, and
-    the no-vision bundle's first convolution ignores RGB."""
-    cfg = tiny_config(["no-vision"], epochs=1)
-    train(cfg, tiny_tensors, tmp_path / "run", log=lambda *_: None)
+    the no-vision bundle's first convolution ignores RGB. (Dense shards: the bundle format
+    records obs_stride only once ModelSpec has it; the trainer refuses to export a strided
+    model it cannot describe.)"""
+    cfg = tiny_config(["no-vision"], epochs=1, obs_stride=1)
+    train(cfg, tiny_tensors_dense, tmp_path / "run", log=lambda *_: None)
     man = verify_manifest(tmp_path / "run" / "bundle")
     rec = man["training"]
     assert rec["config"] == json.loads(json.dumps(cfg.to_dict()))
     assert rec["preset"] == "ours-kf6+no-vision" and rec["vision"] is False
-    assert rec["training_guidance"] == "matched:quadratic" and rec["best_epoch"] == 1
+    assert rec["training_guidance"] == "matched:hold" and rec["best_epoch"] == 1
     assert rec["data"]["train"]["trajectories"] == 2 and math.isfinite(rec["validation"]["ade"])
-    assert man["extrapolator"] == "quadratic" and man["setting"] == "kf6" and man["delta_max"] == 0.05
+    assert man["extrapolator"] == "hold" and man["setting"] == "kf6" and man["delta_max"] == 0.05
     w = load_file(str(tmp_path / "run" / "bundle" / "weights.safetensors"))["cnn.0.weight"]
     assert np.abs(w[:, :3]).max() == 0 and np.abs(w[:, 3]).max() > 0
