@@ -123,6 +123,8 @@ class TrainConfig:
         if self.guidance_mode not in GUIDANCE_MODES:
             raise ConfigError(f"guidance_mode {self.guidance_mode!r} not in {GUIDANCE_MODES}")
         kind = self.guidance_kind
+        if self.oracle_mix and self.oracle_mix_epochs < 1:
+            raise ConfigError("oracle_mix needs oracle_mix_epochs >= 1 (it is annealed to 0)")
         if kind == "oracle":
             if self.training_guidance != "oracle":
                 raise ConfigError("training_guidance: `oracle` takes no extrapolator")
@@ -163,6 +165,10 @@ class TrainConfig:
     def resolved(self) -> "TrainConfig":
         """A copy with the setting's constants filled in and the architecture expanded."""
         c = dataclasses.replace(self)
+        for f in dataclasses.fields(c):  # TOML integers in float fields become floats
+            v = getattr(c, f.name)
+            if isinstance(f.default, float) and isinstance(v, int) and not isinstance(v, bool):
+                setattr(c, f.name, float(v))
         if c.temporal_dropout is None:
             c.temporal_dropout = TEMPORAL_DROPOUT[c.setting]
         if c.delta_max is None:

@@ -472,6 +472,8 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
     written), as an interruption would; resuming continues to `cfg.epochs`. With
     ``resume`` the stored configuration is used (`cfg` may be None; if given it must
     equal the stored one). ``export=False`` skips writing the bundle (tests)."""
+    if cfg is None and not resume:
+        raise TrainError("a new run needs a configuration")
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / "config.json"

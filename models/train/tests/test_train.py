@@ -258,7 +258,10 @@ def test_critic_target_by_hand(splits):
 
 def test_a_few_steps_lower_the_losses(splits):
     cfg, train_set, _ = splits
-    cfg = dataclasses.replace(cfg, lr_encoder=1e-3, lr_actor=3e-3, lr_critic=3e-3, lr_magnitude=3e-3)
+    # Higher rates so that 12 steps show; a policy subset smaller than the batch's 84
+    # transitions exercises the subset path.
+    cfg = dataclasses.replace(cfg, lr_encoder=1e-3, lr_actor=3e-3, lr_critic=3e-3, lr_magnitude=3e-3,
+                              policy_subset=32)
     learner = Learner(cfg, torch.device("cpu"))
     batch = make_batch(train_set, np.array([0, 1]), cfg, None, 0.0, "hold")
 
