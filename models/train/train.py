@@ -6,6 +6,7 @@
     $PY models/train/train.py --preset ours-kf6 --ablation no-cql --data TENSORS --out runs/no-cql
     $PY models/train/train.py --resume --data TENSORS --out runs/ours-kf6      # continue
     $PY models/train/train.py --preset paper --print-config                   # resolved values
+$PY -m torch.distributed.run --nproc_per_node=2 models/train/train.py ...   # DDP (torchrun)
 
 TENSORS is the `--out` folder of `sutureformer prepare` (the run reads
 TENSORS/<setting>-<guidance>/{train,val}). Presets are models/train/presets/*.toml,
@@ -16,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
 
@@ -36,6 +38,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--resume", action="store_true", help="continue the run in --out")
     ap.add_argument("--stop-after", type=int, help="stop (with a checkpoint) after N epochs")
     ap.add_argument("--print-config", action="store_true", help="print the resolved config and exit")
+    ap.add_argument("--no-export", action="store_true", help="do not write the bundle at the end")
     args = ap.parse_args(argv)
     try:
         cfg = None
@@ -50,11 +53,18 @@ def main(argv: list[str] | None = None) -> int:
             return 0
         if args.data is None or args.out is None:
             ap.error("--data and --out are required")
-        summary = train(cfg, args.data, args.out, resume=args.resume, stop_after=args.stop_after)
+        summary = train(cfg, args.data, args.out, resume=args.resume, stop_after=args.stop_after,
+                        export=not args.no_export)
     except (ConfigError, TrainError) as e:
         print(f"error: {e}", file=sys.stderr)
         return 2
-    print(json.dumps(summary))
+    finally:
+        import torch.distributed as dist
+
+        if dist.is_available() and dist.is_initialized():
+            dist.destroy_process_group()
+    if int(os.environ.get("RANK", "0")) == 0:
+        print(json.dumps(summary))
     return 0
 
 

@@ -60,20 +60,27 @@ def critic_target(R: torch.Tensor, discount: torch.Tensor, done: torch.Tensor,
     return R + discount * (1.0 - done) * v_next
 
 
-def critic_loss(q: torch.Tensor, action: torch.Tensor, y: torch.Tensor,
-                alpha_cql: float) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+def _mean(x: torch.Tensor, count: float | None) -> torch.Tensor:
+    """x.mean(), or x.sum() / count: the mean over a global batch of which x is one part."""
+    return x.mean() if count is None else x.sum() / count
+
+
+def critic_loss(q: torch.Tensor, action: torch.Tensor, y: torch.Tensor, alpha_cql: float,
+                count: float | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """One critic's loss: ``mean (Q(s,a*) - y)² + α_CQL mean (logsumexp_a Q(s,a) - Q(s,a*))``.
-    Returns (loss, TD part, CQL penalty without the α_CQL factor)."""
+    Returns (loss, TD part, CQL penalty without the α_CQL factor). With ``count`` the means
+    divide sums by it (one process's share of a global batch of ``count`` transitions)."""
     q_a = q.gather(1, action[:, None]).squeeze(1)
-    td = ((q_a - y) ** 2).mean()
-    penalty = (torch.logsumexp(q, dim=-1) - q_a).mean()
+    td = _mean((q_a - y) ** 2, count)
+    penalty = _mean(torch.logsumexp(q, dim=-1) - q_a, count)
     return td + alpha_cql * penalty, td, penalty
 
 
-def actor_loss(logits: torch.Tensor, q_min: torch.Tensor, alpha: float) -> torch.Tensor:
+def actor_loss(logits: torch.Tensor, q_min: torch.Tensor, alpha: float,
+               count: float | None = None) -> torch.Tensor:
     """``mean Σ_a π(a|s)(α log π(a|s) - min(Q1,Q2)(s,a))``; q_min must come detached."""
     logp = F.log_softmax(logits, dim=-1)
-    return (logp.exp() * (alpha * logp - q_min)).sum(dim=-1).mean()
+    return _mean((logp.exp() * (alpha * logp - q_min)).sum(dim=-1), count)
 
 
 @torch.no_grad()

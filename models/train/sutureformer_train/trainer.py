@@ -39,7 +39,8 @@ import torch.nn.functional as F
 
 from . import cql
 from .bundle import write_bundle
-from .config import ModelSpec
+from .config import N_ACTIONS, ModelSpec
+from .distributed import DistInfo, all_reduce_sum, globalise_batchnorm, init_from_env
 from .metrics import mean_scores, trajectory_scores
 from .model import SutureFormer, last_valid
 from .reference import ACTION_VECTORS
@@ -132,6 +133,8 @@ class Batch:
     done: torch.Tensor
     discount: torch.Tensor
     next: torch.Tensor        # [M] transition index of s' in this batch, -1 when done
+    tglobal: torch.Tensor     # [M] index of each transition in the global batch
+    m_global: torch.Tensor    # () transitions in the global batch (all processes)
 
     def to(self, device) -> "Batch":
         return Batch(**{f.name: getattr(self, f.name).to(device) for f in dataclasses.fields(self)})
@@ -147,52 +150,60 @@ def oracle_fraction(cfg: TrainConfig, epoch: int) -> float:
 
 
 def make_batch(p: Prepared, rows: np.ndarray, cfg: TrainConfig, rng: np.random.Generator | None,
-               oracle_frac: float, guidance: str) -> Batch:
+               oracle_frac: float, guidance: str, share: tuple[int, int] = (0, 1)) -> Batch:
     """Gather trajectories `rows` into a batch; with `rng` the four augmentations of §8
     are applied in the order of §8.2 (jitter, brightness, temporal dropout; guidance
-    noise), without it (validation) nothing is."""
+    noise), without it (validation) nothing is. ``share = (rank, world)``: materialise
+    only rows ``rank::world`` of the global batch; the random draws are made for every
+    row, so each process's share equals that part of the one-process batch."""
     d = p.data
+    rank, world = share
     frames, coords, findex, n_kept = [], [], [], []
     trans = {k: [] for k in ("row", "pos", "goal", "ratio", "action", "mag", "R", "done",
-                             "discount", "next")}
-    m0 = 0
-    for b, i in enumerate(rows):
+                             "discount", "next", "tglobal")}
+    m_global = m_local = 0
+    for pos_in_batch, i in enumerate(rows):
         i = int(i)
-        crops = np.asarray(d.obs(i, "obs_crops"))
         c = np.asarray(d.obs(i, "obs_coords"), np.float32)
-        fi = d.frame_index(i)
-        img = torch.from_numpy(crops.astype(np.float32)) / 255.0
-        enc_c = torch.from_numpy(c.copy())
+        n_pred = d.trajectories[i].n_pred
         keep = np.arange(len(c))
+        jitter = shift = None
         if rng is not None:
             if cfg.coord_jitter > 0:
-                enc_c = enc_c + torch.from_numpy(
-                    rng.normal(0.0, cfg.coord_jitter, size=c.shape).astype(np.float32))
+                jitter = rng.normal(0.0, cfg.coord_jitter, size=c.shape).astype(np.float32)
             if cfg.brightness > 0:
                 shift = np.float32(rng.uniform(-cfg.brightness, cfg.brightness))
-                img[:, :3] = (img[:, :3] + shift).clamp(0.0, 1.0)
             if len(c) >= cfg.temporal_dropout_min_obs and rng.random() < cfg.temporal_dropout:
                 drop = int(rng.integers(1, len(c) - 1))  # 1..n_obs-2: never the last frame
                 keep = np.delete(keep, drop)
-        if not cfg.vision:
-            img[:, :3] = 0.0
-        keep_t = torch.from_numpy(keep)
-        frames.append(img[keep_t])
-        coords.append(enc_c[keep_t])
-        findex.append(torch.from_numpy(np.ascontiguousarray(fi[keep])))
-        n_kept.append(len(keep))
-        # Transitions (teacher forcing). p_0 = the last kept observed point (never dropped).
-        gt = np.asarray(d.pred(i, "pred_coords"), np.float32)
-        n_pred = len(gt)
-        start = c[keep[-1]]
-        pos = np.concatenate([start[None], gt[:-1]], axis=0)
         # §8.1: oracle g_k = p*_k; matched: the extrapolator's guidance (the mixture
         # variant swaps in oracle guidance for a share of the samples).
         oracle = guidance == "oracle" or (
             rng is not None and oracle_frac > 0.0 and rng.random() < oracle_frac)
-        goal = gt.copy() if oracle else np.array(d.guidance(i, guidance), np.float32)
+        noise = None
         if rng is not None and cfg.guidance_noise_std > 0 and rng.random() < cfg.guidance_noise_fraction:
-            goal = np.clip(goal + rng.normal(0.0, cfg.guidance_noise_std, goal.shape), 0.0, 1.0)
+            noise = rng.normal(0.0, cfg.guidance_noise_std, (n_pred, 2))
+        first = m_global
+        m_global += n_pred
+        if pos_in_batch % world != rank:
+            continue
+        b = len(n_kept)
+        img = torch.from_numpy(np.asarray(d.obs(i, "obs_crops"))[keep].astype(np.float32)) / 255.0
+        if shift is not None:
+            img[:, :3] = (img[:, :3] + shift).clamp(0.0, 1.0)
+        if not cfg.vision:
+            img[:, :3] = 0.0
+        enc_c = c if jitter is None else c + jitter
+        frames.append(img)
+        coords.append(torch.from_numpy(np.ascontiguousarray(enc_c[keep])))
+        findex.append(torch.from_numpy(np.ascontiguousarray(d.frame_index(i)[keep])))
+        n_kept.append(len(keep))
+        # Transitions (teacher forcing). p_0 = the last kept observed point (never dropped).
+        gt = np.asarray(d.pred(i, "pred_coords"), np.float32)
+        pos = np.concatenate([c[keep[-1]][None], gt[:-1]], axis=0)
+        goal = gt.copy() if oracle else np.array(d.guidance(i, guidance), np.float32)
+        if noise is not None:
+            goal = np.clip(goal + noise, 0.0, 1.0)
         a, e = p.offsets[i], p.offsets[i + 1]
         nl = p.next_local[a:e]
         trans["row"].append(np.full(n_pred, b, np.int64))
@@ -204,25 +215,32 @@ def make_batch(p: Prepared, rows: np.ndarray, cfg: TrainConfig, rng: np.random.G
         trans["R"].append(p.R[a:e])
         trans["done"].append(p.done_n[a:e])
         trans["discount"].append(p.discount[a:e])
-        trans["next"].append(np.where(nl >= 0, nl + m0, -1))
-        m0 += n_pred
-    b_n, t_max = len(rows), max(n_kept)
+        trans["next"].append(np.where(nl >= 0, nl + m_local, -1))
+        trans["tglobal"].append(np.arange(first, first + n_pred, dtype=np.int64))
+        m_local += n_pred
+    b_n, t_max = len(n_kept), max(n_kept, default=1)
     coords_p = torch.zeros(b_n, t_max, 2)
     mask = torch.zeros(b_n, t_max)
     fi_p = torch.zeros(b_n, t_max, dtype=torch.int64)
-    pack = []
+    pack = [torch.zeros(0, dtype=torch.int64)]
     for b, n in enumerate(n_kept):
         coords_p[b, :n] = coords[b]
         mask[b, :n] = 1.0
         fi_p[b, :n] = findex[b]
         pack.append(torch.arange(n) + b * t_max)
-    cat = {k: torch.from_numpy(np.concatenate(v)) for k, v in trans.items()}
+    empty = {"row": np.int64, "action": np.int64, "next": np.int64, "tglobal": np.int64}
+    widths = {"pos": (2,), "goal": (2,), "ratio": (1,), "mag": (1,)}
+    cat = {k: torch.from_numpy(np.concatenate(v) if v else
+                               np.zeros((0, *widths.get(k, ())), empty.get(k, np.float32)))
+           for k, v in trans.items()}
+    crop = d.crop
     return Batch(
-        frames=torch.cat(frames), pack_index=torch.cat(pack), coords=coords_p, mask=mask,
+        frames=torch.cat(frames) if frames else torch.zeros(0, 4, crop, crop),
+        pack_index=torch.cat(pack), coords=coords_p, mask=mask,
         frame_index=fi_p, row=cat["row"], pos=cat["pos"].float(), goal=cat["goal"].float(),
         ratio=cat["ratio"].float(), action=cat["action"], mag=cat["mag"].float(),
         R=cat["R"].float(), done=cat["done"].float(), discount=cat["discount"].float(),
-        next=cat["next"],
+        next=cat["next"], tglobal=cat["tglobal"], m_global=torch.tensor(m_global),
     )
 
 
@@ -234,8 +252,8 @@ def encode(model: SutureFormer, batch: Batch) -> torch.Tensor:
     enc = model.encoder
     b, t = batch.mask.shape
     feat_valid = enc.frame_features(batch.frames)
-    feat = feat_valid.new_zeros(b * t, feat_valid.shape[1])
-    feat = feat.index_copy(0, batch.pack_index, feat_valid).reshape(b, t, -1)
+    f = feat_valid.shape[1]
+    feat = feat_valid.new_zeros(b * t, f).index_copy(0, batch.pack_index, feat_valid).reshape(b, t, f)
     h = enc.temporal_outputs(feat, batch.coords, batch.mask, batch.frame_index)
     return last_valid(h, batch.mask)
 
@@ -282,17 +300,57 @@ def base_lr(cfg: TrainConfig) -> dict[str, float]:
             "magnitude": cfg.lr_magnitude}
 
 
-class Learner:
-    """Model, target critics and the four optimisers; one `step` per batch."""
+class ActorNet(torch.nn.Module):
+    """Encoder + policy as one module (what DDP wraps): states of every transition and the
+    heads on the selected (policy-subset) ones."""
 
-    def __init__(self, cfg: TrainConfig, device: torch.device) -> None:
+    def __init__(self, model: SutureFormer) -> None:
+        super().__init__()
+        self.encoder, self.policy = model.encoder, model.policy
+        self._model = [model]  # not a submodule: the critics are not part of this module
+
+    def forward(self, batch: Batch, sel: torch.Tensor):
+        z = encode(self._model[0], batch)
+        state = self.policy.state(z[batch.row], batch.pos, batch.goal, batch.ratio)
+        logits, magnitude = self.policy.heads(state[sel])
+        return state, logits, magnitude
+
+
+class CriticNet(torch.nn.Module):
+    """The twin critics as one module (what DDP wraps)."""
+
+    def __init__(self, model: SutureFormer) -> None:
+        super().__init__()
+        self.critic1, self.critic2 = model.critic1, model.critic2
+
+    def forward(self, state: torch.Tensor):
+        return self.critic1(state), self.critic2(state)
+
+
+class Learner:
+    """Model, target critics and the four optimisers; one `step` per batch. With a
+    process group (torchrun) the encoder+policy and the critics are DDP-wrapped."""
+
+    def __init__(self, cfg: TrainConfig, device: torch.device, dist_info: DistInfo = DistInfo()) -> None:
         self.cfg = cfg
         self.device = device
-        self.model = build_model(cfg).to(device)
+        self.dist = dist_info
+        model = build_model(cfg)
+        if dist_info.world > 1:
+            globalise_batchnorm(model, device.type == "cuda")
+        self.model = model.to(device)
         self.target1 = copy.deepcopy(self.model.critic1).requires_grad_(False)
         self.target2 = copy.deepcopy(self.model.critic2).requires_grad_(False)
         self.groups = param_groups(self.model)
         self.opt = {g: torch.optim.Adam(ps, lr=base_lr(cfg)[g]) for g, ps in self.groups.items()}
+        self.actor_net: torch.nn.Module = ActorNet(self.model)
+        self.critic_net: torch.nn.Module = CriticNet(self.model)
+        if dist_info.world > 1:
+            from torch.nn.parallel import DistributedDataParallel as DDP
+
+            ids = [device.index] if device.type == "cuda" else None
+            self.actor_net = DDP(self.actor_net, device_ids=ids, broadcast_buffers=False)
+            self.critic_net = DDP(self.critic_net, device_ids=ids, broadcast_buffers=False)
 
     def set_epoch_lr(self, epoch: int) -> dict[str, float]:
         lrs = {g: lr * lr_factor(self.cfg, epoch) for g, lr in base_lr(self.cfg).items()}
@@ -302,33 +360,35 @@ class Learner:
         return lrs
 
     def step(self, batch: Batch, rng: np.random.Generator) -> dict[str, float]:
+        """One batch (§8.2). Returned losses are this process's share of the global means
+        (sum them over processes, see distributed.all_reduce_sum)."""
         cfg, model = self.cfg, self.model
         model.train()
-        z = encode(model, batch)
-        state = model.policy.state(z[batch.row], batch.pos, batch.goal, batch.ratio)
+        m_g = int(batch.m_global)
+        if m_g > cfg.policy_subset:  # one global subset, drawn identically by every process
+            chosen = np.sort(rng.permutation(m_g)[:cfg.policy_subset])
+            sel = torch.from_numpy(np.isin(batch.tglobal.cpu().numpy(), chosen)).to(self.device)
+            s_g = cfg.policy_subset
+        else:
+            sel = torch.ones(batch.row.shape[0], dtype=torch.bool, device=self.device)
+            s_g = m_g
+        state, logits, magnitude = self.actor_net(batch, sel)
         s_det = state.detach()
         out: dict[str, float] = {}
         if cfg.policy_loss:
-            out.update(self.critic_step(s_det, batch))
-        m = state.shape[0]
-        if m > cfg.policy_subset:
-            idx = torch.from_numpy(np.sort(rng.permutation(m)[:cfg.policy_subset])).to(self.device)
-        else:
-            idx = torch.arange(m, device=self.device)
-        s = state[idx]
-        logits, magnitude = model.policy.heads(s)
-        bc = F.cross_entropy(logits, batch.action[idx])
-        mag = F.mse_loss(magnitude, batch.mag[idx])
+            out.update(self.critic_step(s_det, batch, m_g))
+        bc = F.cross_entropy(logits, batch.action[sel], reduction="sum") / s_g
+        mag = F.mse_loss(magnitude, batch.mag[sel], reduction="sum") / s_g
         loss = cfg.lambda_bc * bc + cfg.lambda_mag * mag
         if cfg.policy_loss:
             with torch.no_grad():
-                q_min = torch.minimum(model.critic1(s_det[idx]), model.critic2(s_det[idx]))
-            pl = cql.actor_loss(logits, q_min, cfg.alpha)
+                q_min = torch.minimum(model.critic1(s_det[sel]), model.critic2(s_det[sel]))
+            pl = cql.actor_loss(logits, q_min, cfg.alpha, count=s_g)
             loss = loss + pl
             out["policy_loss"] = pl.item()
         for g in ("encoder", "actor", "magnitude"):
             self.opt[g].zero_grad(set_to_none=True)
-        loss.backward()
+        (loss * self.dist.world).backward()  # DDP averages over processes: undo it
         for g in ("encoder", "actor", "magnitude"):
             torch.nn.utils.clip_grad_norm_(self.groups[g], cfg.grad_clip)
             self.opt[g].step()
@@ -346,21 +406,22 @@ class Learner:
         v = torch.where(has_next, v, torch.zeros_like(v))
         return cql.critic_target(batch.R, batch.discount, batch.done, v)
 
-    def critic_step(self, s_det: torch.Tensor, batch: Batch) -> dict[str, float]:
+    def critic_step(self, s_det: torch.Tensor, batch: Batch, m_g: int) -> dict[str, float]:
         cfg, model = self.cfg, self.model
         y = self.critic_target(s_det, batch)
-        q1, q2 = model.critic1(s_det), model.critic2(s_det)
-        l1, td1, pen1 = cql.critic_loss(q1, batch.action, y, cfg.alpha_cql)
-        l2, td2, pen2 = cql.critic_loss(q2, batch.action, y, cfg.alpha_cql)
+        q1, q2 = self.critic_net(s_det)
+        l1, td1, pen1 = cql.critic_loss(q1, batch.action, y, cfg.alpha_cql, count=m_g)
+        l2, td2, pen2 = cql.critic_loss(q2, batch.action, y, cfg.alpha_cql, count=m_g)
         loss = l1 + l2
         self.opt["critic"].zero_grad(set_to_none=True)
-        loss.backward()
+        (loss * self.dist.world).backward()
         torch.nn.utils.clip_grad_norm_(self.groups["critic"], cfg.grad_clip)
         self.opt["critic"].step()
         cql.polyak(self.target1, model.critic1, cfg.tau)
         cql.polyak(self.target2, model.critic2, cfg.tau)
         return {"critic_loss": loss.item(), "critic_td": (td1 + td2).item() / 2,
-                "cql_penalty": (pen1 + pen2).item() / 2, "q_mean": (q1.mean() + q2.mean()).item() / 2}
+                "cql_penalty": (pen1 + pen2).item() / 2,
+                "q_mean": ((q1.sum() + q2.sum()) / (2 * N_ACTIONS * m_g)).item()}
 
     def state_dict(self) -> dict:
         return {"model": self.model.state_dict(), "target1": self.target1.state_dict(),
@@ -475,7 +536,6 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
     if cfg is None and not resume:
         raise TrainError("a new run needs a configuration")
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     cfg_path = out / "config.json"
     if resume:
         if not (out / "checkpoint.pt").is_file():
@@ -485,15 +545,24 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
             diff = sorted(k for k, v in cfg.to_dict().items() if stored.to_dict()[k] != v)
             raise TrainError(f"{cfg_path}: the run was configured differently ({diff})")
         cfg = stored
-    else:
-        if (out / "checkpoint.pt").exists():
-            raise TrainError(f"{out} already holds a run; resume it or choose another folder")
-        cfg_path.write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
+    elif (out / "checkpoint.pt").exists():
+        raise TrainError(f"{out} already holds a run; resume it or choose another folder")
     os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
     torch.use_deterministic_algorithms(True, warn_only=True)
     if cfg.threads > 0:
         torch.set_num_threads(cfg.threads)
     device = pick_device(cfg)
+    di = init_from_env(device.type == "cuda")
+    if device.type == "cuda" and di.world > 1:
+        device = torch.device("cuda", di.local_rank)
+        torch.cuda.set_device(device)
+    main = di.main
+    if not main:
+        log = lambda *_: None  # noqa: E731
+    if main:
+        out.mkdir(parents=True, exist_ok=True)
+        if not resume:
+            cfg_path.write_text(json.dumps(cfg.to_dict(), indent=2) + "\n")
     try:
         train_set = prepare_split(open_split(data_root, cfg, "train"), cfg)
         val_set = prepare_split(open_split(data_root, cfg, "val"), cfg)
@@ -505,7 +574,7 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
             if not split.data.has_guidance(e):
                 raise TrainError(f"{split.data.folder}: shards carry no {e} guidance "
                                  "(data-format.md §4 guidance_<name>)")
-    learner = Learner(cfg, device)
+    learner = Learner(cfg, device, di)
     best = {"ade": math.inf, "epoch": -1, "model": None, "metrics": None}
     rows: list[dict] = []
     epoch0 = 0
@@ -519,11 +588,14 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
     lengths = np.array([t.n_obs + t.n_pred for t in train_set.data.trajectories])
 
     def checkpoint(epoch_done: int) -> None:
+        if not main:
+            return
         _atomic_torch_save({"format": CHECKPOINT_FORMAT, "config": cfg.to_dict(), "epoch": epoch_done,
                             "learner": learner.state_dict(), "best": best, "log": rows},
                            out / "checkpoint.pt")
 
-    _write_csv(out / "log.csv", rows)
+    if main:
+        _write_csv(out / "log.csv", rows)
     for epoch in range(epoch0, cfg.epochs):
         t0 = time.perf_counter()
         rng = _epoch_rng(cfg.seed, epoch)
@@ -533,9 +605,11 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
         sums: dict[str, float] = {}
         batches = buckets_batches(lengths, cfg.buckets, cfg.batch_size, rng)
         for rows_b in batches:
-            batch = make_batch(train_set, rows_b, cfg, rng, frac, guidance).to(device)
+            batch = make_batch(train_set, rows_b, cfg, rng, frac, guidance,
+                               (di.rank, di.world)).to(device)
             for k, v in learner.step(batch, rng).items():
                 sums[k] = sums.get(k, 0.0) + v
+        sums = all_reduce_sum(sums, device)  # each process holds its share of the means
         row = {"epoch": epoch + 1, "steps": len(batches), "oracle_fraction": frac}
         row.update({f"lr_{g}": lrs[g] for g in GROUPS})
         row.update({k: v / len(batches) for k, v in sums.items()})
@@ -549,7 +623,8 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
                 row["best"] = 1
         row["seconds"] = round(time.perf_counter() - t0, 3)
         rows.append(row)
-        _write_csv(out / "log.csv", rows)
+        if main:
+            _write_csv(out / "log.csv", rows)
         log(" ".join(f"{k}={v:.5g}" if isinstance(v, float) else f"{k}={v}" for k, v in row.items()))
         done = epoch + 1
         if done % cfg.checkpoint_every == 0 or done == cfg.epochs or done == stop_after:
@@ -557,10 +632,11 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
         if stop_after is not None and done >= stop_after and done < cfg.epochs:
             return {"stopped_after": done}
     summary = {"best_epoch": best["epoch"], "best_val_ade": best["ade"], "epochs_run": len(rows)}
-    if export:
-        summary["bundle"] = str(out / "bundle")
-        export_best(cfg, learner, best, rows, train_set, val_set, out / "bundle")
-    (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
+    if main:
+        if export:
+            summary["bundle"] = str(out / "bundle")
+            export_best(cfg, learner, best, rows, train_set, val_set, out / "bundle")
+        (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
 

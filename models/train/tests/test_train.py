@@ -353,3 +353,50 @@ def test_no_vision_bundle_records_its_config(tiny_tensors_dense, tmp_path):
     assert man["extrapolator"] == "hold" and man["setting"] == "kf6" and man["delta_max"] == 0.05
     w = load_file(str(tmp_path / "run" / "bundle" / "weights.safetensors"))["cnn.0.weight"]
     assert np.abs(w[:, :3]).max() == 0 and np.abs(w[:, 3]).max() > 0
+
+
+def _toml(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, (int, float)):
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml(x) for x in v) + "]"
+    return "{" + ", ".join(f"{k} = {_toml(x)}" for k, x in v.items()) + "}"
+
+
+def test_ddp_two_processes_equal_one(tiny_tensors, tmp_path):
+    """torchrun --nproc_per_node=2 (gloo, CPU) equals the one-process run with the same
+    global batch: each process takes one of the batch's two trajectories; BatchNorm
+    statistics, loss means and gradients are global. Dropout 0: masks are per process."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    over = {**TINY, "batch_size": 2, "buckets": 1, "dropout": 0.0}
+    one = train(load_config("ours-kf6", [], over), tiny_tensors, tmp_path / "one",
+                log=lambda *_: None, export=False)
+    script = Path(__file__).resolve().parents[1] / "train.py"
+    sets = [a for k, v in over.items() for a in ("--set", f"{k}={_toml(v)}")]
+    cmd = [sys.executable, "-m", "torch.distributed.run", "--standalone", "--nproc_per_node=2",
+           str(script), "--preset", "ours-kf6", *sets, "--data", str(tiny_tensors),
+           "--out", str(tmp_path / "two"), "--no-export"]
+    r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)
+    assert r.returncode == 0, r.stderr[-4000:]
+    assert json.loads((tmp_path / "two" / "config.json").read_text()) == \
+        json.loads((tmp_path / "one" / "config.json").read_text())
+    a, b = _checkpoint(tmp_path / "one"), _checkpoint(tmp_path / "two")
+    assert a["epoch"] == b["epoch"] == 2 and [r["steps"] for r in b["log"]] == [1, 1]
+    for key in ("model", "target1", "target2"):
+        for name, v in a["learner"][key].items():
+            w = b["learner"][key][name]
+            if v.dtype.is_floating_point:
+                torch.testing.assert_close(w, v, rtol=1e-4, atol=1e-5, msg=f"{key}.{name}")
+            else:
+                assert torch.equal(v, w), name
+    for ra, rb in zip(a["log"], b["log"]):
+        for k in ("critic_loss", "bc_loss", "mag_loss", "policy_loss", "val_ade", "val_fd"):
+            assert abs(ra[k] - rb[k]) <= 1e-5 * max(1.0, abs(ra[k])), (k, ra[k], rb[k])
+    assert one["best_val_ade"] == pytest.approx(b["best"]["ade"], rel=1e-5)
