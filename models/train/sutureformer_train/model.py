@@ -258,9 +258,14 @@ class ObservationEncoder(nn.Module):
         frame_index: torch.Tensor | None = None,
     ) -> torch.Tensor:
         """Per-frame outputs after the final LayerNorm, [B,T,d_model]. With the causal mask,
-        frame t depends only on frames 0..t. ``frame_index`` [B,T] (int64) picks the
-        position-embedding row of each frame (observed frames subsampled with a stride
-        keep their frame index); ``None`` means rows 0..T-1."""
+        frame t depends only on frames 0..t.
+
+        ``frame_index`` [B,T] (int64, optional) is the position-embedding row of each input
+        frame: the video-frame index of observation-subsampled (strided) frames packed
+        densely (data-format.md §4). Without it row t is used for input t — which is also
+        how a strided observation runs through the exported graph: every frame at its own
+        index, the frames the stride drops marked 0 in ``mask`` (padding is a key mask, so
+        it may have holes)."""
         t = images.shape[1]
         if not torch.compiler.is_exporting():
             check_input_shapes(images, coords, mask)

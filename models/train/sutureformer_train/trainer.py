@@ -517,13 +517,9 @@ def pick_device(cfg: TrainConfig) -> torch.device:
 
 
 def model_spec(cfg: TrainConfig, arch) -> ModelSpec:
-    kw = {"extrapolator": cfg.extrapolator}
-    if "obs_stride" in {f.name for f in dataclasses.fields(ModelSpec)}:
-        kw["obs_stride"] = cfg.obs_stride
-    elif cfg.obs_stride != 1:
-        raise TrainError("this ModelSpec cannot record obs_stride; a bundle trained on strided "
-                         "observations would be run densely")
-    return ModelSpec.for_setting(arch, cfg.setting, cfg.guidance_mode, **kw)
+    """The bundle's manifest values: setting, guidance mode, extrapolator, obs_stride."""
+    return ModelSpec.for_setting(arch, cfg.setting, cfg.guidance_mode,
+                                 extrapolator=cfg.extrapolator, obs_stride=cfg.obs_stride)
 
 
 def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = False,

@@ -337,13 +337,12 @@ def test_resume_equals_an_uninterrupted_run(tiny_tensors, tmp_path):
         train(tiny_config(seed=1), tiny_tensors, part, resume=True, log=quiet, export=False)
 
 
-def test_no_vision_bundle_records_its_config(tiny_tensors_dense, tmp_path):
-    """One exported run: model.json's training record is the resolved configuration, and
-    the no-vision bundle's first convolution ignores RGB. (Dense shards: the bundle format
-    records obs_stride only once ModelSpec has it; the trainer refuses to export a strided
-    model it cannot describe.)"""
-    cfg = tiny_config(["no-vision"], epochs=1, obs_stride=1)
-    train(cfg, tiny_tensors_dense, tmp_path / "run", log=lambda *_: None)
+def test_no_vision_bundle_records_its_config(tiny_tensors, tmp_path):
+    """One exported run: model.json's training record is the resolved configuration, the
+    manifest carries the observation stride, and the no-vision bundle's first convolution
+    ignores RGB."""
+    cfg = tiny_config(["no-vision"], epochs=1)
+    train(cfg, tiny_tensors, tmp_path / "run", log=lambda *_: None)
     man = verify_manifest(tmp_path / "run" / "bundle")
     rec = man["training"]
     assert rec["config"] == json.loads(json.dumps(cfg.to_dict()))
@@ -351,6 +350,7 @@ def test_no_vision_bundle_records_its_config(tiny_tensors_dense, tmp_path):
     assert rec["training_guidance"] == "matched:hold" and rec["best_epoch"] == 1
     assert rec["data"]["train"]["trajectories"] == 2 and math.isfinite(rec["validation"]["ade"])
     assert man["extrapolator"] == "hold" and man["setting"] == "kf6" and man["delta_max"] == 0.05
+    assert man["obs_stride"] == 2 and man["guidance_mode"] == "window"
     w = load_file(str(tmp_path / "run" / "bundle" / "weights.safetensors"))["cnn.0.weight"]
     assert np.abs(w[:, :3]).max() == 0 and np.abs(w[:, 3]).max() > 0
 
