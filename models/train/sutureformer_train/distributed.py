@@ -48,6 +48,7 @@ def init_from_env(cuda: bool) -> DistInfo:
 
 
 def distributed() -> bool:
+    """Whether this process is one of several in a process group."""
     return dist.is_available() and dist.is_initialized() and dist.get_world_size() > 1
 
 

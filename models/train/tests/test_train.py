@@ -23,16 +23,9 @@ from sutureformer_train.trainconfig import (
     load_config,
     preset_values,
 )
-from sutureformer_train.trainer import (
-    Learner,
-    buckets_batches,
-    encode,
-    make_batch,
-    open_split,
-    prepare_split,
-    rollout_ragged,
-    train,
-)
+from sutureformer_train.batches import buckets_batches, encode, make_batch, open_split, prepare_split
+from sutureformer_train.trainer import Learner, train
+from sutureformer_train.validation import rollout_ragged
 
 #: The golden student widths: a run of a few epochs takes seconds on 2 cores.
 TINY_ARCH = {"base": "student", "cnn_channels": [4, 4, 4, 8, 8, 16, 16], "cnn_feat": 32,
