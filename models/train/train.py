@@ -6,7 +6,7 @@
     $PY models/train/train.py --preset ours-kf6 --ablation no-cql --data TENSORS --out runs/no-cql
     $PY models/train/train.py --resume --data TENSORS --out runs/ours-kf6      # continue
     $PY models/train/train.py --preset paper --print-config                   # resolved values
-$PY -m torch.distributed.run --nproc_per_node=2 models/train/train.py ...   # DDP (torchrun)
+    $PY -m torch.distributed.run --standalone --nproc_per_node=2 models/train/train.py ...  # DDP
 
 TENSORS is the `--out` folder of `sutureformer prepare` (the run reads
 TENSORS/<setting>-<guidance>/{train,val}). Presets are models/train/presets/*.toml,
