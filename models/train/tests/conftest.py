@@ -51,20 +51,20 @@ def tiny_dataset(tmp_path_factory) -> Path:
     return data
 
 
-def _prepare(data: Path, stride: int) -> Path:
+def _prepare(data: Path, stride: int, splits: str) -> Path:
     out = data.parent / f"tensors-s{stride}"
     _run(sutureformer_binary(), ["prepare", "--data", str(data), "--setting", "kf6", "--out",
-                                 str(out), "--split", "train,val", "--obs-stride", str(stride)])
+                                 str(out), "--split", splits, "--obs-stride", str(stride)])
     return out
 
 
 @pytest.fixture(scope="session")
 def tiny_tensors(tiny_dataset) -> Path:
     """`prepare` shards (kf6, window, train and val) with observed-frame stride 2."""
-    return _prepare(tiny_dataset, 2)
+    return _prepare(tiny_dataset, 2, "train,val")
 
 
 @pytest.fixture(scope="session")
 def tiny_tensors_dense(tiny_dataset) -> Path:
-    """The same with every observed frame (stride 1)."""
-    return _prepare(tiny_dataset, 1)
+    """The train split with every observed frame (stride 1)."""
+    return _prepare(tiny_dataset, 1, "train")
