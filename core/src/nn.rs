@@ -863,43 +863,9 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn convolution_matches_the_definition_bit_for_bit() {
-        // Same per-element order as the reference (bias, channels, taps row-major).
-        for &(ci, co, h, w, s) in &[
-            (4, 8, 9, 7, 1),
-            (3, 13, 8, 8, 2),
-            (2, 5, 7, 9, 2),
-            (1, 1, 1, 1, 1),
-            (5, 12, 6, 5, 1),
-        ] {
-            let x = pseudo(ci * h * w, 1);
-            let wt = pseudo(co * ci * 9, 2);
-            let b = pseudo(co, 3);
-            let (wb, bb) = (bytes(&wt), bytes(&b));
-            let conv = Conv3x3::new(
-                Tensor::from_le_bytes(&wb).unwrap(),
-                Tensor::from_le_bytes(&bb).unwrap(),
-                ci,
-                co,
-                s,
-            )
-            .unwrap();
-            let mut work = vec![0.0; conv.work_len(h, w)];
-            let (ho, wo) = (conv.out_size(h), conv.out_size(w));
-            let mut y = vec![0.0; co * ho * wo];
-            conv.forward(&x, h, w, false, &mut work, &mut y).unwrap();
-            let want = conv_ref(&x, ci, h, w, &wt, &b, co, s);
-            assert_eq!(y, want, "ci {ci} co {co} {h}x{w} stride {s}");
-            conv.forward(&x, h, w, true, &mut work, &mut y).unwrap();
-            for (a, b) in y.iter().zip(&want) {
-                assert_eq!(*a, b.max(0.0));
-            }
-        }
-    }
-
-    /// Every compiled convolution path — the portable one and, where this CPU has the
-    /// feature, the AVX2 and AVX-512F ones — against the reference, bit for bit, on shapes
+    /// Every compiled convolution path — the portable one, the one `forward` dispatches to
+    /// and, where this CPU has the feature, the AVX2 and AVX-512F ones — against the
+    /// reference, bit for bit (same per-element order: bias, channels, taps), on shapes
     /// whose output-channel counts exercise every block width and remainder. (The golden
     /// hash tests run only the path the host dispatches to; `cargo test -p
     /// sutureformer-golden` alone therefore checks the portable path only on a machine
@@ -916,9 +882,16 @@ mod tests {
             &mut [f32],
             &mut [f32],
         ) -> Result<()>;
-        let mut paths: Vec<(&str, Path)> = vec![("portable", |c, p, x, h, w, r, wk, y| {
-            c.forward_with::<CONV_BLOCK>(p, x, h, w, r, wk, y)
-        })];
+        let mut paths: Vec<(&str, Path)> = vec![
+            ("portable", |c, p, x, h, w, r, wk, y| {
+                c.forward_with::<CONV_BLOCK>(p, x, h, w, r, wk, y)
+            }),
+            // What `forward` dispatches to on this host (it packs the weights itself).
+            ("dispatched", |c, _, x, h, w, r, _, y| {
+                let mut work = vec![0.0; c.work_len(h, w)];
+                c.forward(x, h, w, r, &mut work, y)
+            }),
+        ];
         #[cfg(all(feature = "std", target_arch = "x86_64"))]
         {
             if std::is_x86_feature_detected!("avx2") {
@@ -939,6 +912,8 @@ mod tests {
             (3, 45, 8, 8, 2),
             (2, 29, 7, 9, 2),
             (5, 7, 6, 5, 1),
+            (5, 12, 6, 5, 1),
+            (4, 8, 9, 7, 1),
             (1, 1, 1, 1, 1),
         ] {
             let x = pseudo(ci * h * w, 11);
