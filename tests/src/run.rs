@@ -570,22 +570,26 @@ pub fn model(b: &Bundle) -> Result<(Manifest, Model<'static>)> {
 /// The buffer sizes of a run on `b`.
 pub fn sizes(b: &Bundle) -> Result<Sizes> {
     let (m, model) = model(b)?;
+    let inp = inputs(b, m.crop, model.d_model())?;
+    Ok(sizes_of(&model, inp.n_pred))
+}
+
+fn sizes_of(model: &Model<'_>, n_pred: usize) -> Sizes {
     let (d, f) = (model.d_model(), model.architecture().cnn_feat);
-    let inp = inputs(b, m.crop, d)?;
-    let outputs = output_len(d, f, inp.n_pred).iter().sum::<usize>();
+    let outputs = output_len(d, f, n_pred).iter().sum::<usize>();
     let (frame, scratch, stream) = (model.frame_len(), model.scratch_len(T), model.stream_len(T));
     let vectors = d;
     let total = [outputs, vectors, T.saturating_mul(frame), scratch, stream]
         .iter()
         .fold(0usize, |a, &n| a.saturating_add(n));
-    Ok(Sizes {
+    Sizes {
         frame,
         scratch,
         stream,
         outputs,
         vectors,
         total,
-    })
+    }
 }
 
 /// The `f32` count of the work buffer that [`run`] needs for `b`.
@@ -604,6 +608,7 @@ fn take<'w>(buf: &mut &'w mut [f32], n: usize) -> &'w mut [f32] {
 /// `z_ctx` of the observation ending at each frame: `encode` of that prefix, and for
 /// `causal` models the stream after that push, checked bit-equal), the policy batch and
 /// the rollout.
+///
 /// `clock` is read around the streamed pushes, each `encode`, the policy batch and each
 /// rollout (pass `|| 0` when nothing is measured).
 pub fn run<'w>(
@@ -615,7 +620,7 @@ pub fn run<'w>(
     let (d, f) = (model.d_model(), model.architecture().cnn_feat);
     let fl = model.frame_len();
     let inp = inputs(b, m.crop, d)?;
-    let needed = work_len(b)?;
+    let needed = sizes_of(&model, inp.n_pred).total;
     if work.len() < needed {
         return Err(Error::WorkTooSmall {
             bundle: b.name,
