@@ -20,8 +20,9 @@
 //!    scratch; `positions` receives one normalised point per predicted frame.
 //!
 //! This one runs the golden student (`tests/golden/student-causal`, random weights) on a
-//! drawn 320×240 clip of a moving tip and prints the predicted path:
-//! `cargo run --release --example firmware` in `tests/cortex-m` runs it under QEMU.
+//! drawn 320×240 clip of a moving tip and prints the predicted path and the stack's
+//! high-water mark: `cargo run --release --example firmware` in `tests/cortex-m` runs it
+//! under QEMU.
 
 #![no_std]
 #![no_main]
@@ -31,11 +32,13 @@ use core::sync::atomic::{AtomicBool, Ordering};
 
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
+// Measuring only (the stack's high-water mark); a firmware of your own does not need it.
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, PixelPoint, Point};
 use sutureformer_core::model::{Model, Runtime, Stream};
 use sutureformer_core::observe::{self, GuidanceMode, Track};
 use sutureformer_core::rollout::rollout;
+use sutureformer_cortex_m::stack;
 
 /// The bundle's weights, in flash.
 static WEIGHTS: &[u8] = include_bytes!("../../golden/student-causal/weights.safetensors");
@@ -180,7 +183,10 @@ fn run() -> sutureformer_core::Result<()> {
 
 #[entry]
 fn main() -> ! {
-    match run() {
+    stack::paint();
+    let result = run();
+    hprintln!("stack peak: {} B", stack::high_water());
+    match result {
         Ok(()) => debug::exit(debug::EXIT_SUCCESS),
         Err(e) => {
             hprintln!("error: {}", e);

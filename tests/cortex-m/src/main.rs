@@ -23,6 +23,8 @@ use core::ptr::{addr_of, addr_of_mut};
 
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
+use sutureformer_cortex_m::clock::{self, Clock};
+use sutureformer_cortex_m::stack;
 use sutureformer_golden::run::{self, B, Bundle, T, Timings};
 
 /// The golden folders with their files in the `.golden` section (PSRAM, see `memory.x`),
@@ -59,104 +61,11 @@ macro_rules! harness_bundles {
 
 static BUNDLES: [Bundle; run::FOLDERS] = sutureformer_golden::golden_folders!(harness_bundles);
 
-/// Instructions per tick of the timer: `-icount shift=0` runs one instruction per virtual
-/// nanosecond and the mps2 timers count at 25 MHz.
-const INSTRUCTIONS_PER_TICK: u64 = 40;
-
-/// The CMSDK APB timer 0 of the mps2 boards: `CTRL`, `VALUE` (counts down), `RELOAD`.
-const TIMER0: usize = 0x4000_0000;
-
-/// What the stack is painted with.
-const PAINT: u32 = 0xC0FF_EE11;
-
 unsafe extern "C" {
-    /// End of the statics in RAM (cortex-m-rt): the lowest address the stack may reach.
-    static mut __sheap: u32;
-    /// Top of the stack (cortex-m-rt).
-    static _stack_start: u32;
     /// Start of the work arena in PSRAM (`memory.x`).
     static mut __sarena: u64;
     /// End of PSRAM (`memory.x`).
     static __earena: u64;
-}
-
-/// A monotonic instruction count from timer 0 (32-bit ticks, extended across wraps: called
-/// at least once per 171 s of virtual time).
-struct Clock {
-    last: u32,
-    ticks: u64,
-}
-
-impl Clock {
-    fn start() -> Self {
-        let t = TIMER0 as *mut u32;
-        // SAFETY: the mps2-an500 maps the CMSDK timer 0 registers at TIMER0; these are
-        // plain word writes to RELOAD, VALUE and CTRL (enable).
-        unsafe {
-            t.add(2).write_volatile(u32::MAX);
-            t.add(1).write_volatile(u32::MAX);
-            t.write_volatile(1);
-        }
-        Self {
-            last: u32::MAX,
-            ticks: 0,
-        }
-    }
-
-    fn instructions(&mut self) -> u64 {
-        // SAFETY: reads the VALUE register of timer 0 (see `start`).
-        let now = unsafe { (TIMER0 as *const u32).add(1).read_volatile() };
-        self.ticks += u64::from(self.last.wrapping_sub(now));
-        self.last = now;
-        self.ticks * INSTRUCTIONS_PER_TICK
-    }
-}
-
-/// Instructions of a loop of `n` `subs`/`bne` pairs (2n instructions) as the clock sees
-/// them: checks the clock's calibration.
-fn calibrate(clock: &mut Clock, n: u32) -> u64 {
-    let start = clock.instructions();
-    // SAFETY: a register-only countdown loop.
-    unsafe {
-        core::arch::asm!(
-            "2:",
-            "subs {0}, {0}, #1",
-            "bne 2b",
-            inout(reg) n => _,
-            options(nomem, nostack),
-        );
-    }
-    clock.instructions() - start
-}
-
-fn stack_bounds() -> (usize, usize) {
-    (addr_of!(__sheap) as usize, addr_of!(_stack_start) as usize)
-}
-
-/// Paints the unused stack (from the statics' end up to just below this frame).
-#[inline(never)]
-fn paint_stack() {
-    let (bottom, _) = stack_bounds();
-    let sp: usize;
-    // SAFETY: reads the stack pointer.
-    unsafe { core::arch::asm!("mov {}, sp", out(reg) sp, options(nomem, nostack)) };
-    let mut p = bottom;
-    while p + 4 <= sp - 256 {
-        // SAFETY: [bottom, sp - 256) is RAM that no live frame or static uses.
-        unsafe { (p as *mut u32).write_volatile(PAINT) };
-        p += 4;
-    }
-}
-
-/// The deepest the stack has been since [`paint_stack`], in bytes from its top.
-fn stack_high_water() -> usize {
-    let (bottom, top) = stack_bounds();
-    let mut p = bottom;
-    // SAFETY: reads RAM between the statics and the stack top.
-    while p < top && unsafe { (p as *const u32).read_volatile() } == PAINT {
-        p += 4;
-    }
-    top - p
 }
 
 /// The work arena: all of PSRAM after the golden files.
@@ -265,7 +174,7 @@ fn main() -> ! {
     hprintln!(
         "# clock: a loop of {} instructions counts {}",
         2 * n,
-        calibrate(&mut clock, n)
+        clock::calibrate(&mut clock, n)
     );
     let work = arena();
     hprintln!("# arena: {} KiB of PSRAM", work.len() * 4 / 1024);
@@ -290,9 +199,9 @@ fn main() -> ! {
         }
         let work = &mut work[..sizes.total];
         work.fill(0.0);
-        paint_stack();
+        stack::paint();
         let result = run::run(b, work, &mut || clock.instructions());
-        let stack = stack_high_water();
+        let stack = stack::high_water();
         match result {
             Ok((outputs, timings)) => {
                 let h = outputs.hash();
@@ -313,9 +222,9 @@ fn main() -> ! {
     #[cfg(bench_bundle)]
     {
         work.fill(0.0);
-        paint_stack();
+        stack::paint();
         let result = bench::bench(work, &mut || clock.instructions());
-        let stack = stack_high_water();
+        let stack = stack::high_water();
         match result {
             Ok(r) => report_bench(&r, stack),
             Err(e) => {
