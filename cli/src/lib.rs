@@ -8,6 +8,7 @@ pub mod bench;
 pub mod bundle;
 pub mod dataset;
 pub mod densify;
+pub mod eval;
 pub mod overlay;
 pub mod prepare;
 pub mod score;

@@ -10,6 +10,7 @@ use sutureformer::bench;
 #[cfg(feature = "onnx")]
 use sutureformer::bundle::Bundle;
 use sutureformer::dataset::Dataset;
+use sutureformer::eval;
 use sutureformer::prepare;
 use sutureformer::score::{self, Format};
 use sutureformer::synth;
@@ -60,6 +61,55 @@ enum Command {
         splits: Option<PathBuf>,
         /// Frame size WxH for datasets that record it nowhere (no dataset.json, no
         /// width/height in the labels, no frames); must agree with any that do.
+        #[arg(long, value_parser = sutureformer::dataset::parse_frame_size)]
+        frame_size: Option<FrameSize>,
+    },
+    /// The results table (method.md §10): every method on every selected trajectory,
+    /// ADE/FDE/FD under the keyframe and/or dense protocol, the best value per column marked.
+    Eval {
+        /// Dataset root in the reference layout.
+        #[arg(long)]
+        data: PathBuf,
+        /// Evaluation setting.
+        #[arg(long, value_parser = parse_setting)]
+        setting: Setting,
+        /// Evaluate only this split (train, val or test); default: every trajectory.
+        #[arg(long)]
+        split: Option<String>,
+        /// Split file for datasets without dataset.json (or to override its split).
+        #[arg(long)]
+        splits: Option<PathBuf>,
+        /// Methods, comma-separated: hold, constant-velocity, quadratic, circle, and model
+        /// bundles (a folder, or a name under --models).
+        #[arg(
+            long,
+            value_delimiter = ',',
+            default_value = "hold,constant-velocity,quadratic,circle"
+        )]
+        methods: Vec<String>,
+        /// Where bundle names are looked up.
+        #[arg(long, default_value = "models")]
+        models: PathBuf,
+        /// Guidance for every bundle: its own extrapolator (`own`), another extrapolator,
+        /// or `oracle` (the true future points).
+        #[arg(long, default_value = "own")]
+        guidance: eval::Guidance,
+        /// Protocols shown.
+        #[arg(long, value_enum, default_value_t = eval::Protocols::Keyframe)]
+        protocol: eval::Protocols,
+        /// Output format.
+        #[arg(long, value_enum, default_value_t = eval::Format::Table)]
+        format: eval::Format,
+        /// Also write every trajectory's scores by method (JSON).
+        #[arg(long)]
+        per_trajectory: Option<PathBuf>,
+        /// Runtime for bundles.
+        #[arg(long, value_enum, default_value_t = eval::Backend::Native)]
+        backend: eval::Backend,
+        /// Where bundles' crops come from (as for prepare).
+        #[arg(long, value_enum, default_value_t = FrameInput::Auto)]
+        frames: FrameInput,
+        /// Frame size WxH for datasets that record it nowhere.
         #[arg(long, value_parser = sutureformer::dataset::parse_frame_size)]
         frame_size: Option<FrameSize>,
     },
@@ -236,6 +286,26 @@ fn open_dataset(
     }
 }
 
+/// The crop source `frames` asks for on `dataset`, and whether it reads frame files.
+fn frame_source(
+    dataset: &Dataset,
+    frames: FrameInput,
+    root: &std::path::Path,
+) -> Result<(Box<dyn prepare::FrameSource>, bool), Box<dyn std::error::Error>> {
+    let generator = dataset.manifest().and_then(synth::generator_of);
+    Ok(match (frames, generator) {
+        (FrameInput::Png, _) | (FrameInput::Auto, None) => (Box::new(prepare::PngFrames), true),
+        (_, Some(g)) => (Box::new(prepare::SynthFrames::new(g?)), false),
+        (FrameInput::Render, None) => {
+            return Err(format!(
+                "{}: not a synthetic dataset (no generator in dataset.json); use --frames png",
+                root.display()
+            )
+            .into());
+        }
+    })
+}
+
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     match cli.command {
         Command::Densify { keyframes, out } => {
@@ -263,6 +333,47 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 result.skipped.len(),
                 out.display()
             );
+        }
+        Command::Eval {
+            data,
+            setting,
+            split,
+            splits,
+            methods,
+            models,
+            guidance,
+            protocol,
+            format,
+            per_trajectory,
+            backend,
+            frames,
+            frame_size,
+        } => {
+            let dataset = open_dataset(&data, splits.as_deref(), frame_size)?;
+            let (source, check_frames) = frame_source(&dataset, frames, &data)?;
+            let methods = methods
+                .iter()
+                .map(|m| Ok((m.clone(), eval::resolve(m, &models)?)))
+                .collect::<Result<Vec<_>, eval::EvalError>>()?;
+            let options = eval::Options {
+                setting,
+                split: split.as_deref(),
+                guidance,
+                backend,
+                frames: source.as_ref(),
+                check_frames,
+            };
+            let total = dataset.select(split.as_deref())?.len() * methods.len();
+            let bar = progress_bar(total as u64, "eval");
+            let report = eval::evaluate(&dataset, &methods, &options, &|| bar.inc(1))?;
+            bar.finish_and_clear();
+            for (id, reason) in &report.skipped {
+                eprintln!("skipped {id}: {reason}");
+            }
+            if let Some(path) = per_trajectory {
+                sutureformer::atomic::write_atomic(&path, report.per_trajectory_json().as_bytes())?;
+            }
+            println!("{}", report.render(format, protocol, setting).trim_end());
         }
         Command::Synth {
             out,
@@ -324,14 +435,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             frames,
         } => {
             let dataset = open_dataset(&data, splits.as_deref(), frame_size)?;
-            let generator = dataset.manifest().and_then(synth::generator_of);
-            let source: Box<dyn prepare::FrameSource> = match (frames, generator) {
-                (FrameInput::Png, _) | (FrameInput::Auto, None) => Box::new(prepare::PngFrames),
-                (_, Some(g)) => Box::new(prepare::SynthFrames::new(g?)),
-                (FrameInput::Render, None) => {
-                    return Err(format!("{}: not a synthetic dataset (no generator in dataset.json); use --frames png", data.display()).into());
-                }
-            };
+            let (source, _) = frame_source(&dataset, frames, &data)?;
             let split_names: Vec<Option<String>> = if !split.is_empty() {
                 split.into_iter().map(Some).collect()
             } else if dataset.has_splits() {

@@ -107,7 +107,51 @@ pub fn rollout<P: Policy + ?Sized>(
     }
     extrapolator.extrapolate(observed, frame, goals)?;
     // `extrapolate` has checked that `observed` is non-empty and finite.
-    let mut p = observed[observed.len() - 1];
+    rollout_with_goals(
+        policy,
+        z_ctx,
+        observed[observed.len() - 1],
+        goals,
+        positions,
+    )
+}
+
+/// The rollout loop of method.md §6 with the guidance points given: from `start` (the
+/// last observed coordinate), step `k` goes toward `goals[k]` with step ratio
+/// `k / n_pred`; `positions[k]` is `p_{k+1}`. [`rollout`] calls it with an
+/// extrapolator's goals; a caller evaluating another guidance (the true future points, a
+/// learned extrapolator) passes its own.
+pub fn rollout_with_goals<P: Policy + ?Sized>(
+    policy: &mut P,
+    z_ctx: &[f32],
+    start: Point,
+    goals: &[Point],
+    positions: &mut [Point],
+) -> core::result::Result<(), P::Error> {
+    let n = positions.len();
+    if goals.len() != n {
+        return Err(Error::LengthMismatch {
+            what: "goals vs positions",
+            expected: n,
+            found: goals.len(),
+        }
+        .into());
+    }
+    if !start.is_finite() {
+        return Err(Error::NonFinite {
+            what: "rollout start",
+            index: 0,
+        }
+        .into());
+    }
+    if let Some(index) = goals.iter().position(|g| !g.is_finite()) {
+        return Err(Error::NonFinite {
+            what: "guidance point",
+            index,
+        }
+        .into());
+    }
+    let mut p = start;
     let n_pred = n as f32;
     for (k, (out, &goal)) in positions.iter_mut().zip(goals.iter()).enumerate() {
         let step = policy.step(z_ctx, p, goal, k as f32 / n_pred)?;
