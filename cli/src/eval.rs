@@ -17,7 +17,7 @@ use serde::Serialize;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{PixelPoint, Point};
 use sutureformer_core::metrics::{self, Aggregate, Mean, Protocol, Scores};
-use sutureformer_core::model::{Runtime, kept_frame};
+use sutureformer_core::model::{Model, Runtime, kept_frame};
 use sutureformer_core::observe::{Track, observation};
 use sutureformer_core::rollout::{Encode, Policy, rollout_with_goals};
 use sutureformer_core::split::{Setting, Split};
@@ -185,9 +185,34 @@ struct Item {
     split: Split,
 }
 
+/// A bundle's runtime, made once per method and shared by every trajectory.
+enum Runner<'b> {
+    /// Not a bundle.
+    None,
+    /// core's native runtime (each trajectory brings its own scratch).
+    Native(Box<Model<'b>>),
+    /// tract (its optimised plans are shared; each trajectory clones the handle).
+    #[cfg(feature = "onnx")]
+    Onnx(sutureformer_onnx::OnnxBackend),
+}
+
+impl<'b> Runner<'b> {
+    fn new(method: &'b Method, backend: Backend) -> Result<Self, EvalError> {
+        let Method::Bundle(bundle) = method else {
+            return Ok(Runner::None);
+        };
+        Ok(match backend {
+            Backend::Native => Runner::Native(Box::new(bundle.native()?)),
+            #[cfg(feature = "onnx")]
+            Backend::Onnx => Runner::Onnx(bundle.onnx()?),
+        })
+    }
+}
+
 /// Predicts trajectory `t`'s future with `method`: pixel points, one per predicted frame.
 fn predict(
     method: &Method,
+    runner: &Runner<'_>,
     name: &str,
     item: &Item,
     options: &Options<'_>,
@@ -229,20 +254,20 @@ fn predict(
             };
             let images = observations(bundle, item, options.frames)?;
             let start = observed[s.n_obs - 1];
-            match options.backend {
-                Backend::Native => {
-                    let model = bundle.native()?;
+            match runner {
+                Runner::Native(model) => {
                     let mut scratch = vec![0.0f32; model.scratch_len(s.n_obs)];
-                    let mut rt = Runtime::new(&model, &mut scratch);
+                    let mut rt = Runtime::new(model, &mut scratch);
                     run(&mut rt, &images, &observed, start, &goals, &mut path)
                         .map_err(|e| run_err(e.to_string()))?;
                 }
                 #[cfg(feature = "onnx")]
-                Backend::Onnx => {
-                    let mut onnx = bundle.onnx()?;
+                Runner::Onnx(onnx) => {
+                    let mut onnx = onnx.clone();
                     run(&mut onnx, &images, &observed, start, &goals, &mut path)
                         .map_err(|e| run_err(e.to_string()))?;
                 }
+                Runner::None => return Err(run_err("internal: no runtime for the bundle".into())),
             }
         }
     }
@@ -350,10 +375,11 @@ pub fn evaluate(
     }
     let mut results = Vec::with_capacity(methods.len());
     for (name, method) in methods {
+        let runner = Runner::new(method, options.backend)?;
         let rows: Vec<TrajectoryScores> = items
             .par_iter()
             .map(|item| {
-                let pred = predict(method, name, item, options)?;
+                let pred = predict(method, &runner, name, item, options)?;
                 progress();
                 Ok(TrajectoryScores {
                     keyframe: score(&pred, item, Protocol::Keyframe),
