@@ -1,5 +1,5 @@
 //! Short fixed-capacity names (of a tensor or an architecture key) that errors carry:
-//! the bottom layer, used by [`crate::error`] and the model loader alike.
+//! the bottom layer, used by the error type and the model loader alike.
 
 use core::fmt;
 
