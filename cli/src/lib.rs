@@ -11,4 +11,5 @@ pub mod densify;
 pub mod overlay;
 pub mod prepare;
 pub mod score;
+pub mod streamcheck;
 pub mod synth;

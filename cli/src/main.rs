@@ -151,6 +151,23 @@ enum Command {
         #[arg(long, value_enum, default_value_t = BenchFormat::Table)]
         format: BenchFormat,
     },
+    /// Stream a causal bundle frame by frame and check every `z_ctx` equals the full
+    /// recompute bit for bit; print its deployment sizes (JSON). Fails on a mismatch.
+    StreamCheck {
+        /// Model bundle folder (a `causal` model).
+        #[arg(long)]
+        model: PathBuf,
+        /// safetensors file: `images` f32 [T,4,S,S], `coords` f32 [T,2], optionally
+        /// `z_frames` f32 [T,D] (a reference z_ctx of every prefix).
+        #[arg(long)]
+        inputs: PathBuf,
+        /// Clip length the reported stream memory is sized for.
+        #[arg(long, default_value_t = 256)]
+        budget_frames: usize,
+        /// Largest accepted `max |native - z_frames| / max |z_frames|`.
+        #[arg(long, default_value_t = 1e-4)]
+        tolerance: f64,
+    },
     /// Score predictions on a dataset: ADE, FDE and discrete Fréchet distance in pixels.
     Score {
         /// Dataset root in the reference layout.
@@ -389,6 +406,33 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             match format {
                 BenchFormat::Table => print!("{}", report.table()),
                 BenchFormat::Json => println!("{}", serde_json::to_string(&report)?),
+            }
+        }
+        Command::StreamCheck {
+            model,
+            inputs,
+            budget_frames,
+            tolerance,
+        } => {
+            let bundle = sutureformer::bundle::Bundle::open(&model)?;
+            let report = sutureformer::streamcheck::run(&bundle, &inputs, budget_frames)?;
+            println!("{}", serde_json::to_string(&report)?);
+            if !report.bit_identical {
+                return Err(format!(
+                    "{}: streamed z_ctx differs from the full recompute at frames {:?}",
+                    model.display(),
+                    report.mismatched_frames
+                )
+                .into());
+            }
+            if let Some(err) = report.reference_max_rel
+                && !(err <= tolerance)
+            {
+                return Err(format!(
+                    "{}: z_ctx differs from the reference z_frames (max_rel {err:e} > {tolerance:e})",
+                    model.display()
+                )
+                .into());
             }
         }
         Command::Score {
