@@ -87,12 +87,15 @@ fn inputs_error(path: &Path, what: impl Into<String>) -> StreamCheckError {
     }
 }
 
+/// A tensor's f32 values and its shape.
+type Values = (Vec<f32>, Vec<usize>);
+
 /// Tensor `name` as f32 values with its shape; `None` if absent.
 fn f32_tensor(
     st: &SafeTensors<'_>,
     name: &str,
     path: &Path,
-) -> Result<Option<(Vec<f32>, Vec<usize>)>, StreamCheckError> {
+) -> Result<Option<Values>, StreamCheckError> {
     let Ok(t) = st.tensor(name) else {
         return Ok(None);
     };
