@@ -148,6 +148,7 @@ def test_distillation_lowers_the_kl_and_resumes_exactly(tensors, teacher_bundle,
     student = build_model(scfg)
     student.load_state_dict(ck["student"])
     after = evaluate_kl(student, train_s, tt, cfg, scfg, cpu)
+    print(f"train KL before {before['kl']:.4f}, after 3 epochs {after['kl']:.4f}")
     assert after["kl"] < 0.7 * before["kl"], (before, after)
     assert after["loss"] < before["loss"]
     log = (tmp_path / "run" / "log.csv").read_text().splitlines()
@@ -209,3 +210,28 @@ def test_student_bundle_streams_bit_identically(tensors, teacher_bundle, tmp_pat
     r = subprocess.run([str(sutureformer_binary()), "stream-check", "--model", str(folder),
                         "--inputs", str(inputs)], capture_output=True, text=True)
     assert r.returncode != 0 and "reference" in r.stderr
+
+
+def test_preset_student_sizes_from_the_native_runtime(tmp_path):
+    """The kf6 preset's student (random weights) as a bundle: core's own figures meet the
+    budgets, equal budget.py's, and the stream equals its full recompute."""
+    cfg = load_distill_config("student-kf6")
+    scfg = cfg.student_config()
+    model = build_model(scfg)
+    spec = ModelSpec.for_setting(model.arch, "kf6", "causal", extrapolator="hold", obs_stride=3)
+    write_bundle(model.eval(), spec, tmp_path / "b", "student-kf6-random", {})
+    g = torch.Generator().manual_seed(5)
+    inputs = tmp_path / "inputs.safetensors"
+    save_file({"images": torch.rand(7, 4, 128, 128, generator=g).numpy(),
+               "coords": torch.rand(7, 2, generator=g).numpy()}, str(inputs))
+    r = subprocess.run([str(sutureformer_binary()), "stream-check", "--model", str(tmp_path / "b"),
+                        "--inputs", str(inputs), "--budget-frames", "256"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    rep = json.loads(r.stdout)
+    print("native figures of the student-kf6 preset:", rep)
+    b = bud.budget(model.arch, 3)
+    assert rep["bit_identical"]
+    assert (rep["stream_bytes"], rep["weight_bytes"], rep["conv_macs"]) == (
+        b.stream_bytes, b.weight_bytes, b.conv_macs)
+    assert rep["stream_bytes"] <= 512_000 and rep["weight_bytes"] <= 1_000_000
