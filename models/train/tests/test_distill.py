@@ -235,3 +235,47 @@ def test_preset_student_sizes_from_the_native_runtime(tmp_path):
     assert (rep["stream_bytes"], rep["weight_bytes"], rep["conv_macs"]) == (
         b.stream_bytes, b.weight_bytes, b.conv_macs)
     assert rep["stream_bytes"] <= 512_000 and rep["weight_bytes"] <= 1_000_000
+
+
+def test_teacher_from_a_trainer_checkpoint(tmp_path):
+    """A train.py checkpoint (best model absent: the last one) loads as a folded, frozen
+    teacher that computes what the trained model computes in eval mode."""
+    from sutureformer_train.trainconfig import load_config
+    tcfg = load_config("ours-kf6", [], {"arch": TINY_ARCH, "obs_stride": 2, "threads": 1})
+    model = build_model(tcfg)
+    with torch.no_grad():  # non-trivial BatchNorm statistics, so folding matters
+        for conv in model.encoder.cnn:
+            conv.bn.running_mean.uniform_(-0.3, 0.3)
+            conv.bn.running_var.uniform_(0.5, 2.0)
+    path = tmp_path / "checkpoint.pt"
+    torch.save({"format": 1, "config": tcfg.to_dict(), "epoch": 4,
+                "learner": {"model": model.state_dict()}, "best": {"model": None}}, path)
+    teacher = load_teacher(path)
+    assert teacher.info["kind"] == "checkpoint" and teacher.info["epoch"] == 4
+    assert (teacher.spec.guidance_mode, teacher.spec.obs_stride, teacher.spec.extrapolator) == (
+        "window", 2, "hold")
+    g = torch.Generator().manual_seed(2)
+    images, coords = torch.rand(1, 3, 4, 128, 128, generator=g), torch.rand(1, 3, 2, generator=g)
+    mask = torch.ones(1, 3)
+    with torch.no_grad():
+        want = model.eval().encoder(images, coords, mask)
+        got = teacher.model.encoder(images, coords, mask)
+    assert float((got - want).abs().max()) < 1e-5
+    assert not any(p.requires_grad for p in teacher.model.parameters())
+    with pytest.raises(DistillError, match="neither"):
+        load_teacher(tmp_path / "absent")
+
+
+def test_cli_prints_the_configuration_and_budget():
+    import sys
+    from pathlib import Path
+    script = Path(__file__).resolve().parents[1] / "distill.py"
+    r = subprocess.run([sys.executable, str(script), "--preset", "student-kf3", "--print-config"],
+                       capture_output=True, text=True)
+    assert r.returncode == 0, r.stderr
+    out = json.loads(r.stdout)
+    assert out["config"]["student"]["setting"] == "kf3" and out["budget"]["stream_bytes"] <= 512_000
+    r = subprocess.run([sys.executable, str(script), "--preset", "student-kf3",
+                        "--student-set", "arch=\"teacher\"", "--print-config"],
+                       capture_output=True, text=True)
+    assert r.returncode == 2 and "over budget" in r.stderr
