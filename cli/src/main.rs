@@ -426,7 +426,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 .into());
             }
             if let Some(err) = report.reference_max_rel
-                && !(err <= tolerance)
+                && (err.is_nan() || err > tolerance)
             {
                 return Err(format!(
                     "{}: z_ctx differs from the reference z_frames (max_rel {err:e} > {tolerance:e})",
