@@ -821,3 +821,70 @@ fn frame_size_flag_must_agree_with_every_source() {
     let e = corrupt(|v| v["width"] = json!("640")).to_string();
     assert!(e.contains("width is not a frame size in pixels"), "{e}");
 }
+
+/// A `[T,4,128,128]` observation (and optionally a `z_frames` reference) for `stream-check`.
+fn stream_inputs(path: &Path, t: usize, reference: Option<(usize, f32)>) {
+    use safetensors::{Dtype, tensor::TensorView};
+    let bytes = |v: Vec<f32>| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+    let n = t * 4 * 128 * 128;
+    let images = bytes((0..n).map(|i| ((i * 31) % 97) as f32 / 97.0).collect());
+    let coords = bytes((0..2 * t).map(|i| 0.4 + 0.02 * i as f32).collect());
+    let z = reference.map(|(d, v)| bytes(vec![v; t * d]));
+    let mut views = vec![
+        (
+            "images",
+            TensorView::new(Dtype::F32, vec![t, 4, 128, 128], &images).unwrap(),
+        ),
+        (
+            "coords",
+            TensorView::new(Dtype::F32, vec![t, 2], &coords).unwrap(),
+        ),
+    ];
+    if let (Some(z), Some((d, _))) = (&z, reference) {
+        views.push((
+            "z_frames",
+            TensorView::new(Dtype::F32, vec![t, d], z).unwrap(),
+        ));
+    }
+    safetensors::serialize_to_file(views, None, path).unwrap();
+}
+
+#[test]
+fn stream_check_reports_bit_identity_and_sizes_and_fails_on_a_wrong_reference() {
+    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden/student-causal-s3");
+    let d = tempfile::tempdir().unwrap();
+    let inputs = d.path().join("inputs.safetensors");
+    stream_inputs(&inputs, 5, None);
+    let run = |inputs: &Path| {
+        Command::cargo_bin("sutureformer")
+            .unwrap()
+            .arg("stream-check")
+            .arg("--model")
+            .arg(&model)
+            .arg("--inputs")
+            .arg(inputs)
+            .output()
+            .unwrap()
+    };
+    let out = run(&inputs);
+    assert!(
+        out.status.success(),
+        "{}",
+        String::from_utf8_lossy(&out.stderr)
+    );
+    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    assert_eq!(r["bit_identical"], true, "{r}");
+    assert_eq!(r["frames"], 5);
+    assert_eq!(r["obs_stride"], 3);
+    assert_eq!(r["frame_bytes"], 4 * 4 * 128 * 128);
+    assert!(r["stream_bytes"].as_u64().unwrap() > 0 && r["weight_bytes"].as_u64().unwrap() > 0);
+    let dm: usize =
+        serde_json::from_str::<Value>(&std::fs::read_to_string(model.join("model.json")).unwrap())
+            .unwrap()["architecture"]["d_model"]
+            .as_u64()
+            .unwrap() as usize;
+    stream_inputs(&inputs, 5, Some((dm, 100.0)));
+    let out = run(&inputs);
+    assert!(!out.status.success());
+    assert!(String::from_utf8_lossy(&out.stderr).contains("reference"));
+}
