@@ -118,7 +118,8 @@ TEACHER = Architecture()
 #: Default student: same topology, half-width CNN with a stride-2 first convolution
 #: (128→64→32→32→16→16→8), d_model 128 / 4 heads / ff 256 / 2 layers, narrower coordinate
 #: encoders, step feature and heads. About 15x fewer CNN multiply-adds per frame than the
-#: teacher (18.9 M vs 283 M). The distillation issue may replace these sizes.
+#: teacher (18.9 M vs 283 M). The distilled, stream-sized student of the bundles has its own
+#: sizes in presets/distill/*.toml (budgets: budget.py).
 STUDENT = Architecture(
     cnn_channels=(4, 16, 16, 32, 32, 64, 64),
     cnn_strides=(2, 2, 1, 2, 1, 2),
