@@ -4,7 +4,11 @@
 //! Each trajectory's nine expert-style keyframes come from the generator; the dense
 //! `pos_x/pos_y` are core's spline densification of them (method.md §3), exactly as
 //! experts' sparse clicks are densified in the paper; the rendered truth goes into
-//! `true_x/true_y` and `tip_visible`. Patient `p` lives in folder `{p:03}` and its
+//! `true_x/true_y` and `tip_visible`; the generator's keyframes are integer pixels (an
+//! annotator clicks a pixel), so the labels are exactly `densify` of the keyframes as the
+//! file holds them. Next to the labels, [`SCENE_FILE`] holds the scene parameters that
+//! shape the trajectory's future ([`sutureformer_synth::SCENE_PARAMETERS`]). Patient `p`
+//! lives in folder `{p:03}` and its
 //! trajectory `t` in `{t:03}` (both from 0), so a reader can re-render any frame from
 //! `dataset.json` (generator name, version, seed, full configuration) bit for bit.
 //!
@@ -30,6 +34,10 @@ use crate::overlay;
 
 /// The generator name recorded in `dataset.json`.
 pub const GENERATOR: &str = "sutureformer-synth";
+
+/// The per-trajectory scene parameters file, next to the labels: a flat JSON object of
+/// named numbers, in [`sutureformer_synth::SCENE_PARAMETERS`] order.
+pub const SCENE_FILE: &str = "scene.json";
 
 /// A failed `synth` run.
 #[derive(Debug, thiserror::Error)]
@@ -227,6 +235,33 @@ pub fn clip_labels(clip: &Clip, frame: FrameSize) -> Result<Vec<Label>, suturefo
     Ok(labels)
 }
 
+/// The scene parameters of a clip as a flat JSON object, keys in
+/// [`sutureformer_synth::SCENE_PARAMETERS`] order.
+pub struct SceneJson<'a>(pub &'a [(&'static str, f64)]);
+
+impl Serialize for SceneJson<'_> {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        use serde::ser::SerializeMap;
+        let mut map = serializer.serialize_map(Some(self.0.len()))?;
+        for (k, v) in self.0 {
+            map.serialize_entry(k, v)?;
+        }
+        map.end()
+    }
+}
+
+/// Writes a clip's [`SCENE_FILE`] (atomically).
+pub fn write_scene(path: &Path, clip: &Clip) -> Result<(), DatasetError> {
+    let params = clip.scene_parameters();
+    if let Some((name, v)) = params.iter().find(|(_, v)| !v.is_finite()) {
+        return Err(DatasetError::Invalid {
+            path: path.to_path_buf(),
+            message: format!("scene parameter {name} is not finite ({v})"),
+        });
+    }
+    write_json(path, &SceneJson(&params))
+}
+
 /// Renders frame `f` of a clip as an image.
 pub fn render_image(clip: &Clip, f: u32) -> Result<RgbImage, sutureformer_synth::Error> {
     let [w, h] = clip.frame_size();
@@ -352,6 +387,7 @@ fn trajectory(
             write_png(&path, &img)?;
         }
     }
+    write_scene(&dir.join(SCENE_FILE), &clip)?;
     write_labels(&labels_path, frame, &labels)?;
     Ok(true)
 }

@@ -70,6 +70,9 @@ fn same_seed_same_bytes_and_other_seeds_differ() {
     assert_eq!(fa, fb);
     let labels = Path::new("000/000/000_000_labels.json");
     assert_ne!(fa[labels], fc[labels]);
+    let scene = Path::new("000/000/scene.json");
+    assert!(fa.contains_key(scene) && fc.contains_key(scene));
+    assert_ne!(fa[scene], fc[scene]);
 }
 
 #[test]
@@ -111,10 +114,12 @@ fn labels_are_core_densified_expert_keyframes() {
             assert_eq!(l.truth, clip.tip(f));
             assert_eq!(l.tip_visible, clip.tip_visible(f));
         }
-        // Annotation noise: keyframes within 2 px (plus rounding) of the rendered tip.
+        // Annotation noise: keyframes within 2 px (plus half a pixel of rounding per
+        // axis) of the rendered tip.
         for k in &keys {
             let [x, y] = clip.tip(k.frame).unwrap();
-            assert!(((k.x - x).powi(2) + (k.y - y).powi(2)).sqrt() <= 2.0 + 1e-9);
+            let d = ((k.x - x).powi(2) + (k.y - y).powi(2)).sqrt();
+            assert!(d <= 2.0 + std::f64::consts::FRAC_1_SQRT_2 + 1e-9, "{d}");
         }
         assert_eq!(t.labels, clip_labels(&clip, frame).unwrap());
     }
@@ -254,4 +259,92 @@ fn documented_defaults_match_the_code() {
         "regenerate docs/scene-default.toml"
     );
     assert_eq!(synth::read_config(&doc).unwrap(), SceneConfig::default());
+}
+
+#[test]
+fn labels_equal_densify_of_their_own_keyframes() {
+    // Issue 7: the dense labels are exactly what `densify` makes of the keyframes as the
+    // file holds them (integer pixels, as an annotator clicks them).
+    for seed in [3u64, 17] {
+        let d = tempfile::tempdir().unwrap();
+        let mut opts = options(d.path(), seed, Frames::None);
+        opts.patients = 4;
+        opts.trajectories_per_patient = 5;
+        opts.config = SceneConfig {
+            frames: CountInterval::new(30, 120),
+            ..SceneConfig::default()
+        };
+        synth::generate(&opts, &|| {}).unwrap();
+        let data = Dataset::open(d.path(), None).unwrap();
+        assert_eq!(data.trajectories().len(), 20);
+        for r in data.trajectories() {
+            let t = data.load(r, false).unwrap();
+            let keys: Vec<Keyframe> = t
+                .labels
+                .iter()
+                .filter(|l| l.is_keyframe)
+                .map(|l| Keyframe {
+                    frame_index: l.frame_index.unwrap(),
+                    x: l.x as f64,
+                    y: l.y as f64,
+                })
+                .collect();
+            assert_eq!(keys.len(), 9);
+            let dense = densify_vec(&keys, t.frame).unwrap();
+            assert_eq!(dense.len(), t.labels.len(), "{}", t.id);
+            for (l, want) in t.labels.iter().zip(&dense) {
+                assert_eq!(
+                    (l.frame_index, l.x, l.y, l.is_keyframe, l.confidence),
+                    (
+                        Some(want.frame_index),
+                        want.x,
+                        want.y,
+                        want.is_keyframe,
+                        want.confidence
+                    ),
+                    "{} frame {}",
+                    t.id,
+                    want.frame_index
+                );
+            }
+        }
+    }
+}
+
+#[test]
+fn scene_json_holds_the_clips_scene_parameters() {
+    let d = tempfile::tempdir().unwrap();
+    let opts = options(d.path(), 8, Frames::None);
+    synth::generate(&opts, &|| {}).unwrap();
+    let generator = Generator::new(small(), 8).unwrap();
+    for p in 0..3 {
+        for t in 0..2 {
+            let path = d
+                .path()
+                .join(synth::patient_id(p))
+                .join(synth::trajectory_id(t))
+                .join(synth::SCENE_FILE);
+            let text = std::fs::read_to_string(&path).unwrap();
+            let v: Value = serde_json::from_str(&text).unwrap();
+            let obj = v.as_object().unwrap();
+            let want = generator.clip(p, t).scene_parameters();
+            assert_eq!(obj.len(), want.len());
+            // keys in the documented order, values exact (float round trip)
+            let mut at = 0;
+            for (name, value) in want {
+                assert_eq!(obj[name].as_f64(), Some(value), "{name}");
+                let pos = text.find(&format!("\"{name}\"")).unwrap();
+                assert!(pos >= at, "{name} out of order");
+                at = pos;
+            }
+            assert_eq!(
+                want.iter().map(|(n, _)| *n).collect::<Vec<_>>(),
+                sutureformer_synth::SCENE_PARAMETERS
+            );
+        }
+    }
+    // a second run writes the same bytes
+    let again = tempfile::tempdir().unwrap();
+    synth::generate(&options(again.path(), 8, Frames::None), &|| {}).unwrap();
+    assert_eq!(files(d.path()), files(again.path()));
 }

@@ -4,12 +4,19 @@ use crate::Error;
 use crate::config::SceneConfig;
 use crate::generator::{Handedness, PatientStyle};
 use crate::math::{DEG, V3, add, clamp01, rot2, scale, sub};
+use crate::params::{N_SCENE, SceneInputs, scene_values};
+use crate::grasper::Grasper;
 use crate::motion::{Motion, Needle, Tremor};
 use crate::raster::{self, View};
-use crate::rng::Rng;
+use crate::rng::{Rng, key};
 use crate::texture::{Texture, Tissue, Wound};
 use alloc::vec::Vec;
 use core::f64::consts::{FRAC_PI_2, TAU};
+
+/// Degrees the needle turns past the exit point (less where the grip leaves no room).
+const OVERSHOOT_DEG: f64 = 24.0;
+/// Stream tag of the grasper's draws.
+const TAG_GRASPER: u64 = 3;
 
 /// The phase of the stitch a frame belongs to.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -20,9 +27,9 @@ pub enum Phase {
     EntryPause,
     /// The needle rotates about its centre through the tissue.
     Bite,
-    /// The tip has come out; the needle rests.
+    /// The tip has come out; the needle rests while the grasper reaches for the tip.
     ExitPause,
-    /// The needle is pulled along the arc's tangent toward the driver.
+    /// The grasper holds the tip and pulls the needle out along the grasper's axis.
     Pull,
 }
 
@@ -43,7 +50,7 @@ pub enum Event {
     Rotation3,
     /// The tip emerges on the far side (first frame it is out).
     Exit,
-    /// Midway through the pull-through.
+    /// Midway (in time) through the pull-through.
     Pull,
     /// Last frame of the trajectory.
     End,
@@ -65,16 +72,16 @@ impl Event {
 }
 
 /// An expert-style annotation: the tip clicked on a phase-event frame, with a little
-/// annotation noise.
+/// annotation noise, on an integer pixel (as an annotator clicks).
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Keyframe {
     /// Frame index within the trajectory.
     pub frame: u32,
     /// The phase event it marks.
     pub event: Event,
-    /// Annotated x in pixels (inside the frame).
+    /// Annotated x in pixels: an integer inside the frame.
     pub x: f64,
-    /// Annotated y in pixels (inside the frame).
+    /// Annotated y in pixels: an integer inside the frame.
     pub y: f64,
 }
 
@@ -166,6 +173,8 @@ pub struct Clip {
     pub(crate) stitches: Vec<Stitch>,
     pub(crate) anchor: [f64; 2],
     pub(crate) unit: f64,
+    pub(crate) grasper: Grasper,
+    pub(crate) scene: [f64; N_SCENE],
     texture: Texture,
     tips: Vec<[f64; 2]>,
     visible: Vec<bool>,
@@ -229,11 +238,8 @@ impl Clip {
             grip,
             wire: (0.035 * radius).max(1.3),
         };
-        let overshoot = rng
-            .uniform(15.0, 35.0)
-            .min((grip * arc - phi) / DEG - 6.0)
-            .max(2.0)
-            * DEG;
+        // the needle turns on past the exit into the grasper's open jaws
+        let overshoot = OVERSHOOT_DEG.min((grip * arc - phi) / DEG - 6.0).max(2.0) * DEG;
         let theta_end = needle.theta_exit + overshoot;
 
         // --- the driver --------------------------------------------------------------------
@@ -276,10 +282,14 @@ impl Clip {
             0.5 * delta0[1] + approach_dir[0] * bow,
             0.8 * lift,
         ];
+        // the grasper: its own random stream, so it is independent of everything above
+        let mut grng = Rng::new(key(&[clip_key, TAG_GRASPER]));
+        let axis = rot2(nu, grng.uniform(-60.0, 60.0) * DEG);
+        let g_elev = grng.uniform(25.0, 45.0) * DEG;
         let pull_dist = rng.draw(cfg.pull_distance) * unit;
         let pull = [
-            d2[0] * pull_dist,
-            d2[1] * pull_dist,
+            axis[0] * pull_dist,
+            axis[1] * pull_dist,
             radius * rng.uniform(0.3, 0.6),
         ];
         let sv = style.speed_variation.min(0.95);
@@ -311,6 +321,7 @@ impl Clip {
             theta_end,
             beta: rng.draw(cfg.pull_rotation_deg) * DEG,
             pull,
+            tip0: needle.point([0.0; 3], theta_end),
             warp,
             tremor: Tremor {
                 amp: [amp_px, amp_px, 0.5 * amp_px / radius],
@@ -337,6 +348,41 @@ impl Clip {
         let anchor = match stitches.first() {
             Some(s) => s.exit,
             None => wound.point(prev_dir * 0.7 * unit, b_e),
+        };
+
+        // --- the grasper: beside the entry, then waiting at the exit, then pulling ----------
+        let lateral = grng.sign() * grng.uniform(0.02, 0.035) * unit;
+        let inward = grng.uniform(0.05, 0.2) * b_e;
+        let wait_off = grng.uniform(0.01, 0.02) * unit;
+        let bite = motion.t_rot1 - motion.t_rot0;
+        let t_move1 = motion.t_rot0 + 0.45 * bite;
+        let grasper = Grasper {
+            axis,
+            dir: [
+                axis[0] * libm::cos(g_elev),
+                axis[1] * libm::cos(g_elev),
+                libm::sin(g_elev),
+            ],
+            steady: [
+                entry[0] + tau[0] * lateral + nu[0] * inward,
+                entry[1] + tau[1] * lateral + nu[1] * inward,
+                0.0,
+            ],
+            wait: [
+                exit[0] + axis[0] * wait_off,
+                exit[1] + axis[1] * wait_off,
+                0.012 * unit,
+            ],
+            t_move0: motion.t_rot0,
+            t_move1,
+            t_reach: t_exit.max(t_move1),
+            t_pull: motion.t_pull0,
+            grasp: motion.tip0,
+            hop: 0.03 * unit,
+            jaw_len: 0.05 * unit,
+            jaw_r0: 0.004 * unit,
+            jaw_r1: 0.007 * unit,
+            shaft_r: 0.016 * unit,
         };
 
         // --- camera: keep the whole tip path in view ---------------------------------------
@@ -496,13 +542,26 @@ impl Clip {
             let tip = tips.get(f as usize).copied().unwrap_or([0.0; 2]);
             let r = rng.draw(noise);
             let a = rng.uniform(0.0, TAU);
+            // an annotator clicks a pixel: integer coordinates (half away from zero)
             *k = Keyframe {
                 frame: f,
                 event: Event::ALL[i],
-                x: (tip[0] + r * libm::cos(a)).clamp(0.0, full[0]),
-                y: (tip[1] + r * libm::sin(a)).clamp(0.0, full[1]),
+                x: libm::round(tip[0] + r * libm::cos(a)).clamp(0.0, full[0]),
+                y: libm::round(tip[1] + r * libm::sin(a)).clamp(0.0, full[1]),
             };
         }
+
+        let scene = scene_values(&SceneInputs {
+            cam: &cam,
+            needle: &needle,
+            motion: &motion,
+            grasper: &grasper,
+            entry,
+            exit,
+            t_exit,
+            tilt: tilt * tilt_side,
+            phi,
+        });
 
         let lc = [
             cam.cx + rng.uniform(-0.06, 0.06) * f64::from(w),
@@ -523,6 +582,8 @@ impl Clip {
             stitches,
             anchor,
             unit,
+            grasper,
+            scene,
             texture,
             tips,
             visible,

@@ -128,10 +128,15 @@ fn keyframes_follow_the_phase_events() {
                     assert_eq!(k[i].event, Event::ALL[i]);
                     assert!(k[i].x >= 0.0 && k[i].x <= f64::from(cfg.width - 1));
                     assert!(k[i].y >= 0.0 && k[i].y <= f64::from(cfg.height - 1));
+                    // clicked pixels: integers, the noise plus at most half a pixel
+                    // of rounding per axis away from the rendered tip
+                    assert_eq!(k[i].x, libm::round(k[i].x));
+                    assert_eq!(k[i].y, libm::round(k[i].y));
                     let [tx, ty] = clip.tip(k[i].frame).unwrap();
                     let d = libm::hypot(k[i].x - tx, k[i].y - ty);
-                    assert!(d <= cfg.annotation_noise_px.max + 1e-9, "noise {d}");
-                    assert!(d >= cfg.annotation_noise_px.min - 1e-9, "noise {d}");
+                    let half = core::f64::consts::FRAC_1_SQRT_2;
+                    assert!(d <= cfg.annotation_noise_px.max + half + 1e-9, "noise {d}");
+                    assert!(d >= cfg.annotation_noise_px.min - half - 1e-9, "noise {d}");
                     if i > 0 {
                         assert!(k[i].frame > k[i - 1].frame);
                     }
@@ -332,4 +337,60 @@ fn patient_style_is_shared_by_its_trajectories() {
     assert_eq!(*g.clip(9, 0).style(), s);
     assert_eq!(*g.clip(9, 3).style(), s);
     assert_ne!(g.patient_style(9), g.patient_style(10));
+}
+
+#[test]
+fn scene_parameters_are_named_finite_and_deterministic() {
+    let g = Generator::new(small(), 6).unwrap();
+    let a = g.clip(4, 2).scene_parameters();
+    assert_eq!(a, Generator::new(small(), 6).unwrap().clip(4, 2).scene_parameters());
+    assert_ne!(a, g.clip(4, 3).scene_parameters());
+    for ((name, v), want) in a.iter().zip(crate::SCENE_PARAMETERS) {
+        assert_eq!(*name, want);
+        assert!(v.is_finite(), "{name} = {v}");
+    }
+    let names: Vec<&str> = a.iter().map(|(n, _)| *n).collect();
+    let mut sorted = names.clone();
+    sorted.sort_unstable();
+    sorted.dedup();
+    assert_eq!(sorted.len(), names.len(), "duplicate names");
+}
+
+fn param(clip: &crate::Clip, name: &str) -> f64 {
+    clip.scene_parameters()
+        .iter()
+        .find(|(n, _)| *n == name)
+        .map(|(_, v)| *v)
+        .unwrap()
+}
+
+#[test]
+fn the_grasper_shows_where_the_pull_goes() {
+    // At the default size: the exported exit is where the tip comes out, the grasper's
+    // jaws sit inside the 128x128 crop around the entry keyframe, and the tip's path
+    // over the pull runs along the grasper's exported axis (in the tissue plane).
+    let g = Generator::new(SceneConfig::default(), 2).unwrap();
+    for (p, t) in [(0u32, 0u32), (1, 3), (2, 7), (5, 1), (8, 4), (11, 9)] {
+        let clip = g.clip(p, t);
+        let k = clip.keyframes();
+        let exit = [param(&clip, "exit_x"), param(&clip, "exit_y")];
+        let d = libm::hypot(exit[0] - k[6].x, exit[1] - k[6].y);
+        assert!(d < 0.03 * 902.0, "exit {d} px from keyframe 7");
+        let steady = [param(&clip, "grasper_steady_x"), param(&clip, "grasper_steady_y")];
+        assert!((steady[0] - k[2].x).abs() < 64.0 && (steady[1] - k[2].y).abs() < 64.0);
+        let axis = [param(&clip, "grasper_axis_x"), param(&clip, "grasper_axis_y")];
+        assert!((libm::hypot(axis[0], axis[1]) - 1.0).abs() < 1e-12);
+        let m = &clip.motion;
+        let tip_at = |f: f64| {
+            let (delta, theta) = m.pose(f, &clip.needle);
+            clip.needle.point(delta, theta)
+        };
+        let (a, b) = (tip_at(m.t_pull0), tip_at(m.t_end));
+        let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
+        let cos = (dx * axis[0] + dy * axis[1]) / libm::hypot(dx, dy);
+        assert!(cos > 0.99, "pull direction off the grasper's axis: cos {cos}");
+        // the grasper holds the tip during the pull
+        let f = 0.5 * (m.t_pull0 + m.t_end);
+        assert_eq!(clip.grasper.at(f, tip_at(f)).0, tip_at(f));
+    }
 }

@@ -108,9 +108,9 @@ pub struct SceneConfig {
     pub approach_distance: Interval,
     /// Rotation (degrees) the needle makes during the approach. Default 10..40.
     pub approach_rotation_deg: Interval,
-    /// Distance (unit) of the pull-through toward the driver. Default 0.08..0.18.
+    /// Distance (unit) the grasper pulls the tip along its axis. Default 0.08..0.18.
     pub pull_distance: Interval,
-    /// Rotation (degrees) that continues during the pull-through. Default 10..30.
+    /// Rotation (degrees) of the needle's body behind the pulled tip. Default 10..30.
     pub pull_rotation_deg: Interval,
     /// Surgeon style: amplitude of the speed modulation inside a phase, 0..=0.9
     /// (0 = minimum-jerk profiles). Default 0..0.6.

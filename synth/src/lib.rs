@@ -10,12 +10,17 @@
 //! The scene carries the visual causes of the needle's motion: the curved needle turns
 //! about its own centre during the bite, so its tip follows the needle's projected
 //! circle, disappears under the tissue between the entry and exit points on the two
-//! sides of the wound, and comes out to be pulled along the arc's tangent toward the
-//! driver, whose shaft and the trailing thread show the pull direction.
+//! sides of the wound, and comes out into the open jaws of a grasper (the surgeon's other
+//! hand), which pulls the needle out along its own axis. The grasper's axis is drawn per
+//! clip independently of everything the tip did before, and the grasper is in view next
+//! to the tip from the first frame (it steadies the tissue beside the entry point, then
+//! moves over the wound to wait at the exit point): where the needle goes after the exit
+//! is shown by the scene, not by the path so far.
 //!
 //! Each clip also carries nine expert-style keyframes ([`Clip::keyframes`]) at the phase
-//! events, the true rendered tip per frame ([`Clip::tip`]) and its visibility
-//! ([`Clip::tip_visible`]).
+//! events, clicked on integer pixels; the true rendered tip per frame ([`Clip::tip`]) and
+//! its visibility ([`Clip::tip_visible`]); and the visible scene parameters that shape its
+//! future ([`Clip::scene_parameters`], named by [`SCENE_PARAMETERS`]).
 //!
 //! ```
 //! use sutureformer_synth::{Generator, SceneConfig};
@@ -34,8 +39,10 @@ mod clip;
 mod config;
 mod error;
 mod generator;
+mod grasper;
 mod math;
 mod motion;
+mod params;
 mod raster;
 mod rng;
 mod scene;
@@ -45,6 +52,7 @@ pub use clip::{Clip, Event, Keyframe, Phase};
 pub use config::{ArcChoice, CountInterval, Interval, SceneConfig};
 pub use error::Error;
 pub use generator::{Generator, Handedness, NeedleArc, PatientStyle};
+pub use params::SCENE_PARAMETERS;
 
 /// The generator's version, recorded in datasets: the same version, configuration and seed
 /// render the same bytes.

@@ -1,6 +1,6 @@
 //! Needle geometry and the phased motion of one stitch.
 
-use crate::math::{V3, add, lerp3, min_jerk, scale};
+use crate::math::{V3, add, lerp3, min_jerk, scale, sub};
 use core::f64::consts::TAU;
 
 /// A curved needle: an arc of the circle `c + R (cos θ e1 + sin θ e2)` (world pixels,
@@ -77,9 +77,12 @@ pub(crate) struct Motion {
     pub gamma0: f64,
     /// Tip angle at the end of the rotation.
     pub theta_end: f64,
-    /// Extra rotation and displacement during the pull-through.
+    /// Extra rotation of the needle during the pull-through, and the tip's displacement
+    /// over it (along the grasper's axis, and up).
     pub beta: f64,
     pub pull: V3,
+    /// The tremor-free tip at the end of the rotation, where the pull starts.
+    pub tip0: V3,
     /// Speed modulation of the approach, rotation and pull profiles.
     pub warp: [f64; 3],
     pub tremor: Tremor,
@@ -133,7 +136,11 @@ impl Motion {
             } else {
                 1.0
             };
-            (scale(self.pull, s), self.theta_end + self.beta * s)
+            // the grasper holds the tip and pulls it along its axis; the needle's body
+            // turns by `beta` behind it
+            let theta = self.theta_end + self.beta * s;
+            let target = add(self.tip0, scale(self.pull, s));
+            (sub(target, needle.point([0.0; 3], theta)), theta)
         };
         let tr = self.tremor.at(t);
         let mut theta = theta + tr[2];

@@ -1,5 +1,6 @@
-//! The instruments of one frame as shaded capsules: driver shadow, stitch holes, old
-//! and current thread, needle (only its part above the tissue), jaws and shaft.
+//! The instruments of one frame as shaded capsules: instrument shadows, stitch holes, old
+//! and current thread, needle (only its part above the tissue), the grasper and the
+//! needle driver (jaws and shaft each).
 
 use crate::clip::Clip;
 use crate::math::{V3, lerp3};
@@ -48,6 +49,14 @@ const JAW: Material = Material {
     spec_thr: 0.85,
     shadow: false,
 };
+const GRASPER_JAW: Material = Material {
+    albedo: [0.6, 0.58, 0.52],
+    ambient: 0.3,
+    diffuse: 0.7,
+    spec: 0.9,
+    spec_thr: 0.85,
+    shadow: false,
+};
 const SHAFT: Material = Material {
     albedo: [0.11, 0.115, 0.125],
     ambient: 0.55,
@@ -85,8 +94,16 @@ impl Clip {
         let dr = &self.driver;
         let mut l = Layers::default();
 
-        // driver geometry
-        let grip = nd.point(delta, theta - nd.grip * nd.arc);
+        // driver geometry: it holds the needle until the pull, then lets go and backs off
+        // along its shaft while the grasper pulls
+        let (grip, back_off) = if t > self.motion.t_pull0 {
+            let (d, th) = self.motion.pose(self.motion.t_pull0, nd);
+            let p = nd.point(d, th - nd.grip * nd.arc);
+            (p, 0.06 * self.unit * self.pull_progress(t))
+        } else {
+            (nd.point(delta, theta - nd.grip * nd.arc), 0.0)
+        };
+        let grip = self.along(grip, back_off);
         let jaw_tip = self.back(grip, dr.tip_ext);
         let joint = self.along(grip, dr.jaw_len);
         let ring = self.along(grip, dr.jaw_len + 0.02 * self.unit);
@@ -111,6 +128,28 @@ impl Clip {
             proj(self.shadow_of(shadow_end)),
             (dr.shaft_r * z) as f32,
             (dr.shaft_r * z * 1.4) as f32,
+            soft_big,
+        );
+        // and of the grasper
+        let gr = &self.grasper;
+        let (g_tip, g_open) = gr.at(t, nd.point(delta, theta));
+        let g_joint = gr.along(g_tip, gr.jaw_len);
+        let g_ring = gr.along(g_tip, gr.jaw_len + 0.015 * self.unit);
+        let g_far = gr.along(g_tip, reach);
+        l.capsule(
+            o,
+            proj(self.shadow_of(g_tip)),
+            proj(self.shadow_of(g_joint)),
+            (gr.jaw_r0 * z) as f32,
+            (gr.jaw_r1 * 1.6 * z) as f32,
+            soft_big * 0.6,
+        );
+        l.capsule(
+            o,
+            proj(self.shadow_of(g_joint)),
+            proj(self.shadow_of(gr.along(g_tip, 0.4 * self.unit))),
+            (gr.shaft_r * z) as f32,
+            (gr.shaft_r * z * 1.4) as f32,
             soft_big,
         );
 
@@ -214,6 +253,36 @@ impl Clip {
             prev = p;
             prev_r = r;
         }
+
+        // the grasper: two jaws (open while it waits), a joint ring, the dark shaft
+        let o = l.object(GRASPER_JAW);
+        for (tip, joint) in gr.jaws(g_tip, g_open) {
+            l.capsule(
+                o,
+                proj(tip),
+                proj(joint),
+                (gr.jaw_r0 * z) as f32,
+                (gr.jaw_r1 * z) as f32,
+                1.2,
+            );
+        }
+        l.capsule(
+            o,
+            proj(g_joint),
+            proj(g_ring),
+            (gr.shaft_r * z * 1.05) as f32,
+            (gr.shaft_r * z * 1.05) as f32,
+            1.2,
+        );
+        let o = l.object(SHAFT);
+        l.capsule(
+            o,
+            proj(g_ring),
+            proj(g_far),
+            (gr.shaft_r * z) as f32,
+            (gr.shaft_r * z * 1.6) as f32,
+            1.5,
+        );
 
         // the driver: jaws with their slit, a bright joint ring, the dark shaft
         let o = l.object(JAW);

@@ -6,20 +6,22 @@ use crate::{Result, fnv1a};
 use sutureformer_synth::{Generator, SceneConfig};
 
 /// The generator version that [`GOLDEN`] belongs to.
-pub const GOLDEN_VERSION: &str = "0.1.0";
+pub const GOLDEN_VERSION: &str = "0.2.0";
 
 /// [`render_hashes`] for generator version [`GOLDEN_VERSION`].
-pub const GOLDEN: [u64; 4] = [
-    0xcaac_af28_db08_c932,
-    0x0ff4_ef2a_b5ff_b39e,
-    0x193b_0c38_8496_fe13,
-    0x4e59_dedb_cd47_83e7,
+pub const GOLDEN: [u64; 5] = [
+    0xce85_ea77_e81a_1758,
+    0x6a2a_40b6_4a90_f6c6,
+    0x1f53_4317_6c96_96e4,
+    0x4ac6_98ce_2410_6481,
+    0x86db_e6f6_5be1_d5bd,
 ];
 
 /// FNV-1a hashes of, in order: frame 10 of clip (1, 2) of seed 42 at 320×240 (RGB bytes);
 /// the 64×64 window around its tip; the clip's keyframes (`frame`, `x`, `y`
-/// little-endian); and the true tip of every frame (`f64` little-endian).
-pub fn render_hashes() -> Result<[u64; 4]> {
+/// little-endian); the true tip of every frame (`f64` little-endian); and the clip's
+/// scene parameters (`f64` little-endian, in order).
+pub fn render_hashes() -> Result<[u64; 5]> {
     let cfg = SceneConfig {
         width: 320,
         height: 240,
@@ -43,12 +45,23 @@ pub fn render_hashes() -> Result<[u64; 4]> {
         let tip = clip.tip(f).ok_or_else(|| format!("no tip at frame {f}"))?;
         tips.extend(tip.into_iter().flat_map(f64::to_le_bytes));
     }
-    Ok([fnv1a(frame), fnv1a(crop), fnv1a(keys), fnv1a(tips)])
+    let scene: Vec<u8> = clip
+        .scene_parameters()
+        .iter()
+        .flat_map(|(_, v)| v.to_le_bytes())
+        .collect();
+    Ok([
+        fnv1a(frame),
+        fnv1a(crop),
+        fnv1a(keys),
+        fnv1a(tips),
+        fnv1a(scene),
+    ])
 }
 
 /// Checks [`render_hashes`] against [`GOLDEN`] (and that the generator is still at
 /// [`GOLDEN_VERSION`]); returns the hashes.
-pub fn check_render_hashes() -> Result<[u64; 4]> {
+pub fn check_render_hashes() -> Result<[u64; 5]> {
     let got = render_hashes()?;
     let version = sutureformer_synth::VERSION;
     if version != GOLDEN_VERSION {
