@@ -5,7 +5,11 @@
 //!
 //! The contact sheet has one row per clip and one column per keyframe event (start,
 //! entry, mid-bite, exit, pull, end) at 1/4 scale, with the true tip marked in green
-//! (yellow while it is hidden under the tissue).
+//! (yellow while it is hidden under the tissue). `crops.png` has one row per clip and the
+//! 128×128 windows a model sees around the annotated tip at three observed keyframes:
+//! mid-approach, the entry (the last observed frame of kf3) and three quarters through
+//! the bite (the last observed frame of kf6): the grasper that shows where the pull will
+//! go is in view.
 
 use std::error::Error;
 use std::fs::File;
@@ -38,6 +42,10 @@ fn main() -> Result<(), Box<dyn Error>> {
     let (sw, sh) = (tw * events.len() as u32, th * clips);
     let mut sheet = vec![0u8; (sw * sh * 3) as usize];
     let mut frame = vec![0u8; (w * h * 3) as usize];
+    let crop_events = [1usize, 2, 5];
+    let (cw, gap) = (128u32, 4u32);
+    let crops_w = crop_events.len() as u32 * (cw + gap) - gap;
+    let mut crops = vec![255u8; (crops_w * (clips * (cw + gap)) * 3) as usize];
     for c in 0..clips {
         let clip = generator.clip(c, c * 7 + 1);
         let keyframes = clip.keyframes();
@@ -79,6 +87,17 @@ fn main() -> Result<(), Box<dyn Error>> {
                 }
             }
         }
+        for (col, &e) in crop_events.iter().enumerate() {
+            let k = keyframes[e];
+            let mut crop = vec![0u8; (cw * cw * 3) as usize];
+            clip.render_window(k.frame, k.x as i64 - 64, k.y as i64 - 64, cw, cw, &mut crop)?;
+            for y in 0..cw {
+                let src = (y * cw * 3) as usize;
+                let dst = (((c * (cw + gap) + y) * crops_w + col as u32 * (cw + gap)) * 3) as usize;
+                crops[dst..dst + (cw * 3) as usize]
+                    .copy_from_slice(&crop[src..src + (cw * 3) as usize]);
+            }
+        }
         if c == 0 {
             let f = keyframes[4].frame;
             let [tx, ty] = clip.tip(f).unwrap_or([0.0, 0.0]);
@@ -89,6 +108,12 @@ fn main() -> Result<(), Box<dyn Error>> {
         }
     }
     write_png(&dir.join("contact_sheet.png"), sw, sh, &sheet)?;
+    write_png(
+        &dir.join("crops.png"),
+        crops_w,
+        clips * (cw + gap) - gap,
+        &crops[..(crops_w * (clips * (cw + gap) - gap) * 3) as usize],
+    )?;
     println!("wrote {} clips to {}", clips, dir.display());
     Ok(())
 }

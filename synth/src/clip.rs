@@ -3,10 +3,10 @@
 use crate::Error;
 use crate::config::SceneConfig;
 use crate::generator::{Handedness, PatientStyle};
-use crate::math::{DEG, V3, add, clamp01, rot2, scale, sub};
-use crate::params::{N_SCENE, SceneInputs, scene_values};
 use crate::grasper::Grasper;
+use crate::math::{DEG, V3, add, clamp01, rot2, scale, sub};
 use crate::motion::{Motion, Needle, Tremor};
+use crate::params::{N_SCENE, SceneInputs, scene_values};
 use crate::raster::{self, View};
 use crate::rng::{Rng, key};
 use crate::texture::{Texture, Tissue, Wound};

@@ -343,7 +343,13 @@ fn patient_style_is_shared_by_its_trajectories() {
 fn scene_parameters_are_named_finite_and_deterministic() {
     let g = Generator::new(small(), 6).unwrap();
     let a = g.clip(4, 2).scene_parameters();
-    assert_eq!(a, Generator::new(small(), 6).unwrap().clip(4, 2).scene_parameters());
+    assert_eq!(
+        a,
+        Generator::new(small(), 6)
+            .unwrap()
+            .clip(4, 2)
+            .scene_parameters()
+    );
     assert_ne!(a, g.clip(4, 3).scene_parameters());
     for ((name, v), want) in a.iter().zip(crate::SCENE_PARAMETERS) {
         assert_eq!(*name, want);
@@ -376,9 +382,15 @@ fn the_grasper_shows_where_the_pull_goes() {
         let exit = [param(&clip, "exit_x"), param(&clip, "exit_y")];
         let d = libm::hypot(exit[0] - k[6].x, exit[1] - k[6].y);
         assert!(d < 0.03 * 902.0, "exit {d} px from keyframe 7");
-        let steady = [param(&clip, "grasper_steady_x"), param(&clip, "grasper_steady_y")];
+        let steady = [
+            param(&clip, "grasper_steady_x"),
+            param(&clip, "grasper_steady_y"),
+        ];
         assert!((steady[0] - k[2].x).abs() < 64.0 && (steady[1] - k[2].y).abs() < 64.0);
-        let axis = [param(&clip, "grasper_axis_x"), param(&clip, "grasper_axis_y")];
+        let axis = [
+            param(&clip, "grasper_axis_x"),
+            param(&clip, "grasper_axis_y"),
+        ];
         assert!((libm::hypot(axis[0], axis[1]) - 1.0).abs() < 1e-12);
         let m = &clip.motion;
         let tip_at = |f: f64| {
@@ -388,7 +400,10 @@ fn the_grasper_shows_where_the_pull_goes() {
         let (a, b) = (tip_at(m.t_pull0), tip_at(m.t_end));
         let (dx, dy) = (b[0] - a[0], b[1] - a[1]);
         let cos = (dx * axis[0] + dy * axis[1]) / libm::hypot(dx, dy);
-        assert!(cos > 0.99, "pull direction off the grasper's axis: cos {cos}");
+        assert!(
+            cos > 0.99,
+            "pull direction off the grasper's axis: cos {cos}"
+        );
         // the grasper holds the tip during the pull
         let f = 0.5 * (m.t_pull0 + m.t_end);
         assert_eq!(clip.grasper.at(f, tip_at(f)).0, tip_at(f));
