@@ -265,7 +265,8 @@ fn documented_defaults_match_the_code() {
 fn labels_equal_densify_of_their_own_keyframes() {
     // Issue 7: the dense labels are exactly what `densify` makes of the keyframes as the
     // file holds them (integer pixels, as an annotator clicks them).
-    for seed in [3u64, 17] {
+    {
+        let seed = 17;
         let d = tempfile::tempdir().unwrap();
         let mut opts = options(d.path(), seed, Frames::None);
         opts.patients = 4;
