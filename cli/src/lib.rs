@@ -7,6 +7,7 @@ pub mod bench;
 pub mod bundle;
 pub mod dataset;
 pub mod densify;
+pub mod kinematic;
 pub mod overlay;
 pub mod prepare;
 pub mod score;

@@ -8,10 +8,11 @@ use sutureformer::baseline;
 use sutureformer::bench;
 use sutureformer::bundle::Bundle;
 use sutureformer::dataset::Dataset;
+use sutureformer::kinematic;
 use sutureformer::prepare;
 use sutureformer::score::{self, Format};
 use sutureformer::synth;
-use sutureformer_core::extrapolate::Extrapolator;
+use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::metrics::Protocol;
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::split::Setting;
@@ -35,7 +36,8 @@ enum Command {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Predict with a non-learned extrapolator; writes predictions in the `score` format.
+    /// Predict with an extrapolator or the fitted kinematic predictor; writes predictions in
+    /// the `score` format.
     Baseline {
         /// Dataset root in the reference layout.
         #[arg(long)]
@@ -43,9 +45,30 @@ enum Command {
         /// Evaluation setting.
         #[arg(long, value_parser = parse_setting)]
         setting: Setting,
-        /// The extrapolator: quadratic, circle, hold or constant-velocity.
-        #[arg(long, value_parser = parse_extrapolator)]
-        method: Extrapolator,
+        /// The method: quadratic, circle, hold, constant-velocity, or kinematic (a ridge
+        /// regression from the observed path, fitted on --fit-split, λ chosen on --val-split).
+        #[arg(long)]
+        method: baseline::Method,
+        /// kinematic: dataset to fit on (default: --data).
+        #[arg(long)]
+        fit_data: Option<PathBuf>,
+        /// kinematic: split of the fit dataset to fit on.
+        #[arg(long, default_value = "train")]
+        fit_split: String,
+        /// kinematic: split of the fit dataset that chooses the ridge strength.
+        #[arg(long, default_value = "val")]
+        val_split: String,
+        /// kinematic: also use every value of each trajectory's scene.json (the privileged
+        /// probe).
+        #[arg(long, conflicts_with = "weights")]
+        scene_features: bool,
+        /// kinematic: where the fitted weights go (default: --out with extension
+        /// .safetensors).
+        #[arg(long, conflicts_with = "weights")]
+        save_weights: Option<PathBuf>,
+        /// kinematic: predict with these weights instead of fitting.
+        #[arg(long)]
+        weights: Option<PathBuf>,
         /// Output predictions JSON.
         #[arg(long)]
         out: PathBuf,
@@ -186,11 +209,6 @@ fn parse_setting(s: &str) -> Result<Setting, String> {
         .map_err(|e: sutureformer_core::Error| e.to_string())
 }
 
-fn parse_extrapolator(s: &str) -> Result<Extrapolator, String> {
-    s.parse()
-        .map_err(|e: sutureformer_core::Error| e.to_string())
-}
-
 fn parse_guidance(s: &str) -> Result<GuidanceMode, String> {
     s.parse()
         .map_err(|e: sutureformer_core::Error| e.to_string())
@@ -211,12 +229,44 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             data,
             setting,
             method,
+            fit_data,
+            fit_split,
+            val_split,
+            scene_features,
+            save_weights,
+            weights,
             out,
             split,
             splits,
         } => {
             let dataset = Dataset::open(&data, splits.as_deref())?;
-            let result = baseline::predict(&dataset, split.as_deref(), setting, method)?;
+            let result = match method {
+                baseline::Method::Extrapolator(e) => {
+                    if fit_data.is_some()
+                        || scene_features
+                        || save_weights.is_some()
+                        || weights.is_some()
+                    {
+                        return Err(format!(
+                            "--fit-data, --scene-features, --save-weights and --weights are for --method kinematic, not {e}"
+                        )
+                        .into());
+                    }
+                    baseline::predict(&dataset, split.as_deref(), setting, e)?
+                }
+                baseline::Method::Kinematic => {
+                    let opts = KinematicRun {
+                        setting,
+                        fit_data,
+                        fit_split,
+                        val_split,
+                        scene_features,
+                        save_weights,
+                        weights,
+                    };
+                    run_kinematic(&dataset, split.as_deref(), &out, opts)?
+                }
+            };
             for (id, reason) in &result.skipped {
                 eprintln!("skipped {id}: {reason}");
             }
@@ -376,6 +426,82 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     Ok(())
+}
+
+/// The kinematic-only options of `baseline`.
+struct KinematicRun {
+    setting: Setting,
+    fit_data: Option<PathBuf>,
+    fit_split: String,
+    val_split: String,
+    scene_features: bool,
+    save_weights: Option<PathBuf>,
+    weights: Option<PathBuf>,
+}
+
+/// Fits (or loads) the kinematic predictor and predicts the selected trajectories.
+fn run_kinematic(
+    dataset: &Dataset,
+    split: Option<&str>,
+    out: &std::path::Path,
+    o: KinematicRun,
+) -> Result<baseline::BaselineOutput, Box<dyn std::error::Error>> {
+    let (path, bytes) = match o.weights {
+        Some(path) => {
+            let bytes = std::fs::read(&path).map_err(|e| format!("{}: {e}", path.display()))?;
+            (path, bytes)
+        }
+        None => {
+            let fit_set = match &o.fit_data {
+                Some(d) => Dataset::open(d, None)?,
+                None => dataset.clone(),
+            };
+            let fit = kinematic::fit(
+                &fit_set,
+                &o.fit_split,
+                &o.val_split,
+                o.setting,
+                o.scene_features,
+            )?;
+            for (lambda, ade) in &fit.grid {
+                eprintln!(
+                    "kinematic λ = {lambda}: {} keyframe ADE {ade:.2} px",
+                    o.val_split
+                );
+            }
+            let path = o
+                .save_weights
+                .unwrap_or_else(|| out.with_extension("safetensors"));
+            sutureformer::atomic::write_atomic(&path, &fit.bytes)?;
+            eprintln!(
+                "kinematic: fitted on {} {} trajectories ({} scene features), λ = {} chosen on {} {}; weights in {}",
+                fit.n_train,
+                o.fit_split,
+                fit.scene_names.len(),
+                fit.lambda,
+                fit.n_val,
+                o.val_split,
+                path.display()
+            );
+            (path, fit.bytes)
+        }
+    };
+    let names = kinematic::scene_names(&path, &bytes)?;
+    let model =
+        Kinematic::from_safetensors(&bytes).map_err(|e| format!("{}: {e}", path.display()))?;
+    let k = model.layout().keyframes();
+    if k != o.setting.observed_keyframes() {
+        return Err(format!(
+            "{}: fitted with {k} observed keyframes, the setting {} observes {}",
+            path.display(),
+            o.setting,
+            o.setting.observed_keyframes()
+        )
+        .into());
+    }
+    Ok(kinematic::predict(
+        dataset, split, o.setting, &model, &names,
+    )?)
 }
 
 /// A progress bar on stderr (hidden when stderr is not a terminal).

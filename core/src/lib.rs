@@ -11,6 +11,7 @@
 //! | [`annotate`] | natural cubic spline densification of keyframes, confidence |
 //! | [`split`] | the kfK observation/prediction split |
 //! | [`extrapolate`] | test-time guidance: quadratic, hold, constant velocity, circle |
+//! | [`kinematic`] | the learned kinematic predictor (ridge weights borrowed from safetensors): baseline and guidance |
 //! | [`metrics`] | ADE, FDE, discrete Fréchet distance, the two protocols, aggregation |
 //! | [`observe`] | the crop and the guidance channel of an observed frame |
 //! | [`reward`] | expert transitions, rewards and done flags for training |
@@ -37,6 +38,7 @@ pub mod annotate;
 mod error;
 pub mod extrapolate;
 pub mod geometry;
+pub mod kinematic;
 pub mod metrics;
 pub mod model;
 pub mod nn;

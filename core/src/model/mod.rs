@@ -38,7 +38,7 @@
 //! ```
 
 mod arch;
-mod json;
+pub(crate) mod json;
 mod stream;
 
 use core::fmt;
