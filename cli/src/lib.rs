@@ -9,6 +9,7 @@ pub mod bundle;
 pub mod dataset;
 pub mod densify;
 pub mod eval;
+pub mod kinematic;
 pub mod overlay;
 pub mod prepare;
 pub mod score;

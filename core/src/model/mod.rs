@@ -38,9 +38,9 @@
 //! ```
 
 mod arch;
-mod json;
+pub(crate) mod json;
 mod regions;
-mod safetensors;
+pub(crate) mod safetensors;
 mod stream;
 
 pub use arch::{
