@@ -106,13 +106,20 @@ impl Bundle {
     /// observation stride.
     #[cfg(feature = "onnx")]
     pub fn onnx(&self) -> Result<OnnxBackend, BundleError> {
-        Ok(OnnxBackend::from_bytes(
-            self.encoder_onnx(),
-            self.policy_onnx(),
-            self.manifest().crop_size,
-        )?
-        .with_obs_stride(self.obs_stride())?)
+        Ok(onnx_backend(&self.verified)?)
     }
+}
+
+/// The tract backend on a verified bundle's ONNX graphs (from a folder or embedded), with
+/// the manifest's crop and observation stride.
+#[cfg(feature = "onnx")]
+pub fn onnx_backend(bundle: &sutureformer_bundle::Bundle) -> Result<OnnxBackend, OnnxError> {
+    OnnxBackend::from_bytes(
+        bundle.encoder_onnx(),
+        bundle.policy_onnx(),
+        bundle.manifest().crop_size,
+    )?
+    .with_obs_stride(bundle.obs_stride())
 }
 
 #[cfg(test)]

@@ -434,6 +434,20 @@ impl Dataset {
         })
     }
 
+    /// A dataset of no trajectories rooted at `dir`, for loading one loose labels file
+    /// ([`Dataset::load`] of a [`TrajectoryRef`] whose frames live in `dir`): its frame
+    /// size comes from the labels' own `width`/`height`, else the first frame image.
+    pub fn loose(dir: &Path) -> Self {
+        Self {
+            root: dir.to_path_buf(),
+            manifest: None,
+            splits: None,
+            trajectories: Vec::new(),
+            frame: None,
+            declared: None,
+        }
+    }
+
     /// Declares the frame size (`--frame-size`) of a dataset that may record it nowhere
     /// (no `dataset.json`, no `width`/`height` in the labels, no frames). Where the dataset
     /// does record it, the two must agree: `dataset.json` is checked here, the labels and

@@ -29,6 +29,12 @@ struct Cli {
 
 #[derive(Debug, Subcommand)]
 enum Command {
+    /// The main job: predict a clip's needle-tip path and write prediction.json,
+    /// overlay.png and clip.gif. With no arguments: the embedded synthetic clip and the
+    /// embedded model (for now a random-weight stand-in until the trained student lands).
+    Predict(sutureformer::predict::Args),
+    /// Overlays for one trajectory, or a contact sheet of a split, worst ADE first.
+    Render(sutureformer::render::Args),
     /// Densify expert keyframes into a per-frame labels file (natural cubic spline).
     Densify {
         /// Input JSON: {"width": W, "height": H, "keyframes": [{"frame_index": i, "x": .., "y": ..}, ...]}.
@@ -238,6 +244,16 @@ fn open_dataset(
 
 fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
     match cli.command {
+        Command::Predict(args) => {
+            let summary = sutureformer::predict::run(&args)?;
+            match args.format {
+                sutureformer::predict::SummaryFormat::Text => print!("{}", summary.text()),
+                sutureformer::predict::SummaryFormat::Json => {
+                    println!("{}", serde_json::to_string(&summary)?)
+                }
+            }
+        }
+        Command::Render(args) => print!("{}", sutureformer::render::run(&args)?),
         Command::Densify { keyframes, out } => {
             let n = sutureformer::densify::run(&keyframes, &out)?;
             eprintln!("wrote {n} labels to {}", out.display());

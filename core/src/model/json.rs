@@ -389,7 +389,8 @@ mod tests {
 
     #[test]
     fn cursor_values() {
-        let text = br#" {"a": [1, -2.5e3, "x", true, false, null, [], {}], "b": {"c": [{"d": 0}]}} "#;
+        let text =
+            br#" {"a": [1, -2.5e3, "x", true, false, null, [], {}], "b": {"c": [{"d": 0}]}} "#;
         let mut c = Cursor::new(text, 0);
         assert_eq!(c.value().unwrap(), &text[1..text.len() - 1]);
         c.end().unwrap();
@@ -397,10 +398,22 @@ mod tests {
         assert_eq!(c.value().unwrap(), b"[1, 2]");
         assert_eq!(c.value().unwrap(), b"3");
         let bad: [&[u8]; 9] = [
-            b"[1,]", b"[1 2]", b"{\"a\" 1}", b"tru", b"nul", b"-", b"[", b"", b"{\"a\":}",
+            b"[1,]",
+            b"[1 2]",
+            b"{\"a\" 1}",
+            b"tru",
+            b"nul",
+            b"-",
+            b"[",
+            b"",
+            b"{\"a\":}",
         ];
         for b in bad {
-            assert!(Cursor::new(b, 0).value().is_err(), "{:?}", core::str::from_utf8(b));
+            assert!(
+                Cursor::new(b, 0).value().is_err(),
+                "{:?}",
+                core::str::from_utf8(b)
+            );
         }
         // MAX_DEPTH + 1 nested arrays are refused, MAX_DEPTH accepted.
         let mut deep = [b'['; 2 * MAX_DEPTH + 2];
@@ -409,5 +422,4 @@ mod tests {
         let ok = &deep[1..2 * MAX_DEPTH + 1];
         assert_eq!(Cursor::new(ok, 0).value().unwrap(), ok);
     }
-
 }
