@@ -284,7 +284,7 @@ impl Clip {
         ];
         // the grasper: its own random stream, so it is independent of everything above
         let mut grng = Rng::new(key(&[clip_key, TAG_GRASPER]));
-        let axis = rot2(nu, grng.uniform(-60.0, 60.0) * DEG);
+        let axis = rot2(nu, grng.uniform(-80.0, 80.0) * DEG);
         let g_elev = grng.uniform(25.0, 45.0) * DEG;
         let pull_dist = rng.draw(cfg.pull_distance) * unit;
         let pull = [

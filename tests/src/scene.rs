@@ -10,11 +10,11 @@ pub const GOLDEN_VERSION: &str = "0.2.0";
 
 /// [`render_hashes`] for generator version [`GOLDEN_VERSION`].
 pub const GOLDEN: [u64; 5] = [
-    0xce85_ea77_e81a_1758,
-    0x6a2a_40b6_4a90_f6c6,
-    0x1f53_4317_6c96_96e4,
-    0x4ac6_98ce_2410_6481,
-    0x86db_e6f6_5be1_d5bd,
+    0x3827_db4a_321e_dfba,
+    0x23aa_2345_0ced_ccd1,
+    0x6a94_d385_ac76_b66d,
+    0x5898_bd6a_4140_f3d6,
+    0xdea6_3470_c2ec_8877,
 ];
 
 /// FNV-1a hashes of, in order: frame 10 of clip (1, 2) of seed 42 at 320×240 (RGB bytes);
