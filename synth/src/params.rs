@@ -1,8 +1,11 @@
 //! The scene parameters that shape a clip's future, as named numbers
-//! ([`Clip::scene_parameters`]): every one of them is visible to a person watching the
-//! frames before the tip enters the tissue (the needle, the wound, the grasper waiting
-//! beside the entry), so a model that reads these frames can know them; the observed
-//! path alone cannot.
+//! ([`Clip::scene_parameters`]): each is visible in the frames up to the entry (the
+//! needle's size, shape and pose, the grasper beside the entry point) or follows from what
+//! is visible there (the exit point, where the needle's circle meets the tissue; the
+//! grasper's waiting place at the exit, along its axis), so a model that reads these
+//! frames can know them; the observed path alone does not give them. What shapes the
+//! future but shows nowhere in advance (how far the grasper pulls, speeds, pauses,
+//! tremor) is not among them.
 
 use crate::clip::{Camera, Clip};
 use crate::grasper::Grasper;
