@@ -4,8 +4,7 @@
 
 use std::path::Path;
 
-use image::codecs::gif::{GifEncoder, Repeat};
-use image::{Delay, Frame, Rgb, RgbImage};
+use image::{Rgb, RgbImage};
 use rayon::prelude::*;
 use sutureformer_core::geometry::PixelPoint;
 use sutureformer_core::metrics::Protocol;
@@ -173,7 +172,7 @@ pub fn write_png(path: &Path, img: &RgbImage) -> Result<(), FigureError> {
 }
 
 /// The widest frame of the animation, pixels (larger clips are scaled down).
-pub const GIF_WIDTH: u32 = 640;
+pub const GIF_WIDTH: u32 = 480;
 /// Display time of one animation frame.
 pub const GIF_FRAME_MS: u32 = 50;
 /// Display time of the last animation frame.
@@ -218,6 +217,20 @@ fn frame_layers(p: &Prediction, t: usize) -> Vec<Layer> {
     out
 }
 
+/// Bits per channel kept in animation frames.
+pub const GIF_BITS: u32 = 4;
+
+/// The animation's frame size for a clip's, and the scale factor (at most 1).
+pub fn gif_size(frame: sutureformer_core::geometry::FrameSize) -> (u32, u32, f64) {
+    let (w, h) = (f64::from(frame.width()), f64::from(frame.height()));
+    let f = (f64::from(GIF_WIDTH) / w).min(1.0);
+    (
+        ((w * f).round() as u32).max(1),
+        ((h * f).round() as u32).max(1),
+        f,
+    )
+}
+
 /// Animation frame `t`, scaled to at most [`GIF_WIDTH`] wide.
 fn gif_frame(
     source: &Source,
@@ -226,11 +239,7 @@ fn gif_frame(
     legend: &[Layer],
 ) -> Result<RgbImage, FigureError> {
     let full = source.frame(t)?;
-    let f = (f64::from(GIF_WIDTH) / f64::from(full.width())).min(1.0);
-    let (w, h) = (
-        ((f64::from(full.width()) * f).round() as u32).max(1),
-        ((f64::from(full.height()) * f).round() as u32).max(1),
-    );
+    let (w, h, f) = gif_size(source.frame_size());
     let mut img = if f < 1.0 {
         image::imageops::resize(&full, w, h, image::imageops::FilterType::Triangle)
     } else {
@@ -263,13 +272,75 @@ fn gif_frame(
     Ok(img)
 }
 
+/// Colours every animation frame keeps exactly: the paths', the text's and the dots' rim.
+const EXACT: [Rgb<u8>; 6] = [
+    OBSERVED,
+    TRUTH,
+    BASELINE,
+    PREDICTION,
+    Rgb([240, 240, 240]),
+    Rgb([20, 20, 20]),
+];
+
+/// An animation frame's palette (RGB triplets, at most 256) and pixel indices: the
+/// [`EXACT`] colours, then the most frequent colours at [`GIF_BITS`] bits per channel
+/// (the middle of each bin); every other pixel takes its bin's nearest palette entry.
+/// Sensor noise in the low bits would otherwise defeat the GIF's LZW compression, and a
+/// quantiser trained on the whole frame would drop the thin paths' colours.
+pub fn quantize(img: &RgbImage) -> (Vec<u8>, Vec<u8>) {
+    const SHIFT: u32 = 8 - GIF_BITS;
+    const BINS: usize = 1 << (3 * GIF_BITS);
+    let bin = |p: &Rgb<u8>| -> usize {
+        let [r, g, b] = p.0.map(|c| usize::from(c >> SHIFT));
+        (r << (2 * GIF_BITS)) | (g << GIF_BITS) | b
+    };
+    let centre = |k: usize| -> [u8; 3] {
+        let m = (1usize << GIF_BITS) - 1;
+        let half = 1u8 << (SHIFT - 1);
+        [k >> (2 * GIF_BITS), k >> GIF_BITS, k].map(|c| (((c & m) as u8) << SHIFT) | half)
+    };
+    let exact = |p: &Rgb<u8>| EXACT.iter().position(|e| e == p);
+    let mut counts = vec![0u32; BINS];
+    for p in img.pixels() {
+        if exact(p).is_none() {
+            counts[bin(p)] += 1;
+        }
+    }
+    let mut used: Vec<usize> = (0..BINS).filter(|&k| counts[k] > 0).collect();
+    used.sort_by(|&a, &b| counts[b].cmp(&counts[a]).then(a.cmp(&b)));
+    let mut palette: Vec<[u8; 3]> = EXACT.iter().map(|c| c.0).collect();
+    palette.extend(used.iter().take(256 - EXACT.len()).map(|&k| centre(k)));
+    let mut table = vec![0u8; BINS];
+    for &k in &used {
+        let c = centre(k);
+        let d = |q: &[u8; 3]| -> u32 {
+            q.iter()
+                .zip(c)
+                .map(|(&a, b)| (i32::from(a) - i32::from(b)).unsigned_abs().pow(2))
+                .sum()
+        };
+        let (i, _) = palette
+            .iter()
+            .enumerate()
+            .skip(EXACT.len())
+            .min_by_key(|(i, q)| (d(q), *i))
+            .unwrap_or((0, &palette[0]));
+        table[k] = i as u8;
+    }
+    let indices = img
+        .pixels()
+        .map(|p| exact(p).map_or(table[bin(p)], |i| i as u8))
+        .collect();
+    (palette.concat(), indices)
+}
+
 /// Frames rendered at once (bounds memory: each is a whole frame while it is drawn).
 const GIF_BATCH: usize = 16;
 
 /// Writes the animated clip: every frame, the paths growing (or, in live mode, the
 /// prediction moving) frame by frame, the last frame held.
 pub fn write_gif(path: &Path, source: &Source, p: &Prediction) -> Result<(), FigureError> {
-    let encode_err = |e: image::ImageError| FigureError::Encode {
+    let encode_err = |e: gif::EncodingError| FigureError::Encode {
         path: path.to_path_buf(),
         message: e.to_string(),
     };
@@ -282,33 +353,42 @@ pub fn write_gif(path: &Path, source: &Source, p: &Prediction) -> Result<(), Fig
             ..l
         })
         .collect();
+    let n = source.len();
+    let (w, h, _) = gif_size(source.frame_size());
+    let too_big = |_| FigureError::Encode {
+        path: path.to_path_buf(),
+        message: format!("frame {w}x{h} is too large for a GIF"),
+    };
+    let (w16, h16) = (
+        u16::try_from(w).map_err(too_big)?,
+        u16::try_from(h).map_err(too_big)?,
+    );
     let mut bytes = Vec::new();
-    {
-        let mut enc = GifEncoder::new_with_speed(&mut bytes, 30);
-        enc.set_repeat(Repeat::Infinite).map_err(encode_err)?;
-        let n = source.len();
-        for start in (0..n).step_by(GIF_BATCH) {
-            let frames = (start..(start + GIF_BATCH).min(n))
-                .into_par_iter()
-                .map(|t| gif_frame(source, p, t, &legend))
-                .collect::<Result<Vec<_>, _>>()?;
-            for (i, img) in frames.into_iter().enumerate() {
-                let ms = if start + i + 1 == n {
-                    GIF_LAST_FRAME_MS
-                } else {
-                    GIF_FRAME_MS
-                };
-                let rgba = image::DynamicImage::ImageRgb8(img).into_rgba8();
-                enc.encode_frame(Frame::from_parts(
-                    rgba,
-                    0,
-                    0,
-                    Delay::from_numer_denom_ms(ms, 1),
-                ))
-                .map_err(encode_err)?;
-            }
+    let mut enc = gif::Encoder::new(&mut bytes, w16, h16, &[]).map_err(encode_err)?;
+    enc.set_repeat(gif::Repeat::Infinite).map_err(encode_err)?;
+    for start in (0..n).step_by(GIF_BATCH) {
+        let frames = (start..(start + GIF_BATCH).min(n))
+            .into_par_iter()
+            .map(|t| Ok(quantize(&gif_frame(source, p, t, &legend)?)))
+            .collect::<Result<Vec<_>, FigureError>>()?;
+        for (i, (palette, indices)) in frames.into_iter().enumerate() {
+            let ms = if start + i + 1 == n {
+                GIF_LAST_FRAME_MS
+            } else {
+                GIF_FRAME_MS
+            };
+            let frame = gif::Frame {
+                width: w16,
+                height: h16,
+                delay: (ms / 10) as u16,
+                palette: Some(palette),
+                buffer: std::borrow::Cow::Owned(indices),
+                ..gif::Frame::default()
+            };
+            enc.write_frame(&frame).map_err(encode_err)?;
         }
     }
+    drop(enc);
     atomic::write_atomic(path, &bytes)?;
     Ok(())
 }
