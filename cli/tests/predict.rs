@@ -469,7 +469,8 @@ fn render_a_trajectory_and_a_split() {
         .collect();
     let hold_ade = kf.iter().sum::<f64>() / kf.len() as f64;
     let got = rows[0]["ade"][2].as_f64().unwrap();
-    assert!((got - hold_ade).abs() < 1e-6, "{got} vs {hold_ade}");
+    // Extrapolators run in f32 normalised coordinates: a few 1e-5 px from the exact hold.
+    assert!((got - hold_ade).abs() < 1e-3, "{got} vs {hold_ade}");
 
     // One trajectory's overlay at full size.
     let o = bin()
