@@ -2,7 +2,8 @@
 //! method on every selected trajectory, scored under both protocols.
 //!
 //! Methods are the non-learned extrapolators (`hold`, `constant-velocity`, `quadratic`,
-//! `circle`) and model bundles (a folder, or a name under `models/`). A bundle runs with
+//! `circle`), the learned `kinematic` predictor (fitted on the dataset's train split) and
+//! model bundles (a folder, or a name under `models/`). A bundle runs with
 //! its own guidance mode, observation stride and test-time extrapolator, unless
 //! [`Guidance`] overrides the extrapolator (the guidance-sensitivity study of §10;
 //! `oracle` gives it the true future points, an upper bound no deployment has).
@@ -16,6 +17,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{PixelPoint, Point};
+use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::metrics::{self, Aggregate, Mean, Protocol, Scores};
 use sutureformer_core::model::{Model, Runtime, kept_frame};
 use sutureformer_core::observe::{Track, observation};
@@ -41,7 +43,7 @@ pub enum EvalError {
     Frames(#[from] PrepareError),
     /// A method name is neither an extrapolator nor a bundle.
     #[error(
-        "unknown method `{0}`: expected hold, constant-velocity, quadratic, circle, a bundle folder, or a bundle name under models/"
+        "unknown method `{0}`: expected hold, constant-velocity, quadratic, circle, kinematic, a bundle folder, or a bundle name under models/"
     )]
     UnknownMethod(String),
     /// A bundle was trained for the other setting.
@@ -116,12 +118,31 @@ pub enum Method {
     Extrapolator(Extrapolator),
     /// A model bundle.
     Bundle(Box<Bundle>),
+    /// The learned kinematic predictor (method.md §7): its fitted weights file.
+    Kinematic(Vec<u8>),
 }
 
-/// Resolves a method name: an extrapolator, a bundle folder, or a folder under `models`.
-pub fn resolve(name: &str, models: &Path) -> Result<Method, EvalError> {
+/// Resolves a method name: an extrapolator, `kinematic` (fitted on `data`'s `train`
+/// split, its ridge strength chosen on `val`, as `baseline --method kinematic` does), a
+/// bundle folder, or a folder under `models`.
+pub fn resolve(
+    name: &str,
+    models: &Path,
+    data: &Dataset,
+    setting: Setting,
+) -> Result<Method, EvalError> {
     if let Ok(e) = name.parse::<Extrapolator>() {
         return Ok(Method::Extrapolator(e));
+    }
+    if name == "kinematic" {
+        let fit = crate::kinematic::fit(data, "train", "val", setting, false).map_err(|e| {
+            EvalError::Run {
+                method: name.to_string(),
+                trajectory: "(fit on the train split)".to_string(),
+                message: e.to_string(),
+            }
+        })?;
+        return Ok(Method::Kinematic(fit.bytes));
     }
     let candidates = [PathBuf::from(name), models.join(name)];
     for dir in candidates {
@@ -234,6 +255,13 @@ fn predict(
         Method::Extrapolator(e) => e
             .extrapolate(&observed, t.frame, &mut path)
             .map_err(|e| run_err(e.to_string()))?,
+        Method::Kinematic(bytes) => {
+            let model = Kinematic::from_safetensors(bytes).map_err(|e| run_err(e.to_string()))?;
+            let is_kf: Vec<bool> = t.labels[..s.n_obs].iter().map(|l| l.is_keyframe).collect();
+            model
+                .predict(&observed, &is_kf, &[], &mut path)
+                .map_err(|e| run_err(e.to_string()))?;
+        }
         Method::Bundle(bundle) => {
             let goals = match options.guidance {
                 Guidance::Oracle => t

@@ -109,12 +109,13 @@ enum Command {
         /// Split file for datasets without dataset.json (or to override its split).
         #[arg(long)]
         splits: Option<PathBuf>,
-        /// Methods, comma-separated: hold, constant-velocity, quadratic, circle, and model
-        /// bundles (a folder, or a name under --models).
+        /// Methods, comma-separated: hold, constant-velocity, quadratic, circle, kinematic
+        /// (fitted on the dataset's train split) and model bundles (a folder, or a name
+        /// under --models).
         #[arg(
             long,
             value_delimiter = ',',
-            default_value = "hold,constant-velocity,quadratic,circle"
+            default_value = "hold,constant-velocity,quadratic,circle,kinematic"
         )]
         methods: Vec<String>,
         /// Where bundle names are looked up.
@@ -437,7 +438,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             let (source, check_frames) = frame_source(&dataset, frames, &data)?;
             let methods = methods
                 .iter()
-                .map(|m| Ok((m.clone(), eval::resolve(m, &models)?)))
+                .map(|m| Ok((m.clone(), eval::resolve(m, &models, &dataset, setting)?)))
                 .collect::<Result<Vec<_>, eval::EvalError>>()?;
             let options = eval::Options {
                 setting,

@@ -71,12 +71,12 @@ fn extrapolators_equal_baseline_plus_score() {
                 "--setting",
                 setting,
                 "--methods",
-                "hold,circle",
+                "hold,circle,kinematic",
                 "--protocol",
                 "both",
             ],
         );
-        for method in ["hold", "circle"] {
+        for method in ["hold", "circle", "kinematic"] {
             let pred = d.path().join(format!("{method}-{setting}.json"));
             bin()
                 .args(["baseline", "--setting", setting, "--method", method])
