@@ -39,7 +39,9 @@ use crate::synth::SCENE_FILE;
 pub const ANCHORS: usize = 12;
 /// The ridge strengths tried, strongest first (relative to the number of trajectories,
 /// on standardised features).
-pub const LAMBDAS: [f64; 9] = [100.0, 30.0, 10.0, 3.0, 1.0, 0.3, 0.1, 0.03, 0.01];
+pub const LAMBDAS: [f64; 13] = [
+    100.0, 30.0, 10.0, 3.0, 1.0, 0.3, 0.1, 0.03, 0.01, 3e-3, 1e-3, 3e-4, 1e-4,
+];
 /// Feature standard deviations below this count as constant (scale 1).
 pub const MIN_SCALE: f64 = 1e-9;
 /// The `__metadata__` key holding the scene feature names.
@@ -351,12 +353,12 @@ pub fn fit(
     let mut g = DMatrix::<f64>::zeros(nf, nf);
     let mut b = DMatrix::<f64>::zeros(nf, no);
     for (xi, yi) in x.chunks_exact(nf).zip(y.chunks_exact(no)) {
-        for r in 0..nf {
-            for c in 0..nf {
-                g[(r, c)] += xi[r] * xi[c];
+        for (r, &xr) in xi.iter().enumerate() {
+            for (c, &xc) in xi.iter().enumerate() {
+                g[(r, c)] += xr * xc;
             }
-            for c in 0..no {
-                b[(r, c)] += xi[r] * yi[c];
+            for (c, &yc) in yi.iter().enumerate() {
+                b[(r, c)] += xr * yc;
             }
         }
     }

@@ -132,7 +132,7 @@ fn deterministic_and_better_than_hold() {
         // The weights file is valid safetensors for an independent reader.
         let bytes = std::fs::read(&w1).unwrap();
         let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
-        let mut names: Vec<String> = st.names().into_iter().cloned().collect();
+        let mut names: Vec<String> = st.names().into_iter().map(str::to_string).collect();
         names.sort();
         let mut want: Vec<String> = TENSORS.iter().map(|t| t.to_string()).collect();
         want.sort();
@@ -190,6 +190,10 @@ fn write_scenes(data: &Path, extra_key_in: Option<&str>) {
     }
 }
 
+fn refs(v: &[String]) -> Vec<&str> {
+    v.iter().map(String::as_str).collect()
+}
+
 #[test]
 fn scene_features_are_used_and_checked() {
     let d = tempfile::tempdir().unwrap();
@@ -217,7 +221,6 @@ fn scene_features_are_used_and_checked() {
         v.extend(extra.iter().map(|s| s.to_string()));
         v
     };
-    let refs = |v: &[String]| v.iter().map(String::as_str).collect::<Vec<_>>();
     // Without scene files.
     let ds = Dataset::open(&data, None).unwrap();
     for r in ds.trajectories() {
