@@ -174,6 +174,17 @@ pub enum Scene {
     Names(Vec<String>),
 }
 
+/// The examples of a split, with what the setting skipped and the scene names used.
+#[derive(Debug, Clone)]
+pub struct Examples {
+    /// One per scored trajectory, in dataset order.
+    pub examples: Vec<Example>,
+    /// Trajectories the setting skips, with the reason.
+    pub skipped: Vec<(String, String)>,
+    /// The scene value names of every example (empty without scene features).
+    pub scene_names: Vec<String>,
+}
+
 /// The examples of a split (`None`: every trajectory), with the trajectories the setting
 /// skips and the scene names used.
 pub fn examples(
@@ -181,7 +192,7 @@ pub fn examples(
     split_name: Option<&str>,
     setting: Setting,
     scene: Scene,
-) -> Result<(Vec<Example>, Vec<(String, String)>, Vec<String>), KinematicError> {
+) -> Result<Examples, KinematicError> {
     let mut names = match &scene {
         Scene::Names(n) => Some(n.clone()),
         Scene::None => Some(Vec::new()),
@@ -220,7 +231,11 @@ pub fn examples(
             truth_keyframes: t.labels[s.n_obs..].iter().map(|l| l.is_keyframe).collect(),
         });
     }
-    Ok((out, skipped, names.unwrap_or_default()))
+    Ok(Examples {
+        examples: out,
+        skipped,
+        scene_names: names.unwrap_or_default(),
+    })
 }
 
 /// Predicts every example, in pixels.
@@ -301,13 +316,17 @@ pub fn fit(
     setting: Setting,
     scene: bool,
 ) -> Result<Fit, KinematicError> {
-    let (train_ex, _, names) = examples(
+    let Examples {
+        examples: train_ex,
+        scene_names: names,
+        ..
+    } = examples(
         data,
         Some(train),
         setting,
         if scene { Scene::Discover } else { Scene::None },
     )?;
-    let (val_ex, _, _) = examples(data, Some(val), setting, Scene::Names(names.clone()))?;
+    let val_ex = examples(data, Some(val), setting, Scene::Names(names.clone()))?.examples;
     if train_ex.is_empty() {
         return Err(KinematicError::Fit(format!(
             "split {train:?} has no trajectory the setting {setting} predicts"
@@ -568,7 +587,11 @@ pub fn predict(
     model: &Kinematic<'_>,
     names: &[String],
 ) -> Result<BaselineOutput, KinematicError> {
-    let (ex, skipped, _) = examples(data, split_name, setting, Scene::Names(names.to_vec()))?;
+    let Examples {
+        examples: ex,
+        skipped,
+        ..
+    } = examples(data, split_name, setting, Scene::Names(names.to_vec()))?;
     let predictions = predict_examples(model, &ex)?
         .into_iter()
         .map(|(k, v)| (k, v.into_iter().map(|p| [p.x, p.y]).collect()))

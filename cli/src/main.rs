@@ -15,7 +15,6 @@ use sutureformer::kinematic;
 use sutureformer::prepare;
 use sutureformer::score::{self, Format};
 use sutureformer::synth;
-use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::FrameSize;
 use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::metrics::Protocol;
