@@ -13,8 +13,8 @@ use safetensors::{Dtype, SafeTensors};
 use sutureformer_core::geometry::FrameSize;
 use sutureformer_core::observe::{self, Track};
 
-pub use crate::run::{B, BUNDLES, Bundle, HASHES, P, T, committed_hash};
 use crate::run::{self, manifest};
+pub use crate::run::{B, BUNDLES, Bundle, HASHES, P, T, committed_hash};
 
 /// The data of tensor `name`, checked to be `dtype` with `len` elements.
 fn tensor<'a>(st: &SafeTensors<'a>, name: &str, dtype: Dtype, len: usize) -> Result<&'a [u8]> {

@@ -266,7 +266,9 @@ pub fn manifest(b: &Bundle) -> Result<Manifest> {
             b"delta_max" => delta_max
                 .replace(text.parse::<f64>().map(|v| v as f32))
                 .is_some(),
-            b"guidance_mode" => mode.replace(unquoted.map(str::parse::<GuidanceMode>)).is_some(),
+            b"guidance_mode" => mode
+                .replace(unquoted.map(str::parse::<GuidanceMode>))
+                .is_some(),
             b"extrapolator" => extrapolator
                 .replace(unquoted.map(str::parse::<Extrapolator>))
                 .is_some(),
@@ -364,7 +366,9 @@ fn find<'a>(file: &'a [u8], name: &str) -> core::result::Result<Tensor<'a>, &'st
         return Err("entry lacks dtype, shape or two data_offsets");
     };
     let numel = numel.ok_or("shape overflows")?;
-    let data = data.get(begin..end).ok_or("data offsets outside the file")?;
+    let data = data
+        .get(begin..end)
+        .ok_or("data offsets outside the file")?;
     Ok(Tensor { dtype, numel, data })
 }
 
@@ -540,7 +544,15 @@ pub struct Sizes {
 }
 
 fn output_len(d: usize, f: usize, n_pred: usize) -> [usize; 7] {
-    [B * T * f, B * T * d, B * d, P * 9, P, B * n_pred * 2, B * n_pred * 2]
+    [
+        B * T * f,
+        B * T * d,
+        B * d,
+        P * 9,
+        P,
+        B * n_pred * 2,
+        B * n_pred * 2,
+    ]
 }
 
 /// The native model of a golden folder, configured from its manifest as a bundle loader

@@ -162,6 +162,24 @@ impl Predictor {
         Ok(self.0.push_rgba(rgba, width, height, x, y, confidence)?)
     }
 
+    /// Pushes the next frame from its `S×S` RGB window (HWC, `S = cropSize`) centred on
+    /// integer tip pixel `(x, y)` of a `width × height` frame (what `pushRgba` cuts out
+    /// of a full frame; `SynthClip.renderWindow` renders exactly that).
+    #[wasm_bindgen(js_name = pushWindow)]
+    pub fn push_window(
+        &mut self,
+        window: &[u8],
+        width: u32,
+        height: u32,
+        x: i64,
+        y: i64,
+        confidence: f64,
+    ) -> Result<(), JsError> {
+        Ok(self
+            .0
+            .push_window(window, width, height, x, y, confidence)?)
+    }
+
     /// Predicts the tip over the next `n` frames.
     pub fn predict(&mut self, n: usize) -> Result<Prediction, JsError> {
         let p = self.0.predict(n)?;
@@ -407,6 +425,15 @@ impl SynthClip {
         let f = self.0.frame_size();
         let mut out = vec![0u8; f.width() as usize * f.height() as usize * 4];
         self.0.render_rgba(frame, &mut out)?;
+        Ok(out)
+    }
+
+    /// The `crop × crop` RGB window (HWC) of frame `frame` centred on pixel `(x, y)`,
+    /// rendering only the window (for `Predictor.pushWindow`).
+    #[wasm_bindgen(js_name = renderWindow)]
+    pub fn render_window(&self, frame: u32, x: i64, y: i64, crop: u32) -> Result<Vec<u8>, JsError> {
+        let mut out = vec![0u8; crop as usize * crop as usize * 3];
+        self.0.render_window(frame, x, y, crop, &mut out)?;
         Ok(out)
     }
 

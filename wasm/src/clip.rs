@@ -103,6 +103,30 @@ impl SynthClip {
         })
     }
 
+    /// Renders the `crop × crop` window of frame `frame` centred on pixel `(cx, cy)` (as
+    /// core's crop: top-left `(cx - crop/2, cy - crop/2)`) as HWC RGB into `out`: the same
+    /// bytes as cutting it out of [`render_rgba`](Self::render_rgba), computing only the
+    /// window.
+    pub fn render_window(
+        &self,
+        frame: u32,
+        cx: i64,
+        cy: i64,
+        crop: u32,
+        out: &mut [u8],
+    ) -> Result<(), Error> {
+        let half = i64::from(crop / 2);
+        self.clip.render_window(
+            frame,
+            cx.saturating_sub(half),
+            cy.saturating_sub(half),
+            crop,
+            crop,
+            out,
+        )?;
+        Ok(())
+    }
+
     /// Renders frame `frame` as RGBA (`W×H×4`, alpha 255) into `out`.
     pub fn render_rgba(&mut self, frame: u32, out: &mut [u8]) -> Result<(), Error> {
         let n = self.rgb.len() / 3 * 4;

@@ -309,6 +309,47 @@ impl Predictor {
         y: f64,
         confidence: f64,
     ) -> Result<(), Error> {
+        let frame = self.check_push(width, height, confidence)?;
+        let (px, py) = tip_pixel(frame, x, y)?;
+        let s = self.model().crop();
+        rgba_window(rgba, frame, px, py, s, &mut self.window)?;
+        self.push_crop(frame, px, py, confidence)
+    }
+
+    /// Pushes the next frame from the `S×S` RGB window (HWC, `S = cropSize`) centred on
+    /// its tip pixel `(x, y)` of a `width × height` frame — what [`push_rgba`](Self::push_rgba)
+    /// cuts out of a full frame — for a source that renders only the window (the
+    /// synthetic clip's [`crate::clip::SynthClip::render_window`]).
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_window(
+        &mut self,
+        window: &[u8],
+        width: u32,
+        height: u32,
+        x: i64,
+        y: i64,
+        confidence: f64,
+    ) -> Result<(), Error> {
+        let frame = self.check_push(width, height, confidence)?;
+        if frame.clamp_int(x, y) != (x, y) {
+            return Err(Error::argument(
+                "tip pixel",
+                format!("({x}, {y}) is outside the {width}x{height} frame"),
+            ));
+        }
+        let s = self.model().crop();
+        if window.len() != 3 * s * s {
+            return Err(Error::argument(
+                "crop window",
+                format!("{} bytes, S*S*3 = {} expected", window.len(), 3 * s * s),
+            ));
+        }
+        self.window.copy_from_slice(window);
+        self.push_crop(frame, x, y, confidence)
+    }
+
+    /// Checks a frame's size and confidence against the clip and the capacity.
+    fn check_push(&self, width: u32, height: u32, confidence: f64) -> Result<FrameSize, Error> {
         let frame = FrameSize::new(width, height).during("frame size")?;
         if let Some(f) = self.frame.filter(|&f| f != frame) {
             return Err(Error::argument(
@@ -326,8 +367,7 @@ impl Predictor {
                 format!("{confidence} is not in [0, 1]"),
             ));
         }
-        let t = self.len();
-        if t >= self.capacity {
+        if self.len() >= self.capacity {
             return Err(Error::argument(
                 "frames",
                 format!(
@@ -336,10 +376,20 @@ impl Predictor {
                 ),
             ));
         }
-        let (px, py) = tip_pixel(frame, x, y)?;
+        Ok(frame)
+    }
+
+    /// Pushes the crop in `self.window` of the frame whose tip pixel is `(px, py)`.
+    fn push_crop(
+        &mut self,
+        frame: FrameSize,
+        px: i64,
+        py: i64,
+        confidence: f64,
+    ) -> Result<(), Error> {
+        let t = self.len();
         let s = self.model().crop();
         let mode = self.model().guidance();
-        rgba_window(rgba, frame, px, py, s, &mut self.window)?;
         observe::window_to_chw(&self.window, s, &mut self.chw).during("crop")?;
         let coord = frame.to_normalized(PixelPoint::new(px as f64, py as f64));
         self.points.push((px, py));

@@ -165,6 +165,26 @@ tests! {
         assert!(bad("not json").contains("labels file"));
     }
 
+    fn rendered_windows_stream_like_full_frames() {
+        let mut c = SynthClip::embedded().unwrap();
+        let f = c.frame_size();
+        let (w, h) = (f.width(), f.height());
+        let mut a = Predictor::new(embedded::bundle().unwrap(), None).unwrap();
+        let mut b = Predictor::new(embedded::bundle().unwrap(), None).unwrap();
+        let s = a.model().crop();
+        let mut rgba = vec![0u8; w as usize * h as usize * 4];
+        let mut win = vec![0u8; 3 * s * s];
+        for (t, l) in c.labels().to_vec().iter().enumerate().take(3) {
+            c.render_rgba(t as u32, &mut rgba).unwrap();
+            a.push_rgba(&rgba, w, h, l.x as f64, l.y as f64, l.confidence).unwrap();
+            c.render_window(t as u32, l.x, l.y, s as u32, &mut win).unwrap();
+            b.push_window(&win, w, h, l.x, l.y, l.confidence).unwrap();
+        }
+        assert_eq!(a.predict(5).unwrap(), b.predict(5).unwrap());
+        assert!(b.push_window(&win, w, h, -1, 0, 1.0).is_err());
+        assert!(b.push_window(&win[1..], w, h, 0, 0, 1.0).is_err());
+    }
+
     fn the_embedded_clip_has_densified_labels_and_renders_rgba() {
         let mut c = SynthClip::embedded().unwrap();
         let n = c.n_frames() as usize;

@@ -56,7 +56,7 @@ pub fn frame(t: usize) -> Vec<u8> {
 
 /// Confidence of test frame `t` (keyframes every 4th frame).
 pub fn confidence(t: usize) -> f64 {
-    if t % 4 == 0 { 1.0 } else { 0.625 }
+    if t.is_multiple_of(4) { 1.0 } else { 0.625 }
 }
 
 /// A golden bundle of `tests/golden/`, verified.
