@@ -171,13 +171,13 @@ impl Predictor {
         window: &[u8],
         width: u32,
         height: u32,
-        x: i64,
-        y: i64,
+        x: i32,
+        y: i32,
         confidence: f64,
     ) -> Result<(), JsError> {
         Ok(self
             .0
-            .push_window(window, width, height, x, y, confidence)?)
+            .push_window(window, width, height, x.into(), y.into(), confidence)?)
     }
 
     /// Predicts the tip over the next `n` frames.
@@ -257,16 +257,6 @@ impl Labels {
     pub fn length(&self) -> usize {
         self.frames.len()
     }
-
-    /// Observed frames under `setting` (`kf6`/`kf3`): labels `0..nObs` are observed,
-    /// the rest predicted (core's kfK split).
-    #[wasm_bindgen(js_name = observedFrames)]
-    pub fn observed_frames(&self, setting_name: &str) -> Result<usize, JsError> {
-        let s = setting(setting_name)?;
-        let split = split::split(self.keyframe.iter().map(|&k| k != 0), s)
-            .map_err(|skip| Error::argument("setting", format!("{s}: {skip}")))?;
-        Ok(split.n_obs)
-    }
 }
 
 impl From<Vec<sutureformer_core::annotate::Label>> for Labels {
@@ -302,6 +292,17 @@ pub fn densify(frames: &[u32], xy: &[f64], width: u32, height: u32) -> Result<La
         })
         .collect();
     Ok(analysis::densify(&keyframes, frame_size(width, height)?)?.into())
+}
+
+/// Observed frames under `setting` (`kf6`/`kf3`) of a trajectory with these per-frame
+/// keyframe flags (1 = keyframe): frames `0..n` are observed, the rest predicted (core's
+/// kfK split, method.md §2).
+#[wasm_bindgen(js_name = observedFrames)]
+pub fn observed_frames(is_keyframe: &[u8], setting_name: &str) -> Result<usize, JsError> {
+    let s = setting(setting_name)?;
+    let split = split::split(is_keyframe.iter().map(|&k| k != 0), s)
+        .map_err(|skip| Error::argument("setting", format!("{s}: {skip}")))?;
+    Ok(split.n_obs)
 }
 
 /// Parses a labels file in the reference format for a `width × height` clip.
@@ -431,9 +432,10 @@ impl SynthClip {
     /// The `crop × crop` RGB window (HWC) of frame `frame` centred on pixel `(x, y)`,
     /// rendering only the window (for `Predictor.pushWindow`).
     #[wasm_bindgen(js_name = renderWindow)]
-    pub fn render_window(&self, frame: u32, x: i64, y: i64, crop: u32) -> Result<Vec<u8>, JsError> {
+    pub fn render_window(&self, frame: u32, x: i32, y: i32, crop: u32) -> Result<Vec<u8>, JsError> {
         let mut out = vec![0u8; crop as usize * crop as usize * 3];
-        self.0.render_window(frame, x, y, crop, &mut out)?;
+        self.0
+            .render_window(frame, x.into(), y.into(), crop, &mut out)?;
         Ok(out)
     }
 

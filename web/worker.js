@@ -1,0 +1,140 @@
+// The inference worker: owns the wasm predictor (the embedded student, or a bundle the
+// user loads) and the embedded synthetic clip, so the page never blocks on the model.
+// Messages are {id, type, ...}; every reply is {id, ok: true, ...} or {id, ok: false,
+// message} (a wasm error is a JS exception carrying the Rust error's message).
+import init, * as wasm from './pkg/sutureformer_wasm.js';
+
+let predictor = null;
+let clip = null;
+let clipLabels = null;
+
+function modelInfo() {
+  return {
+    name: predictor.name,
+    guidanceMode: predictor.guidanceMode,
+    setting: predictor.setting,
+    extrapolator: predictor.extrapolator,
+    cropSize: predictor.cropSize,
+    obsStride: predictor.obsStride,
+    capacity: predictor.capacity,
+  };
+}
+
+function labelsObject(l) {
+  return { frames: l.frames, xy: l.xy, confidence: l.confidence, isKeyframe: l.isKeyframe };
+}
+
+function predictAfterPush(nPred, t0) {
+  const out = { length: predictor.length };
+  if (nPred > 0) {
+    const p = predictor.predict(nPred);
+    out.positions = p.positions;
+    out.goals = p.goals;
+    p.free();
+  }
+  out.ms = performance.now() - t0;
+  return out;
+}
+
+const handlers = {
+  async init() {
+    const t0 = performance.now();
+    await init();
+    predictor = wasm.Predictor.embedded();
+    clip = wasm.SynthClip.embedded();
+    clipLabels = clip.labels();
+    return {
+      simd128: wasm.simd128(),
+      initMs: performance.now() - t0,
+      model: modelInfo(),
+      clip: {
+        width: clip.width,
+        height: clip.height,
+        nFrames: clip.nFrames,
+        fps: clip.fps,
+        labels: labelsObject(clipLabels),
+        truth: clip.truth(),
+      },
+    };
+  },
+  loadBundle({ manifest, weights, encoder, policy }) {
+    const next = wasm.Predictor.fromBundle(manifest, weights, encoder, policy);
+    predictor.free();
+    predictor = next;
+    return { model: modelInfo() };
+  },
+  reset() {
+    predictor.reset();
+    return {};
+  },
+  // Streams clip frames up to `t` (from the window around each frame's label, rendered
+  // alone: the same bytes as cutting it out of the full frame), then predicts `nPred`.
+  clipStep({ t, nPred }) {
+    const t0 = performance.now();
+    if (t < predictor.length) predictor.reset();
+    const s = predictor.cropSize;
+    const xy = clipLabels.xy;
+    const conf = clipLabels.confidence;
+    while (predictor.length <= t) {
+      const k = predictor.length;
+      const x = xy[2 * k];
+      const y = xy[2 * k + 1];
+      const window = clip.renderWindow(k, x, y, s);
+      predictor.pushWindow(window, clip.width, clip.height, x, y, conf[k]);
+    }
+    return predictAfterPush(nPred, t0);
+  },
+  // One frame of a user's video or live stream (RGBA bytes), then a prediction.
+  pushFrame({ rgba, width, height, x, y, confidence, nPred }) {
+    const t0 = performance.now();
+    predictor.pushRgba(new Uint8Array(rgba), width, height, x, y, confidence);
+    return predictAfterPush(nPred, t0);
+  },
+  densify({ frames, xy, width, height }) {
+    return { labels: labelsObject(wasm.densify(frames, xy, width, height)) };
+  },
+  parseLabels({ text, width, height }) {
+    return { labels: labelsObject(wasm.parseLabels(new TextEncoder().encode(text), width, height)) };
+  },
+  observedFrames({ isKeyframe, setting }) {
+    return { nObs: wasm.observedFrames(isKeyframe, setting) };
+  },
+  extrapolate({ method, observed, width, height, n }) {
+    return { path: wasm.extrapolate(method, observed, width, height, n) };
+  },
+  score({ pred, truth }) {
+    const s = wasm.score(pred, truth);
+    const out = { ade: s.ade, fde: s.fde, frechet: s.frechet };
+    s.free();
+    return out;
+  },
+  // The bench: `frames` full RGBA frames of the clip pushed and predicted one by one.
+  bench({ frames, nPred }) {
+    const w = clip.width;
+    const h = clip.height;
+    const rgba = [];
+    for (let t = 0; t < frames; t++) rgba.push(clip.renderRgba(t));
+    const bench = wasm.Predictor.embedded();
+    const ms = [];
+    for (let t = 0; t < frames; t++) {
+      const t0 = performance.now();
+      bench.pushRgba(rgba[t], w, h, clipLabels.xy[2 * t], clipLabels.xy[2 * t + 1], clipLabels.confidence[t]);
+      bench.predict(nPred).free();
+      ms.push(performance.now() - t0);
+    }
+    bench.free();
+    return { ms };
+  },
+};
+
+self.onmessage = async (e) => {
+  const { id, type, ...args } = e.data;
+  try {
+    const handler = handlers[type];
+    if (!handler) throw new Error(`unknown request ${type}`);
+    const result = await handler(args);
+    self.postMessage({ id, ok: true, ...result });
+  } catch (err) {
+    self.postMessage({ id, ok: false, message: String(err && err.message ? err.message : err) });
+  }
+};
