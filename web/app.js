@@ -22,6 +22,7 @@ const demo = {
   model: null,
   clip: null,
   videoDone: false,
+  paused: false,
   live: { pushed: 0 },
 };
 window.__demo = demo;
@@ -38,9 +39,11 @@ function fail(err) {
 
 // --- the inference worker -------------------------------------------------------------
 
-const worker = new Worker('worker.js', { type: 'module' });
+// Started by index.html (request 0 is its `init`); a page without it starts one here.
+const worker = window.__inference || new Worker('worker.js', { type: 'module' });
 let nextId = 1;
 const pending = new Map();
+const initReply = new Promise((resolve, reject) => pending.set(0, { resolve, reject }));
 worker.onmessage = (e) => {
   const { id, ok, ...rest } = e.data;
   const p = pending.get(id);
@@ -48,6 +51,8 @@ worker.onmessage = (e) => {
   if (ok) p.resolve(rest);
   else p.reject(new Error(rest.message));
 };
+if (window.__inference) for (const e of window.__inferenceEarly.splice(0)) worker.onmessage(e);
+else worker.postMessage({ id: 0, type: 'init' });
 function call(type, args = {}, transfer = []) {
   const id = nextId++;
   return new Promise((resolve, reject) => {
@@ -207,6 +212,8 @@ async function playClip() {
     let t = 0;
     while (run === clipRun && t < c.nFrames) {
       await clipFrame(t, run);
+      // Tests hold the picture still to inspect it.
+      while (demo.paused && run === clipRun) await new Promise((r) => setTimeout(r, 50));
       const due = t0 + ((t + 1) * 1000) / c.fps;
       const wait = due - performance.now();
       if (wait > 0) await new Promise((r) => setTimeout(r, wait));
@@ -304,13 +311,12 @@ async function predictVideo() {
       latency(r.ms);
       if (r.positions) gotPrediction();
       frozen = r;
-      // the frame was transferred: draw it again
-      ctx.drawImage(video, 0, 0, view.width, view.height);
     }
     const xy = labels.xy;
     const start = slice(xy, last, last + 1);
     const observed = slice(xy, 0, last + 1);
     const base = await baseline(observed, view.width, view.height, n - 1 - last);
+    ctx.drawImage(video, 0, 0, view.width, view.height);
     drawPaths({
       observed,
       truth: slice(xy, last, n),
@@ -352,14 +358,13 @@ async function useStream(stream) {
       live.points = [];
       await call('reset');
     }
-    ctx.drawImage(video, 0, 0, view.width, view.height);
-    let paths = { observed: new Float64Array(live.points.flat()) };
-    if (live.tip && !live.busy) {
+    if (live.tip && !live.busy && !demo.paused) {
       live.busy = true;
       if (live.points.length >= capacity) {
         live.points = [];
         await call('reset');
       }
+      ctx.drawImage(video, 0, 0, view.width, view.height);
       const img = frameRgba();
       const confidence = live.clickedAt === frame - 1 ? 1.0 : 0.45;
       try {
@@ -377,16 +382,20 @@ async function useStream(stream) {
         fail(err);
       }
       live.busy = false;
-      ctx.drawImage(video, 0, 0, view.width, view.height);
-      paths = { observed: new Float64Array(live.points.flat()) };
     }
+    // Everything asynchronous first, then the frame and its paths in one go.
+    const paths = { observed: new Float64Array(live.points.flat()) };
     if (live.last && live.last.positions && live.points.length) {
       const start = new Float64Array(live.points[live.points.length - 1]);
       paths.prediction = withStart(start, live.last.positions);
       const base = await baseline(paths.observed, view.width, view.height, live.horizon);
       if (base) paths.baseline = withStart(start, base);
     }
-    drawPaths(paths);
+    if (run !== clipRun) return;
+    if (!demo.paused) {
+      ctx.drawImage(video, 0, 0, view.width, view.height);
+      drawPaths(paths);
+    }
     frameShown(frame);
     frame += 1;
     if (video.requestVideoFrameCallback) video.requestVideoFrameCallback(() => tick());
@@ -499,11 +508,15 @@ function showModel(m) {
 // --- start --------------------------------------------------------------------------------
 
 async function main() {
-  const [, ready] = await Promise.all([init(), call('init')]);
+  const [, ready] = await Promise.all([init(), initReply]);
   showModel(ready.model);
   demo.clip = ready.clip;
   demo.simd128 = ready.simd128;
+  demo.initMs = ready.initMs;
+  demo.initParts = { ...ready.initParts, pageOrigin: performance.timeOrigin };
+  // The renderers start after the first prediction, which they would slow down.
+  playClip().catch(fail);
+  while (demo.firstPredictionAt === null && demo.errors.length === 0) await new Promise((r) => setTimeout(r, 10));
   startRenderers(ready.clip.nFrames);
-  await playClip();
 }
 main().catch(fail);

@@ -40,12 +40,16 @@ const handlers = {
   async init() {
     const t0 = performance.now();
     await init();
+    const t1 = performance.now();
     predictor = wasm.Predictor.embedded();
+    const t2 = performance.now();
     clip = wasm.SynthClip.embedded();
     clipLabels = clip.labels();
+    const t3 = performance.now();
     return {
       simd128: wasm.simd128(),
-      initMs: performance.now() - t0,
+      initMs: t3 - t0,
+      initParts: { wasm: t1 - t0, predictor: t2 - t1, clip: t3 - t2, workerStartedAt: performance.timeOrigin },
       model: modelInfo(),
       clip: {
         width: clip.width,

@@ -86,7 +86,7 @@ export class Predictor {
      * integer tip pixel `(x, y)` of a `width × height` frame (what `pushRgba` cuts out
      * of a full frame; `SynthClip.renderWindow` renders exactly that).
      */
-    pushWindow(window: Uint8Array | number[], width: number, height: number, x: bigint, y: bigint, confidence: number): void;
+    pushWindow(window: Uint8Array | number[], width: number, height: number, x: number, y: number, confidence: number): void;
     /**
      * Forgets every frame (a new clip follows).
      */
@@ -292,7 +292,7 @@ export interface InitOutput {
     readonly predictor_predict: (a: number, b: number) => [number, number, number];
     readonly predictor_pushImageData: (a: number, b: any, c: number, d: number, e: number) => [number, number];
     readonly predictor_pushRgba: (a: number, b: number, c: number, d: number, e: number, f: number, g: number, h: number) => [number, number];
-    readonly predictor_pushWindow: (a: number, b: number, c: number, d: number, e: number, f: bigint, g: bigint, h: number) => [number, number];
+    readonly predictor_pushWindow: (a: number, b: number, c: number, d: number, e: number, f: number, g: number, h: number) => [number, number];
     readonly predictor_reset: (a: number) => [number, number];
     readonly predictor_setting: (a: number) => [number, number];
     readonly score: (a: number, b: number, c: number, d: number) => [number, number, number];

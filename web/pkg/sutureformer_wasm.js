@@ -324,15 +324,15 @@ export class Predictor {
      * @param {Uint8Array | number[]} window
      * @param {number} width
      * @param {number} height
-     * @param {bigint} x
-     * @param {bigint} y
+     * @param {number} x
+     * @param {number} y
      * @param {number} confidence
      */
     pushWindow(window, width, height, x, y, confidence) {
         const val2 = +width;
         const val3 = +height;
-        const val4 = BigInt.asIntN(64, x);
-        const val5 = BigInt.asIntN(64, y);
+        const val4 = +x;
+        const val5 = +y;
         const val6 = +confidence;
         const ptr0 = passArray8ToWasm0(window, wasm.__wbindgen_malloc);
         const len0 = WASM_VECTOR_LEN;
