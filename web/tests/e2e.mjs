@@ -1,7 +1,7 @@
 // End-to-end test of the teaching demo in Debian's Chromium (playwright-core), against
 // web/ served on 127.0.0.1 by a static server started here, plus the bench page.
 //
-//   node tests/e2e.mjs [--native-bench FILE] [--report FILE]
+//   node tests/e2e.mjs [--native-bench FILE] [--report FILE] [--screenshot PNG]
 //
 // Checks: the synthetic clip plays with the paths drawn (pixels of a screenshot); a test
 // video made here with ffmpeg gets a prediction after clicking keyframes; a live
@@ -169,6 +169,8 @@ try {
     const p = window.__demo.lastPaths;
     return { observed: Array.from(p.observed), truth: Array.from(p.truth), prediction: Array.from(p.prediction) };
   });
+  const shotFile = opt('--screenshot');
+  if (shotFile) await page.screenshot({ path: shotFile });
   const shot = await screenshotPixels(page);
   const red = pixelsOf(shot, RED);
   const green = pixelsOf(shot, GREEN);
