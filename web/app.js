@@ -2,7 +2,7 @@
 // live MediaStream) on a canvas and draws the observed, true, predicted and baseline
 // needle paths with the wasm layer's `drawPath`. The model runs in worker.js; this
 // thread only decodes, draws and handles input.
-import init, { drawPath } from './pkg/sutureformer_wasm.js';
+import init, { drawPath, tipPixel } from './pkg/sutureformer_wasm.js';
 
 const $ = (id) => document.getElementById(id);
 const view = $('view');
@@ -277,8 +277,13 @@ async function openVideo(src) {
   status(`video ${view.width}x${view.height}, ${vid.nFrames} frames: click the needle tip on keyframes`);
 }
 
-function frameRgba() {
-  return ctx.getImageData(0, 0, view.width, view.height);
+// What the model reads of the frame on the canvas: the crop window around the integer
+// tip pixel (outside the canvas, getImageData gives transparent black: a crop's 0).
+function tipWindow(x, y) {
+  const [px, py] = tipPixel(view.width, view.height, x, y);
+  const s = demo.model.cropSize;
+  const img = ctx.getImageData(px - s / 2, py - s / 2, s, s);
+  return { window: img.data.buffer, width: view.width, height: view.height, x: px, y: py };
 }
 
 async function predictVideo() {
@@ -299,15 +304,8 @@ async function predictVideo() {
     ctx.drawImage(video, 0, 0, view.width, view.height);
     const last = Math.min(i, nObs - 1);
     if (i < nObs) {
-      const img = frameRgba();
-      const r = await call(
-        'pushFrame',
-        {
-          rgba: img.data.buffer, width: img.width, height: img.height,
-          x: labels.xy[2 * i], y: labels.xy[2 * i + 1], confidence: labels.confidence[i], nPred: n - 1 - i,
-        },
-        [img.data.buffer],
-      );
+      const w = tipWindow(labels.xy[2 * i], labels.xy[2 * i + 1]);
+      const r = await call('pushWindow', { ...w, confidence: labels.confidence[i], nPred: n - 1 - i }, [w.window]);
       latency(r.ms);
       if (r.positions) gotPrediction();
       frozen = r;
@@ -365,14 +363,10 @@ async function useStream(stream) {
         await call('reset');
       }
       ctx.drawImage(video, 0, 0, view.width, view.height);
-      const img = frameRgba();
       const confidence = live.clickedAt === frame - 1 ? 1.0 : 0.45;
       try {
-        const r = await call(
-          'pushFrame',
-          { rgba: img.data.buffer, width: img.width, height: img.height, x: live.tip[0], y: live.tip[1], confidence, nPred: live.horizon },
-          [img.data.buffer],
-        );
+        const w = tipWindow(live.tip[0], live.tip[1]);
+        const r = await call('pushWindow', { ...w, confidence, nPred: live.horizon }, [w.window]);
         live.points.push([Math.round(live.tip[0]), Math.round(live.tip[1])]);
         demo.live.pushed += 1;
         latency(r.ms);

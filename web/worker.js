@@ -88,7 +88,14 @@ const handlers = {
     }
     return predictAfterPush(nPred, t0);
   },
-  // One frame of a user's video or live stream (RGBA bytes), then a prediction.
+  // One frame of a user's video or live stream as the RGBA window around its integer
+  // tip pixel (what the model reads of it), then a prediction.
+  pushWindow({ window, width, height, x, y, confidence, nPred }) {
+    const t0 = performance.now();
+    predictor.pushRgbaWindow(new Uint8Array(window), width, height, x, y, confidence);
+    return predictAfterPush(nPred, t0);
+  },
+  // One whole frame (RGBA bytes), then a prediction.
   pushFrame({ rgba, width, height, x, y, confidence, nPred }) {
     const t0 = performance.now();
     predictor.pushRgba(new Uint8Array(rgba), width, height, x, y, confidence);
@@ -118,16 +125,43 @@ const handlers = {
     const h = clip.height;
     const rgba = [];
     for (let t = 0; t < frames; t++) rgba.push(clip.renderRgba(t));
-    const bench = wasm.Predictor.embedded();
-    const ms = [];
-    for (let t = 0; t < frames; t++) {
-      const t0 = performance.now();
-      bench.pushRgba(rgba[t], w, h, clipLabels.xy[2 * t], clipLabels.xy[2 * t + 1], clipLabels.confidence[t]);
-      bench.predict(nPred).free();
-      ms.push(performance.now() - t0);
-    }
-    bench.free();
-    return { ms };
+    // The window the page cuts out of a canvas for pushRgbaWindow (outside: 0).
+    const s = predictor.cropSize;
+    const windowAt = (t, x, y) => {
+      const out = new Uint8Array(4 * s * s);
+      for (let r = 0; r < s; r++) {
+        const yy = y - s / 2 + r;
+        if (yy < 0 || yy >= h) continue;
+        for (let c = 0; c < s; c++) {
+          const xx = x - s / 2 + c;
+          if (xx < 0 || xx >= w) continue;
+          out.set(rgba[t].subarray((yy * w + xx) * 4, (yy * w + xx) * 4 + 4), (r * s + c) * 4);
+        }
+      }
+      return out;
+    };
+    const windows = [];
+    for (let t = 0; t < frames; t++) windows.push(windowAt(t, clipLabels.xy[2 * t], clipLabels.xy[2 * t + 1]));
+    const run = (push) => {
+      const bench = wasm.Predictor.embedded();
+      const ms = [];
+      for (let t = 0; t < frames; t++) {
+        const t0 = performance.now();
+        push(bench, t, clipLabels.xy[2 * t], clipLabels.xy[2 * t + 1], clipLabels.confidence[t]);
+        bench.predict(nPred).free();
+        ms.push(performance.now() - t0);
+      }
+      bench.free();
+      return ms;
+    };
+    // Each path twice; the second run counts (the first warms the engine's tiers up).
+    const full = (b, t, x, y, c) => b.pushRgba(rgba[t], w, h, x, y, c);
+    const win = (b, t, x, y, c) => b.pushRgbaWindow(windows[t], w, h, x, y, c);
+    run(full);
+    const msFull = run(full);
+    run(win);
+    const msWindow = run(win);
+    return { ms: msFull, msWindow };
   },
 };
 

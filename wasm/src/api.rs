@@ -44,6 +44,19 @@ pub fn embedded_bundle_dir() -> String {
     embedded::EMBEDDED_DIR.to_string()
 }
 
+/// The integer tip pixel `[x, y]` a clicked or labelled point `(x, y)` of a
+/// `width × height` frame becomes (rounded half away from zero, clamped into the frame):
+/// the crop centre `pushRgba` uses.
+#[wasm_bindgen(js_name = tipPixel)]
+pub fn tip_pixel(width: u32, height: u32, x: f64, y: f64) -> Result<Vec<i32>, JsError> {
+    let (px, py) = predictor::tip_pixel(frame_size(width, height)?, x, y)?;
+    // Inside a frame of at most u32::MAX... pixels; frames this API sees fit i32.
+    let fit = |v: i64| {
+        i32::try_from(v).map_err(|_| Error::argument("tip pixel", format!("{v} does not fit i32")))
+    };
+    Ok(vec![fit(px)?, fit(py)?])
+}
+
 /// A model taking one video frame at a time.
 #[wasm_bindgen]
 pub struct Predictor(predictor::Predictor);
@@ -178,6 +191,25 @@ impl Predictor {
         Ok(self
             .0
             .push_window(window, width, height, x.into(), y.into(), confidence)?)
+    }
+
+    /// [`push_window`](Self::push_window) from an `S×S` RGBA window, e.g.
+    /// `ctx.getImageData(x - S/2, y - S/2, S, S)` of the frame on a canvas (pixels
+    /// outside the canvas come back transparent black, as a crop's are 0), with `(x, y)`
+    /// from [`tip_pixel`]. Cheaper than `pushImageData`: only the window crosses into wasm.
+    #[wasm_bindgen(js_name = pushRgbaWindow)]
+    pub fn push_rgba_window(
+        &mut self,
+        window: &[u8],
+        width: u32,
+        height: u32,
+        x: i32,
+        y: i32,
+        confidence: f64,
+    ) -> Result<(), JsError> {
+        Ok(self
+            .0
+            .push_rgba_window(window, width, height, x.into(), y.into(), confidence)?)
     }
 
     /// Predicts the tip over the next `n` frames.

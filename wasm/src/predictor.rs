@@ -348,6 +348,33 @@ impl Predictor {
         self.push_crop(frame, x, y, confidence)
     }
 
+    /// [`push_window`](Self::push_window) from an RGBA window (`S×S×4`, e.g. a canvas's
+    /// `getImageData(x - S/2, y - S/2, S, S)`, whose pixels outside the canvas are
+    /// transparent black, as a crop's are 0). Alpha is dropped.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_rgba_window(
+        &mut self,
+        window: &[u8],
+        width: u32,
+        height: u32,
+        x: i64,
+        y: i64,
+        confidence: f64,
+    ) -> Result<(), Error> {
+        let s = self.model().crop();
+        if window.len() != 4 * s * s {
+            return Err(Error::argument(
+                "RGBA crop window",
+                format!("{} bytes, S*S*4 = {} expected", window.len(), 4 * s * s),
+            ));
+        }
+        let rgb: Vec<u8> = window
+            .chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect();
+        self.push_window(&rgb, width, height, x, y, confidence)
+    }
+
     /// Checks a frame's size and confidence against the clip and the capacity.
     fn check_push(&self, width: u32, height: u32, confidence: f64) -> Result<FrameSize, Error> {
         let frame = FrameSize::new(width, height).during("frame size")?;

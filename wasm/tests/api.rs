@@ -181,6 +181,26 @@ tests! {
             b.push_window(&win, w, h, l.x, l.y, l.confidence).unwrap();
         }
         assert_eq!(a.predict(5).unwrap(), b.predict(5).unwrap());
+        // An RGBA window (as a canvas's getImageData gives it) streams the same.
+        let mut c2 = Predictor::new(embedded::bundle().unwrap(), None).unwrap();
+        for (t, l) in c.labels().to_vec().iter().enumerate().take(3) {
+            c.render_rgba(t as u32, &mut rgba).unwrap();
+            let half = (s / 2) as i64;
+            let mut rw = vec![0u8; 4 * s * s];
+            for r in 0..s as i64 {
+                for col in 0..s as i64 {
+                    let (x, y) = (l.x - half + col, l.y - half + r);
+                    if (0..i64::from(w)).contains(&x) && (0..i64::from(h)).contains(&y) {
+                        let src = ((y * i64::from(w) + x) * 4) as usize;
+                        let dst = ((r * s as i64 + col) * 4) as usize;
+                        rw[dst..dst + 4].copy_from_slice(&rgba[src..src + 4]);
+                    }
+                }
+            }
+            c2.push_rgba_window(&rw, w, h, l.x, l.y, l.confidence).unwrap();
+        }
+        assert_eq!(c2.predict(5).unwrap(), b.predict(5).unwrap());
+        assert!(c2.push_rgba_window(&win, w, h, 0, 0, 1.0).is_err());
         assert!(b.push_window(&win, w, h, -1, 0, 1.0).is_err());
         assert!(b.push_window(&win[1..], w, h, 0, 0, 1.0).is_err());
     }

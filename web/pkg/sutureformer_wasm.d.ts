@@ -78,6 +78,13 @@ export class Predictor {
      */
     pushImageData(image: ImageData, x: number, y: number, confidence: number): void;
     /**
+     * [`push_window`](Self::push_window) from an `S×S` RGBA window, e.g.
+     * `ctx.getImageData(x - S/2, y - S/2, S, S)` of the frame on a canvas (pixels
+     * outside the canvas come back transparent black, as a crop's are 0), with `(x, y)`
+     * from [`tip_pixel`]. Cheaper than `pushImageData`: only the window crosses into wasm.
+     */
+    pushRgbaWindow(window: Uint8Array | number[], width: number, height: number, x: number, y: number, confidence: number): void;
+    /**
      * [`push_image_data`](Self::push_image_data) from RGBA bytes (`width × height × 4`).
      */
     pushRgba(rgba: Uint8Array | number[], width: number, height: number, x: number, y: number, confidence: number): void;
@@ -246,6 +253,13 @@ export function score(pred: Float64Array | number[], truth: Float64Array | numbe
 export function simd128(): boolean;
 
 /**
+ * The integer tip pixel `[x, y]` a clicked or labelled point `(x, y)` of a
+ * `width × height` frame becomes (rounded half away from zero, clamped into the frame):
+ * the crop centre `pushRgba` uses.
+ */
+export function tipPixel(width: number, height: number, x: number, y: number): Int32Array;
+
+/**
  * The crate version.
  */
 export function version(): string;
@@ -292,6 +306,7 @@ export interface InitOutput {
     readonly predictor_predict: (a: number, b: number) => [number, number, number];
     readonly predictor_pushImageData: (a: number, b: any, c: number, d: number, e: number) => [number, number];
     readonly predictor_pushRgba: (a: number, b: number, c: number, d: number, e: number, f: number, g: number, h: number) => [number, number];
+    readonly predictor_pushRgbaWindow: (a: number, b: number, c: number, d: number, e: number, f: number, g: number, h: number) => [number, number];
     readonly predictor_pushWindow: (a: number, b: number, c: number, d: number, e: number, f: number, g: number, h: number) => [number, number];
     readonly predictor_reset: (a: number) => [number, number];
     readonly predictor_setting: (a: number) => [number, number];
@@ -307,6 +322,7 @@ export interface InitOutput {
     readonly synthclip_renderWindow: (a: number, b: number, c: number, d: number, e: number) => [number, number, number, number];
     readonly synthclip_truth: (a: number) => [number, number];
     readonly synthclip_width: (a: number) => number;
+    readonly tipPixel: (a: number, b: number, c: number, d: number) => [number, number, number, number];
     readonly version: () => [number, number];
     readonly __wbindgen_exn_store: (a: number) => void;
     readonly __externref_table_alloc: () => number;

@@ -296,6 +296,31 @@ export class Predictor {
         }
     }
     /**
+     * [`push_window`](Self::push_window) from an `S×S` RGBA window, e.g.
+     * `ctx.getImageData(x - S/2, y - S/2, S, S)` of the frame on a canvas (pixels
+     * outside the canvas come back transparent black, as a crop's are 0), with `(x, y)`
+     * from [`tip_pixel`]. Cheaper than `pushImageData`: only the window crosses into wasm.
+     * @param {Uint8Array | number[]} window
+     * @param {number} width
+     * @param {number} height
+     * @param {number} x
+     * @param {number} y
+     * @param {number} confidence
+     */
+    pushRgbaWindow(window, width, height, x, y, confidence) {
+        const val2 = +width;
+        const val3 = +height;
+        const val4 = +x;
+        const val5 = +y;
+        const val6 = +confidence;
+        const ptr0 = passArray8ToWasm0(window, wasm.__wbindgen_malloc);
+        const len0 = WASM_VECTOR_LEN;
+        const ret = wasm.predictor_pushRgbaWindow(this.__wbg_ptr, ptr0, len0, val2, val3, val4, val5, val6);
+        if (ret[1]) {
+            throw takeFromExternrefTable0(ret[0]);
+        }
+    }
+    /**
      * [`push_image_data`](Self::push_image_data) from RGBA bytes (`width × height × 4`).
      * @param {Uint8Array | number[]} rgba
      * @param {number} width
@@ -779,6 +804,26 @@ export function simd128() {
 }
 
 /**
+ * The integer tip pixel `[x, y]` a clicked or labelled point `(x, y)` of a
+ * `width × height` frame becomes (rounded half away from zero, clamped into the frame):
+ * the crop centre `pushRgba` uses.
+ * @param {number} width
+ * @param {number} height
+ * @param {number} x
+ * @param {number} y
+ * @returns {Int32Array}
+ */
+export function tipPixel(width, height, x, y) {
+    const ret = wasm.tipPixel(width, height, x, y);
+    if (ret[3]) {
+        throw takeFromExternrefTable0(ret[2]);
+    }
+    var v1 = getArrayI32FromWasm0(ret[0], ret[1]).slice();
+    wasm.__wbindgen_free(ret[0], ret[1] * 4, 4);
+    return v1;
+}
+
+/**
  * The crate version.
  * @returns {string}
  */
@@ -916,6 +961,11 @@ function getArrayF64FromWasm0(ptr, len) {
     return getFloat64ArrayMemory0().subarray(ptr / 8, ptr / 8 + len);
 }
 
+function getArrayI32FromWasm0(ptr, len) {
+    ptr = ptr >>> 0;
+    return getInt32ArrayMemory0().subarray(ptr / 4, ptr / 4 + len);
+}
+
 function getArrayU32FromWasm0(ptr, len) {
     ptr = ptr >>> 0;
     return getUint32ArrayMemory0().subarray(ptr / 4, ptr / 4 + len);
@@ -945,6 +995,14 @@ function getFloat64ArrayMemory0() {
         cachedFloat64ArrayMemory0 = new Float64Array(wasm.memory.buffer);
     }
     return cachedFloat64ArrayMemory0;
+}
+
+let cachedInt32ArrayMemory0 = null;
+function getInt32ArrayMemory0() {
+    if (cachedInt32ArrayMemory0 === null || cachedInt32ArrayMemory0.byteLength === 0) {
+        cachedInt32ArrayMemory0 = new Int32Array(wasm.memory.buffer);
+    }
+    return cachedInt32ArrayMemory0;
 }
 
 function getStringFromWasm0(ptr, len) {
@@ -1085,6 +1143,7 @@ function __wbg_finalize_init(instance, module) {
     wasmModule = module;
     cachedDataViewMemory0 = null;
     cachedFloat64ArrayMemory0 = null;
+    cachedInt32ArrayMemory0 = null;
     cachedUint32ArrayMemory0 = null;
     cachedUint8ArrayMemory0 = null;
     cachedUint8ClampedArrayMemory0 = null;

@@ -277,6 +277,7 @@ try {
   const b = await bench.evaluate(() => window.__bench);
   check(!b.error, `the bench ran${b.error ? `: ${b.error}` : ''}`);
   report.browser_ms_per_frame = b.ms_per_frame_median;
+  report.browser_ms_per_frame_window = b.ms_per_frame_window_median;
   report.wasm_bytes = statSync(join(WEB, 'pkg', 'sutureformer_wasm_bg.wasm')).size;
   report.wasm_budget_ratio = report.wasm_bytes / 3e6;
   report.first_prediction_budget_ratio = report.first_prediction_ms / 1000;
@@ -285,6 +286,7 @@ try {
     const n = JSON.parse(readFileSync(nativeFile, 'utf8'));
     report.native_ms_per_frame = n.ms_per_frame_median;
     report.latency_ratio = b.ms_per_frame_median / n.ms_per_frame_median;
+    report.latency_ratio_window = b.ms_per_frame_window_median / n.ms_per_frame_median;
     report.latency_budget_ratio = report.latency_ratio / 2.5;
   }
   await bench.close();
