@@ -147,11 +147,6 @@ function startRenderers(nFrames) {
   }
 }
 
-function clipObserved() {
-  const c = demo.clip;
-  return c.nObs;
-}
-
 // Draws clip frame t with its paths; streams frame t into the model while it is observed.
 async function clipFrame(t, run) {
   const c = demo.clip;
@@ -479,7 +474,14 @@ for (const r of document.querySelectorAll('input[name=source]')) {
 $('setting').addEventListener('change', () => {
   if (demo.mode === 'clip') playClip().catch(fail);
 });
-for (const k of toggles) $(`show-${k}`).addEventListener('change', () => demo.lastPaths && demo.mode !== 'clip' && drawPaths(demo.lastPaths));
+// The clip and a live stream redraw every frame; a video's last picture is redrawn here.
+for (const k of toggles) {
+  $(`show-${k}`).addEventListener('change', () => {
+    if (demo.mode !== 'video' || !demo.lastPaths) return;
+    ctx.drawImage(video, 0, 0, view.width, view.height);
+    drawPaths(demo.lastPaths);
+  });
+}
 
 const stage = $('stage');
 stage.addEventListener('dragover', (e) => {

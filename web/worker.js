@@ -95,12 +95,6 @@ const handlers = {
     predictor.pushRgbaWindow(new Uint8Array(window), width, height, x, y, confidence);
     return predictAfterPush(nPred, t0);
   },
-  // One whole frame (RGBA bytes), then a prediction.
-  pushFrame({ rgba, width, height, x, y, confidence, nPred }) {
-    const t0 = performance.now();
-    predictor.pushRgba(new Uint8Array(rgba), width, height, x, y, confidence);
-    return predictAfterPush(nPred, t0);
-  },
   densify({ frames, xy, width, height }) {
     return { labels: labelsObject(wasm.densify(frames, xy, width, height)) };
   },
