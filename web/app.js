@@ -283,6 +283,7 @@ function tipWindow(x, y) {
 
 async function predictVideo() {
   const run = ++clipRun;
+  demo.videoDone = false;
   let labels = videoLabels;
   if (!labels) {
     const ks = [...clicks.entries()].sort((a, b) => a[0] - b[0]);
@@ -381,10 +382,8 @@ async function useStream(stream) {
       if (base) paths.baseline = withStart(start, base);
     }
     if (run !== clipRun) return;
-    if (!demo.paused) {
-      ctx.drawImage(video, 0, 0, view.width, view.height);
-      drawPaths(paths);
-    }
+    ctx.drawImage(video, 0, 0, view.width, view.height);
+    drawPaths(paths);
     frameShown(frame);
     frame += 1;
     if (video.requestVideoFrameCallback) video.requestVideoFrameCallback(() => tick());

@@ -229,6 +229,25 @@ try {
   const obs16 = vpaths.observed.slice(-2);
   check(Math.hypot(obs16[0] - kf16[0], obs16[1] - kf16[1]) <= 2, 'the last observed point is the clicked tip of keyframe 16');
 
+  // 2b. The same video with a labels file in the reference format instead of clicks.
+  const labelsFile = join(dir, 'needle_labels.json');
+  const entries = [];
+  for (let f = 4; f <= 36; f++) {
+    const [x, y] = tipAt(f);
+    const key = (f - 4) % 8 === 0;
+    entries.push({ frame_file: `${String(f).padStart(6, '0')}.png`, frame_index: f, pos_x: Math.round(x), pos_y: Math.round(y), is_keyframe: key, confidence: key ? 1.0 : 0.7 });
+  }
+  writeFileSync(labelsFile, JSON.stringify({ width: VW, height: VH, labels: entries }));
+  await page.setInputFiles('#labels', labelsFile);
+  await page.waitForFunction(() => document.getElementById('keyframes').textContent.startsWith('labels file'));
+  const beforeLabels = await page.evaluate(() => window.__demo.predictions);
+  await page.click('#predict');
+  await page.waitForFunction(() => window.__demo.videoDone, null, { timeout: 120000 });
+  const lp = await page.evaluate(() => Array.from(window.__demo.lastPaths.prediction || []));
+  // kf3 on keyframes 4, 12, 20, 28, 36: frames 4..=20 observed (17), 16 predicted.
+  check((await page.evaluate(() => window.__demo.predictions)) - beforeLabels === 17 && lp.length / 2 === 17,
+    'a labels file in the reference format drives the prediction');
+
   // 3. A live MediaStream (as from a camera or a capture card).
   await page.evaluate(() => {
     const c = document.createElement('canvas');
