@@ -1,0 +1,124 @@
+//! The committed seeds still reach past the readers' front doors: if a format change made
+//! them invalid, the fuzz targets would silently stop exploring the code behind them.
+
+use std::path::{Path, PathBuf};
+
+use sutureformer::dataset::{Label, Trajectory, TrajectoryId};
+use sutureformer::prepare::{FrameSource, PngFrames};
+use sutureformer_core::extrapolate::Extrapolator;
+use sutureformer_core::geometry::{FrameSize, Point};
+use sutureformer_core::model::{Model, Runtime};
+use sutureformer_core::rollout::predict;
+use sutureformer_fuzz::Input;
+
+fn seed(target: &str, name: &str) -> Vec<u8> {
+    let path: PathBuf = Path::new(env!("CARGO_MANIFEST_DIR"))
+        .join("corpus")
+        .join(target)
+        .join(name);
+    std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()))
+}
+
+#[test]
+fn weights_seed_loads() {
+    let s = seed("weights", "student-raw");
+    assert_eq!(s[0] & 1, 0, "raw mode");
+    // The run the target makes of a model that loads: crop 2 (mode >> 2 & 15 + 1), 3 frames.
+    let crop = 2 * (usize::from(s[0] >> 2 & 15) + 1);
+    let model = Model::from_safetensors(&s[1..], 0.07)
+        .unwrap()
+        .with_crop(crop)
+        .unwrap();
+    let mut scratch = vec![0f32; model.scratch_len(3)];
+    let images = vec![0.5f32; 3 * model.frame_len()];
+    let observed = [
+        Point::new(0.4, 0.5),
+        Point::new(0.45, 0.52),
+        Point::new(0.5, 0.55),
+    ];
+    let (mut goals, mut positions) = ([Point::default(); 4], [Point::default(); 4]);
+    let mut z = vec![0f32; model.d_model()];
+    predict(
+        &mut Runtime::new(&model, &mut scratch),
+        &images,
+        &observed,
+        FrameSize::new(64, 48).unwrap(),
+        Extrapolator::Quadratic,
+        &mut z,
+        &mut goals,
+        &mut positions,
+    )
+    .unwrap();
+    assert!(positions.iter().all(|p| p.x.is_finite() && p.y.is_finite()));
+}
+
+#[test]
+fn consistent_bundle_seeds_verify() {
+    for name in ["student-window", "student-causal-s3"] {
+        let s = seed("bundle", name);
+        let mut r = Input::new(&s);
+        assert_eq!(r.u8() & 1, 1, "{name}: keeps its manifest");
+        let manifest = r.section(1 << 20).to_vec();
+        let files = [r.section(1 << 20), r.section(1 << 20), r.section(1 << 20)];
+        let b = sutureformer_bundle::Bundle::verify(&manifest, |f| {
+            let k = sutureformer_bundle::FILES.iter().position(|&n| n == f)?;
+            Some(files[k].to_vec())
+        })
+        .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(b.native().is_ok());
+    }
+}
+
+#[test]
+fn png_seed_crops() {
+    let s = seed("png_frames", "rgb8");
+    let mut r = Input::new(&s);
+    let (_mode, _w, _h) = (r.u8(), r.u32(), r.u32());
+    let crop = usize::from(r.u16());
+    let (cx, cy) = (r.i64(), r.i64());
+    let dir = tempfile::tempdir().unwrap();
+    std::fs::write(dir.path().join("f.png"), r.rest()).unwrap();
+    let t = Trajectory {
+        id: TrajectoryId {
+            patient: "p".into(),
+            trajectory: "t".into(),
+        },
+        dir: dir.path().to_path_buf(),
+        frame: FrameSize::new(64, 48).unwrap(),
+        labels: vec![Label {
+            frame_file: "f.png".into(),
+            x: 0,
+            y: 0,
+            is_keyframe: true,
+            confidence: 1.0,
+            frame_index: None,
+            truth: None,
+            tip_visible: None,
+        }],
+    };
+    let mut out = vec![0u8; 3 * crop * crop];
+    PngFrames
+        .open(&t)
+        .unwrap()
+        .rgb_crop(0, cx, cy, crop, &mut out)
+        .unwrap();
+    // Crop pixel (0, 0) is frame pixel (cx - S/2, cy - S/2); the seed's red is 4x mod 256.
+    let x = cx - crop as i64 / 2;
+    assert_eq!(i64::from(out[0]), (4 * x) % 256);
+}
+
+#[test]
+fn labels_seeds_load() {
+    for name in ["synth-full", "own-size"] {
+        let s = seed("labels", name);
+        assert_eq!(s[0] & 3, 0, "{name}: no dataset.json, no frames");
+        let root = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(root.path().join("p/t")).unwrap();
+        std::fs::write(root.path().join("p/t/p_t_labels.json"), &s[1..]).unwrap();
+        let d = sutureformer::dataset::Dataset::open(root.path(), None).unwrap();
+        let t = d
+            .load(&d.trajectories()[0], false)
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(t.labels.len() >= 16, "{name}");
+    }
+}
