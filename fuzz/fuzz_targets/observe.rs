@@ -1,10 +1,14 @@
 //! `core::observe` with arbitrary frame sizes, crop sizes, centres, track points,
 //! confidences and buffer lengths: `crop_rgb`, `window_to_chw`, `guidance`, `guidance_u8`,
 //! `observation` and `observation_u8`. The library must reject impossible sizes with an
-//! error; the target allocates a frame only when `W·H·3 <= 4 MiB` (else it passes a short
-//! buffer, which must be refused) and output buffers only up to the largest crop. Results
-//! that are accepted are checked against a direct computation at sampled pixels.
+//! error; the target passes a real frame only when `W·H·3 <= 4 MiB` (else a short buffer,
+//! which must be refused) and output buffers of a valid crop's size only when the crop
+//! size is valid (else small ones: the size check must come first). Inputs are prefixes of
+//! one fixed pattern, so an execution costs what the library does. Results that are
+//! accepted are checked against a direct computation at sampled pixels.
 #![no_main]
+
+use std::sync::{Mutex, OnceLock};
 
 use libfuzzer_sys::fuzz_target;
 use sutureformer_core::geometry::FrameSize;
@@ -15,6 +19,25 @@ use sutureformer_core::observe::{
 use sutureformer_fuzz::Input;
 
 const MAX_FRAME_BYTES: u64 = 4 << 20;
+
+/// Output buffers for the largest crop, reused across executions (each call writes every
+/// value it returns; the checks below read only those).
+struct Buffers {
+    u8s: [Vec<u8>; 4],
+    f32s: [Vec<f32>; 2],
+}
+
+static BUFFERS: Mutex<Option<Buffers>> = Mutex::new(None);
+
+/// Byte `i` is `i mod 251`: frames, windows and RGB crops are prefixes of this.
+fn pattern() -> &'static [u8] {
+    static P: OnceLock<Vec<u8>> = OnceLock::new();
+    P.get_or_init(|| {
+        (0..MAX_FRAME_BYTES as usize)
+            .map(|i| (i % 251) as u8)
+            .collect()
+    })
+}
 
 fuzz_target!(|data: &[u8]| {
     let mut r = Input::new(data);
@@ -42,21 +65,33 @@ fuzz_target!(|data: &[u8]| {
         points: &points,
         confidence: &conf,
     };
-    // Output buffers: the size a valid crop needs (capped at the largest valid crop),
-    // `short` values shorter.
-    let c = crop.min(MAX_CROP + 2);
+    // Output buffers: the size a valid crop needs (4x4 for an invalid one), `short`
+    // values shorter.
+    let c = if crop <= MAX_CROP { crop } else { 4 };
     let plane = c * c;
     let len = |k: usize| (k * plane).saturating_sub(short);
+    let mut lock = BUFFERS.lock().unwrap_or_else(|e| e.into_inner());
+    let Buffers { u8s, f32s } = lock.get_or_insert_with(|| {
+        let n = 4 * MAX_CROP * MAX_CROP;
+        Buffers {
+            u8s: [vec![0; n], vec![0; n], vec![0; n], vec![0; n]],
+            f32s: [vec![0.0; n], vec![0.0; n]],
+        }
+    });
+    let [out, chw, g8, obs8] = u8s;
+    let [g, obs] = f32s;
+    let (out, chw) = (&mut out[..len(3)], &mut chw[..len(3)]);
+    let (g8, obs8) = (&mut g8[..len(1)], &mut obs8[..len(4)]);
+    let (g, obs) = (&mut g[..len(1)], &mut obs[..len(4)]);
 
     if let Ok(size) = FrameSize::new(w, h) {
         let bytes = (u64::from(w) * u64::from(h)).saturating_mul(3);
-        let frame: Vec<u8> = if bytes <= MAX_FRAME_BYTES {
-            (0..bytes as usize).map(|i| (i % 251) as u8).collect()
+        let frame = if bytes <= MAX_FRAME_BYTES {
+            &pattern()[..bytes as usize]
         } else {
-            vec![0; usize::from(r.u16())]
+            &pattern()[..usize::from(r.u16())]
         };
-        let mut out = vec![0u8; len(3)];
-        if crop_rgb(&frame, size, cx, cy, crop, &mut out).is_ok() {
+        if crop_rgb(frame, size, cx, cy, crop, out).is_ok() {
             assert!(bytes <= MAX_FRAME_BYTES && crop <= MAX_CROP && short == 0);
             // The crop's pixel (row i, column j) is frame pixel (cx - S/2 + j, cy - S/2 + i).
             let half = (crop / 2) as i128;
@@ -77,9 +112,8 @@ fuzz_target!(|data: &[u8]| {
         }
     }
 
-    let window: Vec<u8> = (0..3 * plane).map(|i| (i % 253) as u8).collect();
-    let mut chw = vec![0u8; len(3)];
-    if window_to_chw(&window, crop, &mut chw).is_ok() {
+    let window = &pattern()[..3 * plane];
+    if window_to_chw(window, crop, chw).is_ok() {
         assert!(crop <= MAX_CROP && short == 0);
         for k in 0..16usize {
             let p = (k * 7919) % plane;
@@ -89,27 +123,21 @@ fuzz_target!(|data: &[u8]| {
         }
     }
 
-    let mut g = vec![0f32; len(1)];
-    let mut g8 = vec![0u8; len(1)];
-    let ok = guidance(track, t, mode, crop, &mut g).is_ok();
-    assert_eq!(ok, guidance_u8(track, t, mode, crop, &mut g8).is_ok());
+    let ok = guidance(track, t, mode, crop, g).is_ok();
+    assert_eq!(ok, guidance_u8(track, t, mode, crop, g8).is_ok());
     if ok {
-        for (&v, &b) in g.iter().zip(&g8) {
+        for (&v, &b) in g.iter().zip(g8.iter()) {
             assert!((0.0..=1.0).contains(&v), "guidance value {v}");
             assert_eq!(b, (255.0 * v).round() as u8);
         }
     }
 
-    let rgb = vec![200u8; 3 * plane];
-    let mut obs = vec![0f32; len(4)];
-    let mut obs8 = vec![0u8; len(4)];
-    let ok = observation(&rgb, track, t, mode, crop, &mut obs).is_ok();
-    assert_eq!(
-        ok,
-        observation_u8(&rgb, track, t, mode, crop, &mut obs8).is_ok()
-    );
+    let rgb = &pattern()[7..7 + 3 * plane];
+    let ok = observation(rgb, track, t, mode, crop, obs).is_ok();
+    assert_eq!(ok, observation_u8(rgb, track, t, mode, crop, obs8).is_ok());
     if ok {
-        assert_eq!(obs[0], 200.0 / 255.0);
-        assert_eq!(obs8[0], 200);
+        assert_eq!(obs[0], 7.0 / 255.0);
+        assert_eq!(obs8[..3 * plane], *rgb);
+        assert_eq!(obs8[3 * plane..], g8[..plane]);
     }
 });
