@@ -47,6 +47,7 @@ pub use arch::{
     Architecture, Dims, MAX_CONVS, MAX_DIM, MAX_FREQS, MAX_HIDDEN, MAX_LAYERS, MAX_RANK,
     MAX_TENSORS, Shape, TensorSpec,
 };
+pub use json::{Cursor as JsonCursor, MAX_DEPTH as MAX_JSON_DEPTH};
 pub use stream::Stream;
 
 pub use crate::name::{NAME_CAP, Name};
@@ -413,6 +414,13 @@ impl<'a> Model<'a> {
     /// (saturates at `usize::MAX` for impossible sizes).
     pub fn scratch_len(&self, max_t: usize) -> usize {
         self.stream_len(max_t).max(self.step_regions().total())
+    }
+
+    /// The `f32` count of the scratch buffer that [`step`](Self::step) alone needs: no
+    /// CNN buffers, so far less than [`scratch_len`](Self::scratch_len). A device that
+    /// encodes with a [`Stream`] can run its rollout on this much.
+    pub fn step_scratch_len(&self) -> usize {
+        self.step_regions().total()
     }
 
     /// The `f32` count of the memory of a [`Stream`] of up to `max_t` frames.
