@@ -12,4 +12,5 @@ pub mod eval;
 pub mod overlay;
 pub mod prepare;
 pub mod score;
+pub mod streamcheck;
 pub mod synth;
