@@ -139,6 +139,7 @@ mod tests {
         let b = Bundle::open(&golden("student-causal")).unwrap();
         assert_eq!(b.guidance(), GuidanceMode::Causal);
         let model = b.native().unwrap();
+        assert_eq!(model.crop(), b.manifest().crop_size);
         assert_eq!(model.guidance(), GuidanceMode::Causal);
         #[cfg(feature = "onnx")]
         assert_eq!(b.onnx().unwrap().z_len(), model.d_model());
