@@ -174,14 +174,24 @@ pub enum Scene {
     Names(Vec<String>),
 }
 
-/// The examples of a split (`None`: every trajectory), with the trajectories the setting
-/// skips and the scene names used.
+/// The examples of a split, with the trajectories the setting skips and the scene names.
+#[derive(Debug, Clone)]
+pub struct Examples {
+    /// The trajectories the setting predicts.
+    pub examples: Vec<Example>,
+    /// The trajectories it skips, with the reason.
+    pub skipped: Vec<(String, String)>,
+    /// The scene names every example's values follow.
+    pub scene_names: Vec<String>,
+}
+
+/// The examples of a split (`None`: every trajectory).
 pub fn examples(
     data: &Dataset,
     split_name: Option<&str>,
     setting: Setting,
     scene: Scene,
-) -> Result<(Vec<Example>, Vec<(String, String)>, Vec<String>), KinematicError> {
+) -> Result<Examples, KinematicError> {
     let mut names = match &scene {
         Scene::Names(n) => Some(n.clone()),
         Scene::None => Some(Vec::new()),
@@ -220,7 +230,11 @@ pub fn examples(
             truth_keyframes: t.labels[s.n_obs..].iter().map(|l| l.is_keyframe).collect(),
         });
     }
-    Ok((out, skipped, names.unwrap_or_default()))
+    Ok(Examples {
+        examples: out,
+        skipped,
+        scene_names: names.unwrap_or_default(),
+    })
 }
 
 /// Predicts every example, in pixels.
@@ -301,13 +315,17 @@ pub fn fit(
     setting: Setting,
     scene: bool,
 ) -> Result<Fit, KinematicError> {
-    let (train_ex, _, names) = examples(
+    let Examples {
+        examples: train_ex,
+        scene_names: names,
+        ..
+    } = examples(
         data,
         Some(train),
         setting,
         if scene { Scene::Discover } else { Scene::None },
     )?;
-    let (val_ex, _, _) = examples(data, Some(val), setting, Scene::Names(names.clone()))?;
+    let val_ex = examples(data, Some(val), setting, Scene::Names(names.clone()))?.examples;
     if train_ex.is_empty() {
         return Err(KinematicError::Fit(format!(
             "split {train:?} has no trajectory the setting {setting} predicts"
@@ -568,13 +586,13 @@ pub fn predict(
     model: &Kinematic<'_>,
     names: &[String],
 ) -> Result<BaselineOutput, KinematicError> {
-    let (ex, skipped, _) = examples(data, split_name, setting, Scene::Names(names.to_vec()))?;
-    let predictions = predict_examples(model, &ex)?
+    let ex = examples(data, split_name, setting, Scene::Names(names.to_vec()))?;
+    let predictions = predict_examples(model, &ex.examples)?
         .into_iter()
         .map(|(k, v)| (k, v.into_iter().map(|p| [p.x, p.y]).collect()))
         .collect();
     Ok(BaselineOutput {
         predictions,
-        skipped,
+        skipped: ex.skipped,
     })
 }
