@@ -174,19 +174,18 @@ pub enum Scene {
     Names(Vec<String>),
 }
 
-/// The examples of a split, with what the setting skipped and the scene names used.
+/// The examples of a split, with the trajectories the setting skips and the scene names.
 #[derive(Debug, Clone)]
 pub struct Examples {
-    /// One per scored trajectory, in dataset order.
+    /// The trajectories the setting predicts.
     pub examples: Vec<Example>,
-    /// Trajectories the setting skips, with the reason.
+    /// The trajectories it skips, with the reason.
     pub skipped: Vec<(String, String)>,
-    /// The scene value names of every example (empty without scene features).
+    /// The scene names every example's values follow.
     pub scene_names: Vec<String>,
 }
 
-/// The examples of a split (`None`: every trajectory), with the trajectories the setting
-/// skips and the scene names used.
+/// The examples of a split (`None`: every trajectory).
 pub fn examples(
     data: &Dataset,
     split_name: Option<&str>,
@@ -587,17 +586,13 @@ pub fn predict(
     model: &Kinematic<'_>,
     names: &[String],
 ) -> Result<BaselineOutput, KinematicError> {
-    let Examples {
-        examples: ex,
-        skipped,
-        ..
-    } = examples(data, split_name, setting, Scene::Names(names.to_vec()))?;
-    let predictions = predict_examples(model, &ex)?
+    let ex = examples(data, split_name, setting, Scene::Names(names.to_vec()))?;
+    let predictions = predict_examples(model, &ex.examples)?
         .into_iter()
         .map(|(k, v)| (k, v.into_iter().map(|p| [p.x, p.y]).collect()))
         .collect();
     Ok(BaselineOutput {
         predictions,
-        skipped,
+        skipped: ex.skipped,
     })
 }
