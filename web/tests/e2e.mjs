@@ -190,8 +190,11 @@ try {
   // Toggling a path off removes its colour.
   await page.evaluate(() => { window.__demo.paused = true; });
   await page.uncheck('#show-prediction');
+  // Wait for a redraw: the clip's next frame (it may be in the pause between loops).
+  const frameBefore = await page.evaluate(() => window.__demo.shownFrame);
   await page.evaluate(() => { window.__demo.paused = false; });
-  await page.waitForTimeout(400);
+  await page.waitForFunction((f) => window.__demo.shownFrame !== f, frameBefore, { timeout: 15000 });
+  await page.waitForTimeout(100);
   await page.evaluate(() => { window.__demo.paused = true; });
   await page.waitForTimeout(200);
   check(pixelsOf(await screenshotPixels(page), RED).length < 5, 'the prediction toggle hides the red path');
