@@ -197,7 +197,22 @@ try {
   await page.waitForTimeout(100);
   await page.evaluate(() => { window.__demo.paused = true; });
   await page.waitForTimeout(200);
-  check(pixelsOf(await screenshotPixels(page), RED).length < 5, 'the prediction toggle hides the red path');
+  // Count red only along the predicted path: the synthetic scene has reddish pixels of its
+  // own (tissue, vessels), which a global count would pick up.
+  const alongPath = (pts, scale) => {
+    const path = paths.prediction;
+    return pts.filter(([x, y]) => {
+      for (let i = 0; i < path.length; i += 2) {
+        if (Math.hypot(x - path[i], y - path[i + 1]) <= 2 * scale) return true;
+      }
+      return false;
+    }).length;
+  };
+  const shownAlong = alongPath(red, shot.scale);
+  const hiddenShot = await screenshotPixels(page);
+  const hiddenAlong = alongPath(pixelsOf(hiddenShot, RED), hiddenShot.scale);
+  check(shownAlong > 20 && hiddenAlong < shownAlong / 10,
+    `the prediction toggle hides the red path (${shownAlong} red pixels along it shown, ${hiddenAlong} hidden)`);
   await page.check('#show-prediction');
   await page.evaluate(() => { window.__demo.paused = false; });
 
