@@ -96,17 +96,9 @@ pub fn rollout<P: Policy + ?Sized>(
     goals: &mut [Point],
     positions: &mut [Point],
 ) -> core::result::Result<(), P::Error> {
-    let n = positions.len();
-    if goals.len() != n {
-        return Err(Error::LengthMismatch {
-            what: "goals vs positions",
-            expected: n,
-            found: goals.len(),
-        }
-        .into());
-    }
     extrapolator.extrapolate(observed, frame, goals)?;
-    // `extrapolate` has checked that `observed` is non-empty and finite.
+    // `extrapolate` has checked that `observed` is non-empty and finite;
+    // `rollout_with_goals` checks that `goals` and `positions` have one length.
     rollout_with_goals(
         policy,
         z_ctx,
