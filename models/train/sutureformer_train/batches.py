@@ -91,6 +91,7 @@ class Batch:
     ratio: torch.Tensor       # [M,1] k / n_pred
     action: torch.Tensor      # [M] expert action
     mag: torch.Tensor         # [M,1] expert magnitude
+    target: torch.Tensor      # [M,2] p*_k, the true point the transition leads to
     R: torch.Tensor
     done: torch.Tensor
     discount: torch.Tensor
@@ -121,7 +122,7 @@ def make_batch(p: Prepared, rows: np.ndarray, cfg: TrainConfig, rng: np.random.G
     d = p.data
     rank, world = share
     frames, coords, findex, n_kept = [], [], [], []
-    trans = {k: [] for k in ("row", "pos", "goal", "ratio", "action", "mag", "R", "done",
+    trans = {k: [] for k in ("row", "pos", "goal", "ratio", "action", "mag", "target", "R", "done",
                              "discount", "next", "tglobal")}
     m_global = m_local = 0
     for pos_in_batch, i in enumerate(rows):
@@ -174,6 +175,7 @@ def make_batch(p: Prepared, rows: np.ndarray, cfg: TrainConfig, rng: np.random.G
         trans["ratio"].append((np.arange(n_pred, dtype=np.float32) / np.float32(n_pred))[:, None])
         trans["action"].append(np.asarray(d.pred(i, "expert_action"), np.int64))
         trans["mag"].append(np.asarray(d.pred(i, "expert_mag"), np.float32)[:, None])
+        trans["target"].append(gt)
         trans["R"].append(p.R[a:e])
         trans["done"].append(p.done_n[a:e])
         trans["discount"].append(p.discount[a:e])
@@ -191,7 +193,7 @@ def make_batch(p: Prepared, rows: np.ndarray, cfg: TrainConfig, rng: np.random.G
         fi_p[b, :n] = findex[b]
         pack.append(torch.arange(n) + b * t_max)
     empty = {"row": np.int64, "action": np.int64, "next": np.int64, "tglobal": np.int64}
-    widths = {"pos": (2,), "goal": (2,), "ratio": (1,), "mag": (1,)}
+    widths = {"pos": (2,), "goal": (2,), "ratio": (1,), "mag": (1,), "target": (2,)}
     cat = {k: torch.from_numpy(np.concatenate(v) if v else
                                np.zeros((0, *widths.get(k, ())), empty.get(k, np.float32)))
            for k, v in trans.items()}
@@ -201,6 +203,7 @@ def make_batch(p: Prepared, rows: np.ndarray, cfg: TrainConfig, rng: np.random.G
         pack_index=torch.cat(pack), coords=coords_p, mask=mask,
         frame_index=fi_p, row=cat["row"], pos=cat["pos"].float(), goal=cat["goal"].float(),
         ratio=cat["ratio"].float(), action=cat["action"], mag=cat["mag"].float(),
+        target=cat["target"].float(),
         R=cat["R"].float(), done=cat["done"].float(), discount=cat["discount"].float(),
         next=cat["next"], tglobal=cat["tglobal"], m_global=torch.tensor(m_global),
     )

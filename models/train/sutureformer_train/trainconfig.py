@@ -77,6 +77,11 @@ class TrainConfig:
     policy_subset: int = 2048
     #: False: the `bc` ablation (BC + magnitude only; critics are not trained).
     policy_loss: bool = True
+    #: `cql` (method.md §8) or `regress`: the paper's BC baseline `bc-regress` — the same
+    #: encoder and heads, trained only by the squared error of the rolled-out future
+    #: coordinates (the differentiable rollout of §6 from the last observed point, no
+    #: teacher forcing, no action labels, no critics), so its bundle runs everywhere.
+    objective: str = "cql"
     coord_jitter: float = 0.002
     brightness: float = 0.1
     #: Filled in from the setting (kf6 0.2, kf3 0.1); a preset must not set it.
@@ -156,6 +161,7 @@ class TrainConfig:
             ("guidance_noise_fraction", 0.0 <= self.guidance_noise_fraction <= 1.0),
             ("lr_final_fraction", 0.0 <= self.lr_final_fraction <= 1.0),
             ("device", self.device in ("cpu", "cuda", "auto")),
+            ("objective", self.objective in ("cql", "regress")),
         ]
         for key, ok in checks:
             if not ok:

@@ -42,6 +42,7 @@ from .bundle import write_bundle
 from .config import N_ACTIONS, ModelSpec
 from .distributed import DistInfo, all_reduce_sum, globalise_batchnorm, init_from_env
 from .model import SutureFormer
+from .reference import ACTION_VECTORS
 from .shards import ShardError
 from .trainconfig import TrainConfig, config_from_dict
 from .validation import validate
@@ -50,7 +51,7 @@ CHECKPOINT_FORMAT = 1
 LOG_COLUMNS = [
     "epoch", "steps", "seconds", "lr_encoder", "lr_actor", "lr_critic", "lr_magnitude",
     "critic_loss", "critic_td", "cql_penalty", "q_mean", "policy_loss", "bc_loss", "mag_loss",
-    "actor_loss", "oracle_fraction", "val_ade", "val_fde", "val_fd", "val_n", "best",
+    "actor_loss", "regress_loss", "oracle_fraction", "val_ade", "val_fde", "val_fd", "val_n", "best",
 ]
 GROUPS = ("encoder", "actor", "critic", "magnitude")
 
@@ -171,6 +172,8 @@ class Learner:
         """One batch (§8.2). Returned losses are this process's share of the global means
         (sum them over processes, see distributed.all_reduce_sum)."""
         cfg, model = self.cfg, self.model
+        if cfg.objective == "regress":
+            return self.regress_step(batch)
         model.train()
         m_g = int(batch.m_global)
         if m_g > cfg.policy_subset:  # one global subset, drawn identically by every process
@@ -202,6 +205,44 @@ class Learner:
             self.opt[g].step()
         out.update(bc_loss=bc.item(), mag_loss=mag.item(), actor_loss=loss.item())
         return out
+
+    def regress_step(self, batch: Batch) -> dict[str, float]:
+        """`bc-regress` (objective `regress`): roll the policy out from the last kept
+        observed point exactly as §6 does at test time (probability-weighted direction
+        times magnitude, clamped), with the batch's guidance, and minimise the mean
+        squared error of the visited points against the true future points, summed over
+        x and y and averaged over the transitions. Gradients reach the encoder, the state
+        encoders and both heads; the critics are not trained."""
+        if self.dist.world > 1:
+            raise TrainError("objective `regress` runs in one process (no DDP)")
+        model = self.model
+        model.train()
+        z = encode(model, batch)
+        b = z.shape[0]
+        rows = batch.row
+        counts = torch.bincount(rows, minlength=b)
+        starts = torch.cumsum(counts, 0) - counts
+        local = torch.arange(rows.shape[0], device=rows.device) - starts[rows]
+        p_len = int(counts.max()) if rows.numel() else 0
+        goal = z.new_zeros(b, p_len, 2).index_put((rows, local), batch.goal)
+        target = z.new_zeros(b, p_len, 2).index_put((rows, local), batch.target)
+        p = batch.pos[starts.clamp(max=max(0, rows.shape[0] - 1))] if rows.numel() else z.new_zeros(b, 2)
+        u = torch.from_numpy(ACTION_VECTORS).to(z.device)
+        n_f = counts.clamp(min=1).to(torch.float32)[:, None]
+        err = z.new_zeros(())
+        for k in range(p_len):
+            logits, m = model.policy(z, p, goal[:, k], torch.full((b, 1), float(k), device=z.device) / n_f)
+            live = (k < counts)[:, None]
+            p = torch.where(live, torch.clamp(p + m * (torch.softmax(logits, dim=-1) @ u), 0.0, 1.0), p)
+            err = err + (((p - target[:, k]) ** 2).sum(-1) * live[:, 0]).sum()
+        loss = err / max(1, rows.shape[0])
+        for g in ("encoder", "actor", "magnitude"):
+            self.opt[g].zero_grad(set_to_none=True)
+        loss.backward()
+        for g in ("encoder", "actor", "magnitude"):
+            torch.nn.utils.clip_grad_norm_(self.groups[g], self.cfg.grad_clip)
+            self.opt[g].step()
+        return {"regress_loss": loss.item()}
 
     @torch.no_grad()
     def critic_target(self, s_det: torch.Tensor, batch: Batch) -> torch.Tensor:

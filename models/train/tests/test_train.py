@@ -1,5 +1,6 @@
 """The trainer on a tiny dataset made by the Rust binary (synth + prepare; see conftest)."""
 
+import copy
 import dataclasses
 import json
 import math
@@ -76,13 +77,14 @@ def test_presets_carry_the_method_tables():
 
 def test_ablations_are_one_value_changes_of_ours():
     names = sorted(p.stem for p in ABLATION_DIR.glob("*.toml"))
-    assert names == ["bc", "no-cql", "no-vision"]
+    assert names == ["bc", "bc-regress", "no-cql", "no-vision"]
     for base in ("ours-kf6", "ours-kf3"):
         ours = load_config(base).to_dict()
         for ab in names:
             changed = {k for k, v in load_config(base, [ab]).to_dict().items() if ours[k] != v}
             assert changed - {"name", "preset"} == {
-                "bc": {"policy_loss"}, "no-cql": {"alpha_cql"}, "no-vision": {"vision"}}[ab]
+                "bc": {"policy_loss"}, "bc-regress": {"objective"}, "no-cql": {"alpha_cql"},
+                "no-vision": {"vision"}}[ab]
     assert load_config("ours-kf6", ["no-cql"]).alpha_cql == 0.0
     assert load_config("ours-kf6", ["no-cql"]).preset == "ours-kf6+no-cql"
 
@@ -275,6 +277,42 @@ def test_a_few_steps_lower_the_losses(splits):
         assert all(math.isfinite(v) for v in out.values())
     after = losses()
     assert after[0] < before[0] and after[1] < before[1] and after[2] < before[2], (before, after)
+
+
+def test_regress_objective_minimises_the_rollout_error(splits):
+    """`bc-regress`: the loss is the squared error of the test-time rollout (checked against
+    rollout_ragged on the same inputs), and a few steps on one batch lower it."""
+    cfg, train_set, _ = splits
+    cfg = dataclasses.replace(load_config("ours-kf6", ["bc-regress"], TINY), lr_encoder=1e-3,
+                              lr_actor=3e-3, lr_magnitude=3e-3, dropout=0.0)
+    learner = Learner(cfg, torch.device("cpu"))
+    batch = make_batch(train_set, np.array([0, 1]), cfg, None, 0.0, "hold")
+    n_pred = torch.bincount(batch.row)
+
+    @torch.no_grad()
+    def rollout_error(train_mode=False):
+        # Training mode (batch statistics) on a copy, so running statistics do not move.
+        m = copy.deepcopy(learner.model).train() if train_mode else learner.model.eval()
+        g = torch.zeros(2, int(n_pred.max()), 2)
+        gt = torch.zeros_like(g)
+        k = torch.cat([torch.arange(int(n)) for n in n_pred])
+        g[batch.row, k], gt[batch.row, k] = batch.goal, batch.target
+        p0 = torch.stack([batch.pos[batch.row == b][0] for b in range(2)])
+        pos = rollout_ragged(m.policy, encode(m, batch), p0, g, n_pred)
+        live = k.new_zeros(g.shape[:2], dtype=torch.bool)
+        live[batch.row, k] = True
+        return float(((pos - gt) ** 2).sum(-1)[live].sum() / batch.row.shape[0])
+
+    expected = rollout_error(train_mode=True)  # dropout 0: what the first step measures
+    before = rollout_error()
+    first = learner.step(batch, np.random.default_rng(0))["regress_loss"]
+    assert math.isclose(first, expected, rel_tol=1e-4), (first, expected)
+    critic = [p.clone() for p in learner.model.critic1.parameters()]
+    for _ in range(15):
+        out = learner.step(batch, np.random.default_rng(0))
+        assert set(out) == {"regress_loss"} and math.isfinite(out["regress_loss"])
+    assert rollout_error() < 0.8 * before
+    assert all(torch.equal(a, b) for a, b in zip(critic, learner.model.critic1.parameters()))
 
 
 def test_rollout_ragged_matches_reference():
