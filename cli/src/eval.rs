@@ -81,6 +81,9 @@ pub enum Guidance {
     Own,
     /// Another extrapolator.
     Extrapolator(Extrapolator),
+    /// The learned kinematic predictor's path ([`Options::kinematic`] holds its weights,
+    /// fitted on the dataset's `train` split as the `kinematic` method is).
+    Kinematic,
     /// The true future points.
     Oracle,
 }
@@ -92,10 +95,11 @@ impl std::str::FromStr for Guidance {
         match s {
             "oracle" => Ok(Guidance::Oracle),
             "own" => Ok(Guidance::Own),
+            "kinematic" => Ok(Guidance::Kinematic),
             other => other
                 .parse()
                 .map(Guidance::Extrapolator)
-                .map_err(|e: sutureformer_core::Error| format!("{e} (or oracle, own)")),
+                .map_err(|e: sutureformer_core::Error| format!("{e} (or kinematic, oracle, own)")),
         }
     }
 }
@@ -135,14 +139,7 @@ pub fn resolve(
         return Ok(Method::Extrapolator(e));
     }
     if name == "kinematic" {
-        let fit = crate::kinematic::fit(data, "train", "val", setting, false).map_err(|e| {
-            EvalError::Run {
-                method: name.to_string(),
-                trajectory: "(fit on the train split)".to_string(),
-                message: e.to_string(),
-            }
-        })?;
-        return Ok(Method::Kinematic(fit.bytes));
+        return Ok(Method::Kinematic(fit_kinematic(data, setting)?));
     }
     let candidates = [PathBuf::from(name), models.join(name)];
     for dir in candidates {
@@ -151,6 +148,19 @@ pub fn resolve(
         }
     }
     Err(EvalError::UnknownMethod(name.to_string()))
+}
+
+/// The kinematic predictor (path only) fitted on `data`'s `train` split with its ridge
+/// strength chosen on `val`, as `baseline --method kinematic` fits it: the `kinematic`
+/// method and [`Guidance::Kinematic`].
+pub fn fit_kinematic(data: &Dataset, setting: Setting) -> Result<Vec<u8>, EvalError> {
+    crate::kinematic::fit(data, "train", "val", setting, false)
+        .map(|fit| fit.bytes)
+        .map_err(|e| EvalError::Run {
+            method: "kinematic".to_string(),
+            trajectory: "(fit on the train split)".to_string(),
+            message: e.to_string(),
+        })
 }
 
 /// What to evaluate.
@@ -167,6 +177,8 @@ pub struct Options<'a> {
     pub frames: &'a dyn FrameSource,
     /// Whether the frame files must exist (bundles read PNG frames).
     pub check_frames: bool,
+    /// The kinematic predictor's weights for [`Guidance::Kinematic`] (see [`fit_kinematic`]).
+    pub kinematic: Option<&'a [u8]>,
 }
 
 /// One trajectory's scores under both protocols (`None`: the protocol skips it).
@@ -269,6 +281,20 @@ fn predict(
                     .into_iter()
                     .map(|p| t.frame.to_normalized(p))
                     .collect(),
+                Guidance::Kinematic => {
+                    let bytes = options.kinematic.ok_or_else(|| {
+                        run_err("kinematic guidance without fitted weights".into())
+                    })?;
+                    let model =
+                        Kinematic::from_safetensors(bytes).map_err(|e| run_err(e.to_string()))?;
+                    let is_kf: Vec<bool> =
+                        t.labels[..s.n_obs].iter().map(|l| l.is_keyframe).collect();
+                    let mut g = vec![Point::default(); s.n_pred];
+                    model
+                        .predict(&observed, &is_kf, &[], &mut g)
+                        .map_err(|e| run_err(e.to_string()))?;
+                    g
+                }
                 Guidance::Own | Guidance::Extrapolator(_) => {
                     let e = match options.guidance {
                         Guidance::Extrapolator(e) => e,

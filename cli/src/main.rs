@@ -121,7 +121,7 @@ enum Command {
         #[arg(long, default_value = "models")]
         models: PathBuf,
         /// Guidance for every bundle: its own extrapolator (`own`), another extrapolator,
-        /// or `oracle` (the true future points).
+        /// `kinematic` (fitted on the train split) or `oracle` (the true future points).
         #[arg(long, default_value = "own")]
         guidance: eval::Guidance,
         /// Protocols shown.
@@ -439,6 +439,10 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 .iter()
                 .map(|m| Ok((m.clone(), eval::resolve(m, &models, &dataset, setting)?)))
                 .collect::<Result<Vec<_>, eval::EvalError>>()?;
+            let kinematic = match guidance {
+                eval::Guidance::Kinematic => Some(eval::fit_kinematic(&dataset, setting)?),
+                _ => None,
+            };
             let options = eval::Options {
                 setting,
                 split: split.as_deref(),
@@ -446,6 +450,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 backend,
                 frames: source.as_ref(),
                 check_frames,
+                kinematic: kinematic.as_deref(),
             };
             let total = dataset.select(split.as_deref())?.len() * methods.len();
             let bar = progress_bar(total as u64, "eval");

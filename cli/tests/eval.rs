@@ -181,6 +181,24 @@ fn a_bundle_runs_natively_and_on_tract_alike() {
         oracle[teacher]["keyframe"]["ade"],
         native[teacher]["keyframe"]["ade"]
     );
+    // Kinematic guidance (fitted on the train split) is a third guidance: the bundle's
+    // own is quadratic, so all three differ, and the run is deterministic.
+    let kin_args = [
+        "--setting",
+        "kf6",
+        "--split",
+        "test",
+        "--methods",
+        teacher,
+        "--guidance",
+        "kinematic",
+    ];
+    let kinematic = eval_json(&data, &kin_args);
+    let ade = &kinematic[teacher]["keyframe"]["ade"];
+    assert!(ade.as_f64().unwrap().is_finite());
+    assert_ne!(ade, &native[teacher]["keyframe"]["ade"]);
+    assert_ne!(ade, &oracle[teacher]["keyframe"]["ade"]);
+    assert_eq!(eval_json(&data, &kin_args), kinematic);
 }
 
 #[test]
