@@ -7,7 +7,8 @@
 # and a bundle is only replaced by its run's own bundle.
 #
 #   models/train/train-all.sh                 # everything, two runs at a time
-#   models/train/train-all.sh teacher-kf6     # some models (their dependencies must exist)
+#   models/train/train-all.sh teacher-kf6 student-kf6   # some models, one after another,
+#                                             # in this order (dependencies first)
 #   JOBS=1 models/train/train-all.sh          # one run at a time
 #   models/train/train-all.sh --list          # the models and their commands
 #
@@ -83,7 +84,9 @@ shards() { # setting guidance
 }
 
 run_one() { # name stage command...
-  local name=$1 cmd=$3 run=$WORK/runs/$1
+  local name=$1 cmd=$3 run=$WORK/runs/$1 lock
+  exec {lock}>"$run.lock"   # two train-all processes never train one run at once
+  flock -n "$lock" || { log "$name: another train-all is running it"; return 1; }
   if [[ ! -f $run/summary.json ]]; then
     if [[ -f $run/checkpoint.pt ]]; then
       log "$name: resuming"
@@ -121,8 +124,16 @@ stage() { # stage: run the wanted models of that stage, $JOBS at a time
 }
 
 for s in kf6 kf3; do shards "$s" window; done
-stage 1
 for s in kf6 kf3; do shards "$s" causal; done
-stage 2
+if [[ $# -gt 0 ]]; then  # the names given, in their order
+  for w in "${wanted[@]}"; do
+    for m in "${MODELS[@]}"; do
+      [[ $(field "$m" 1) == "$w" ]] && run_one "$w" "$(field "$m" 2)" "$(field "$m" 3)"
+    done
+  done
+else
+  stage 1
+  stage 2
+fi
 "$PY" "$ROOT/models/train/plot_curves.py" --models "$ROOT/models" --out "$ROOT/models/curves.png"
 log "all done; models/ holds $(du -sh "$ROOT/models" --exclude=train | cut -f1)"
