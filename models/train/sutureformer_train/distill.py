@@ -46,7 +46,7 @@ import torch.nn.functional as F
 from .batches import Prepared, encode, make_batch, open_split, prepare_split, buckets_batches
 from .budget import budget
 from .bundle import verify_manifest, write_bundle
-from .config import Architecture, ModelSpec
+from .config import TEACHER, Architecture, ModelSpec
 from .model import SutureFormer, fold_batchnorm, load_bundle_state
 from .shards import ShardError
 from .trainconfig import PRESET_DIR, ConfigError, TrainConfig, config_from_dict, load_config
@@ -164,13 +164,30 @@ def distill_config_from_dict(d: dict) -> DistillConfig:
     return cfg
 
 
-def check_budget(cfg: DistillConfig) -> dict:
-    """The student's budget figures; raises if over a budget and ``enforce_budget``."""
+def check_budget(cfg: DistillConfig, teacher_arch=None) -> dict:
+    """The student's budget figures; raises if over a budget and ``enforce_budget``. The
+    multiply-add ratio is against ``teacher_arch``: the loaded teacher's architecture when
+    distilling (the budget is 1/8 of *the bundled teacher's* cost), else the teacher
+    bundle's recorded architecture when its model.json exists, else the reference sizes."""
     s = cfg.student_config()
-    b = budget(s.architecture(), s.obs_stride)
+    if teacher_arch is None:
+        teacher_arch = _recorded_teacher_arch(cfg.teacher)
+    b = budget(s.architecture(), s.obs_stride, teacher=teacher_arch)
     if cfg.enforce_budget and b.violations():
         raise ConfigError("student over budget: " + "; ".join(b.violations()))
     return b.to_dict()
+
+
+def _recorded_teacher_arch(teacher: str):
+    """The architecture a teacher bundle's model.json records, or the reference sizes."""
+    path = Path(teacher) / "model.json"
+    if not path.is_file():
+        return TEACHER
+    try:
+        arch = json.loads(path.read_text())["architecture"]
+        return Architecture.from_dict(arch)
+    except (KeyError, TypeError, ValueError, json.JSONDecodeError):
+        return TEACHER
 
 
 # ----------------------------------------------------------------------------- teacher
@@ -431,8 +448,8 @@ def distill(cfg: DistillConfig | None, data_root: Path, out: Path, resume: bool 
             raise DistillError(f"{out} already holds a run; resume it or choose another folder")
     if not cfg.teacher:
         raise DistillError("no teacher: set `teacher` in the preset or pass --teacher")
-    figures = check_budget(cfg)
     teacher = load_teacher(cfg.teacher)
+    figures = check_budget(cfg, teacher.model.arch)
     scfg = resolve_student(cfg, teacher)
     os.environ.setdefault("CUBLAS_WORKSPACE_CONFIG", ":4096:8")
     torch.use_deterministic_algorithms(True, warn_only=True)

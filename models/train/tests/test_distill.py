@@ -28,7 +28,7 @@ from sutureformer_train.distill import (
 from sutureformer_train.batches import open_split, prepare_split
 from sutureformer_train.model import SutureFormer
 from sutureformer_train.reference import kept_frames
-from sutureformer_train.trainconfig import ConfigError
+from sutureformer_train.trainconfig import ConfigError, load_config
 from sutureformer_train.trainer import build_model
 
 #: Tiny widths (as test_train's) for the teacher and the student.
@@ -70,7 +70,9 @@ def teacher_bundle(tmp_path_factory):
 
 
 def tiny_config(teacher, **kw):
-    return load_distill_config("student-kf6", {"teacher": str(teacher), **kw}, STUDENT_SET)
+    # The tiny teacher has the student's sizes, so the 1/8 cost budget cannot hold.
+    return load_distill_config("student-kf6", {"teacher": str(teacher), "enforce_budget": False, **kw},
+                               STUDENT_SET)
 
 
 def test_kl_is_the_textbook_value():
@@ -93,7 +95,10 @@ def test_budget_figures_and_the_presets():
         cfg = load_distill_config(name)
         s = cfg.student_config()
         assert s.guidance_mode == "causal" and cfg.teacher.startswith("models/teacher-")
-        b = bud.budget(s.architecture(), s.obs_stride)
+        # Against the bundled teacher's sizes (the ours-* presets), not the reference's.
+        teacher_arch = load_config(name.replace("student", "ours")).architecture()
+        b = bud.budget(s.architecture(), s.obs_stride, teacher=teacher_arch)
+        assert b.teacher_frame_macs == bud.frame_macs(STUDENT)
         assert b.violations() == [], b.violations()
         assert b.frame_macs_ratio <= 1 / 8 and b.weight_bytes <= 1_000_000
         assert b.stream_bytes <= 512_000
