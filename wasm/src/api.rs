@@ -155,24 +155,38 @@ impl Predictor {
         y: f64,
         confidence: f64,
     ) -> Result<(), JsError> {
-        let data = image.data();
-        Ok(self
-            .0
-            .push_rgba(&data, image.width(), image.height(), x, y, confidence)?)
+        // `ImageData::data()` would copy the whole frame into wasm; read its array instead.
+        let data: js_sys::Uint8ClampedArray = js_sys::Reflect::get(image, &"data".into())
+            .map_err(|_| Error::argument("ImageData", "no data array".to_string()))?
+            .unchecked_into();
+        let bytes = js_sys::Uint8Array::new_with_byte_offset_and_length(
+            &data.buffer(),
+            data.byte_offset(),
+            data.length(),
+        );
+        self.push_rgba(&bytes, image.width(), image.height(), x, y, confidence)
     }
 
-    /// [`push_image_data`](Self::push_image_data) from RGBA bytes (`width × height × 4`).
+    /// [`push_image_data`](Self::push_image_data) from RGBA bytes (`width × height × 4`,
+    /// a `Uint8Array` or `Uint8ClampedArray`). Only the crop window's rows are copied into
+    /// wasm memory, not the whole frame.
     #[wasm_bindgen(js_name = pushRgba)]
     pub fn push_rgba(
         &mut self,
-        rgba: &[u8],
+        rgba: &js_sys::Uint8Array,
         width: u32,
         height: u32,
         x: f64,
         y: f64,
         confidence: f64,
     ) -> Result<(), JsError> {
-        Ok(self.0.push_rgba(rgba, width, height, x, y, confidence)?)
+        let len = rgba.length() as usize;
+        Ok(self
+            .0
+            .push_rgba_rows(len, width, height, x, y, confidence, |at, row| {
+                rgba.subarray(at as u32, (at + row.len()) as u32)
+                    .copy_to(row);
+            })?)
     }
 
     /// Pushes the next frame from its `S×S` RGB window (HWC, `S = cropSize`) centred on

@@ -49,12 +49,30 @@ pub fn rgba_window(
     crop: usize,
     out: &mut [u8],
 ) -> Result<(), Error> {
+    rgba_window_rows(rgba.len(), frame, cx, cy, crop, out, |at, row| {
+        row.copy_from_slice(&rgba[at..at + row.len()]);
+    })
+}
+
+/// [`rgba_window`] from a frame of `len` bytes that is not in this memory (a JS typed
+/// array): `read(at, row)` must fill `row` with the frame's bytes `at .. at + row.len()`.
+/// Only the window's rows are read (what the web page's `pushRgba` and `pushImageData`
+/// copy into wasm: 64 KB for a 128-pixel window instead of a 4.5 MB frame).
+pub fn rgba_window_rows(
+    len: usize,
+    frame: FrameSize,
+    cx: i64,
+    cy: i64,
+    crop: usize,
+    out: &mut [u8],
+    mut read: impl FnMut(usize, &mut [u8]),
+) -> Result<(), Error> {
     let (w, h) = (frame.width() as usize, frame.height() as usize);
     let expected = w.checked_mul(h).and_then(|n| n.checked_mul(4));
-    if expected != Some(rgba.len()) {
+    if expected != Some(len) {
         return Err(Error::argument(
             "RGBA frame",
-            format!("{} bytes for a {w}x{h} frame (W*H*4 expected)", rgba.len()),
+            format!("{len} bytes for a {w}x{h} frame (W*H*4 expected)"),
         ));
     }
     if out.len() != crop * crop * 3 {
@@ -68,15 +86,15 @@ pub fn rgba_window(
     let (x0, y0) = (cx.saturating_sub(half), cy.saturating_sub(half));
     let c_lo = x0.saturating_neg().clamp(0, crop as i64) as usize;
     let c_hi = (w as i64).saturating_sub(x0).clamp(0, crop as i64) as usize;
+    let mut row = vec![0u8; c_hi.saturating_sub(c_lo) * 4];
     for r in 0..crop {
         let y = y0.saturating_add(r as i64);
         if y < 0 || y >= h as i64 || c_lo >= c_hi {
             continue;
         }
-        let src = (y as usize * w + (x0 + c_lo as i64) as usize) * 4;
-        let src = &rgba[src..src + (c_hi - c_lo) * 4];
+        read((y as usize * w + (x0 + c_lo as i64) as usize) * 4, &mut row);
         let dst = &mut out[(r * crop + c_lo) * 3..(r * crop + c_hi) * 3];
-        for (d, s) in dst.chunks_exact_mut(3).zip(src.chunks_exact(4)) {
+        for (d, s) in dst.chunks_exact_mut(3).zip(row.chunks_exact(4)) {
             d.copy_from_slice(&s[..3]);
         }
     }
@@ -309,10 +327,29 @@ impl Predictor {
         y: f64,
         confidence: f64,
     ) -> Result<(), Error> {
+        self.push_rgba_rows(rgba.len(), width, height, x, y, confidence, |at, row| {
+            row.copy_from_slice(&rgba[at..at + row.len()]);
+        })
+    }
+
+    /// [`push_rgba`](Self::push_rgba) from a frame of `len` bytes read row by row
+    /// through `read` (see [`rgba_window_rows`]): the JS API's path, which copies only
+    /// the crop window out of the page's typed array.
+    #[allow(clippy::too_many_arguments)]
+    pub fn push_rgba_rows(
+        &mut self,
+        len: usize,
+        width: u32,
+        height: u32,
+        x: f64,
+        y: f64,
+        confidence: f64,
+        read: impl FnMut(usize, &mut [u8]),
+    ) -> Result<(), Error> {
         let frame = self.check_push(width, height, confidence)?;
         let (px, py) = tip_pixel(frame, x, y)?;
         let s = self.model().crop();
-        rgba_window(rgba, frame, px, py, s, &mut self.window)?;
+        rgba_window_rows(len, frame, px, py, s, &mut self.window, read)?;
         self.push_crop(frame, px, py, confidence)
     }
 

@@ -115,9 +115,16 @@ fn image_data_frames_stream_like_rgba_bytes() {
         a.push_image_data(&img, x, y, 1.0)
             .map_err(JsValue::from)
             .unwrap();
-        b.push_rgba(&rgba, common::W, common::H, x, y, 1.0)
-            .map_err(JsValue::from)
-            .unwrap();
+        b.push_rgba(
+            &js_sys::Uint8Array::from(&rgba[..]),
+            common::W,
+            common::H,
+            x,
+            y,
+            1.0,
+        )
+        .map_err(JsValue::from)
+        .unwrap();
     }
     let pa = a.predict(4).map_err(JsValue::from).unwrap().positions();
     let pb = b.predict(4).map_err(JsValue::from).unwrap().positions();
