@@ -2,10 +2,10 @@
 //! the binary and the default clip, a fixed synthetic trajectory rendered on demand.
 //!
 //! The embedded bundle is the one folder [`DEFAULT_MODEL_DIR`] names (relative to the
-//! repository root); switching the default model is changing that one line. Until the
-//! trained student lands it names a golden bundle — seeded random weights, kf6, `causal`
-//! guidance — a stand-in that exercises every path (streaming included) but predicts
-//! nothing useful; [`is_stand_in`] tells, and `predict` says so on every run.
+//! repository root); switching the default model is changing that one line. It is the
+//! trained kf6 student `models/student-kf6` (`causal` guidance, streams; models/README.md).
+//! A golden bundle given with `--model` is a random-weight stand-in; [`is_stand_in`]
+//! tells, and `predict` says so.
 
 use sutureformer_bundle::{Bundle, BundleError, FILES, MANIFEST};
 use sutureformer_synth::{Clip, Generator, SceneConfig};
@@ -14,7 +14,7 @@ use sutureformer_synth::{Clip, Generator, SceneConfig};
 /// `include_bytes!` can use it).
 macro_rules! default_model_dir {
     () => {
-        "tests/golden/teacher-causal"
+        "models/student-kf6"
     };
 }
 

@@ -33,7 +33,7 @@ struct Cli {
 enum Command {
     /// The main job: predict a clip's needle-tip path and write prediction.json,
     /// overlay.png and clip.gif. With no arguments: the embedded synthetic clip and the
-    /// embedded model (for now a random-weight stand-in until the trained student lands).
+    /// embedded model (the trained kf6 student, models/student-kf6).
     Predict(sutureformer::predict::Args),
     /// Overlays for one trajectory, or a contact sheet of a split, worst ADE first.
     Render(sutureformer::render::Args),

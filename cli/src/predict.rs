@@ -678,9 +678,8 @@ pub struct Args {
     /// The loose clip's labels file (reference format; frame_file relative to --frames).
     #[arg(long, requires = "frames")]
     pub labels: Option<PathBuf>,
-    /// Model bundle folder; default: the bundle compiled into this binary (for now a
-    /// random-weight stand-in, tests/golden/teacher-causal, until the trained student
-    /// lands).
+    /// Model bundle folder; default: the bundle compiled into this binary (the trained
+    /// kf6 student, models/student-kf6).
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// The runtime.

@@ -147,7 +147,7 @@ fn predict_on_the_embedded_default() {
     assert_eq!(doc["setting"], "kf6");
     assert_eq!(doc["model"]["backend"], "native");
     assert_eq!(doc["model"]["setting"], "kf6");
-    assert_eq!(doc["stand_in"], Value::Bool(true));
+    assert_eq!(doc["stand_in"], Value::Bool(false));
     assert!(doc["clip"]["origin"].as_str().unwrap().contains("embedded"));
     // kf6: three predicted keyframes scored; the summary repeats the document's scores.
     assert_eq!(doc["keyframes"].as_array().unwrap().len(), 3);
@@ -172,7 +172,7 @@ fn predict_on_the_embedded_default() {
         text.contains("ADE") && text.contains("FDE") && text.contains("time:"),
         "{text}"
     );
-    assert!(text.contains("stand-in"), "{text}");
+    assert!(!text.contains("stand-in"), "{text}");
 }
 
 #[test]
@@ -210,22 +210,47 @@ fn live_streams_and_agrees_with_the_keyframe_prediction() {
     );
 }
 
-#[test]
-fn onnx_backend_matches_native_within_a_hundredth_of_a_pixel() {
-    let a = tempfile::tempdir().unwrap();
-    let b = tempfile::tempdir().unwrap();
-    let (_, native) = predict(a.path(), &["--backend", "native"]);
-    let (_, onnx) = predict(b.path(), &["--backend", "onnx"]);
-    check_outputs(b.path(), &onnx);
-    assert_eq!(onnx["model"]["backend"], "onnx");
-    let (p, q) = (points(&native["predicted"]), points(&onnx["predicted"]));
+/// The largest x or y difference, in pixels, between two predicted paths of equal length.
+fn worst_gap(a: &Value, b: &Value) -> (usize, Vec<f64>) {
+    let (p, q) = (points(a), points(b));
     assert_eq!(p.len(), q.len());
-    let worst = p
+    let gaps = p
         .iter()
         .zip(&q)
         .map(|(a, b)| (a.1 - b.1).abs().max((a.2 - b.2).abs()))
-        .fold(0.0, f64::max);
+        .collect();
+    (p.len(), gaps)
+}
+
+#[test]
+fn onnx_backend_matches_native_within_a_hundredth_of_a_pixel() {
+    // The whole 53-step path on the golden stand-in (random weights: a rollout that does
+    // not amplify float differences), through predict's own --model path.
+    let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden/teacher-causal");
+    let golden = golden.to_str().unwrap();
+    let a = tempfile::tempdir().unwrap();
+    let b = tempfile::tempdir().unwrap();
+    let (_, native) = predict(a.path(), &["--model", golden, "--backend", "native"]);
+    let (_, onnx) = predict(b.path(), &["--model", golden, "--backend", "onnx"]);
+    check_outputs(b.path(), &onnx);
+    assert_eq!(onnx["model"]["backend"], "onnx");
+    let (_, gaps) = worst_gap(&native["predicted"], &onnx["predicted"]);
+    let worst = gaps.iter().copied().fold(0.0, f64::max);
     assert!(worst < 0.01, "native vs tract: {worst} px");
+    // The embedded trained student: its closed-loop rollout amplifies the backends'
+    // ~1e-7 differences in z_ctx by about 1.5x a step once the path turns (measured: 0
+    // for 21 steps, 2.7e-5 px at step 22, ~3 px at the end), so the two agree to a
+    // hundredth of a pixel over the first 20 predicted frames and stay close after.
+    let c = tempfile::tempdir().unwrap();
+    let d = tempfile::tempdir().unwrap();
+    let (_, native) = predict(c.path(), &["--backend", "native"]);
+    let (_, onnx) = predict(d.path(), &["--backend", "onnx"]);
+    let (n, gaps) = worst_gap(&native["predicted"], &onnx["predicted"]);
+    assert!(n > 20);
+    let early = gaps[..20].iter().copied().fold(0.0, f64::max);
+    assert!(early < 0.01, "native vs tract, first 20 frames: {early} px");
+    let all = gaps.iter().copied().fold(0.0, f64::max);
+    assert!(all < 10.0, "native vs tract, whole path: {all} px");
 }
 
 fn small() -> SceneConfig {

@@ -1,20 +1,19 @@
 //! The model compiled into the `.wasm`: the bundle a page gets from
 //! `Predictor.embedded()` without fetching anything.
 //!
-//! Until the trained student lands (models/), this is the golden random-weight causal
-//! student of `tests/golden/` — real weights of the right architecture through the real
-//! verification and runtime, but its predictions mean nothing. Switching to the trained
-//! student is the one path in [`embedded_dir!`].
+//! It is the trained kf6 student `models/student-kf6` (`causal` guidance, so it streams;
+//! see models/README.md). Switching to another bundle is the one path in
+//! [`embedded_dir!`].
 
 use sutureformer_bundle::{Bundle, FILES};
 
 use crate::Error;
 
 /// The folder (relative to this file) of the embedded bundle: the one constant to change
-/// when the trained student is committed (e.g. `"../../models/student"`).
+/// to embed another bundle.
 macro_rules! embedded_dir {
     () => {
-        "../../tests/golden/student-causal"
+        "../../models/student-kf6"
     };
 }
 
