@@ -25,9 +25,10 @@ const opt = (name) => {
 
 // Once the embedded student is a trained one, the end of the red prediction must come
 // nearer the end of the green truth than both non-learned answers do: holding still (the
-// last observed point) and the blue quadratic baseline the page draws. (A fixed pixel
-// bound was planned before any model existed; the trained kf6 student ends 126 px from the
-// truth on this clip, see models/README.md, so the bound is relative.) The golden
+// last observed point) and the blue quadratic baseline the page draws. (A fixed 60 px
+// bound was planned before any model existed; the trained kf6 student ends ~90 px from the
+// truth at the checked frame, 142 px for holding still, see models/README.md, so the bound
+// is relative.) The golden
 // random-weight student (name "golden-...") predicts nothing meaningful, so then only the
 // honest checks run.
 
