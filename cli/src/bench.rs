@@ -214,7 +214,16 @@ pub fn run(bundle: &Bundle, options: Options) -> Result<Report, BundleError> {
 
     let causal = bundle.guidance() == GuidanceMode::Causal;
     let frame_len = model.frame_len();
+    // A stream rewinds only to just after a frame it keeps (on the stride), so under
+    // stride S the timed push is frame `len - 1` with `len - 2` on the stride: `len` is
+    // rounded down to the nearest such length (16 -> 14, 256 -> 254 at S = 3).
+    let stride = model.obs_stride();
     let push_ms = |len: usize| -> Result<f64, sutureformer_core::Error> {
+        let len = if len >= 2 {
+            len - (len - 2) % stride
+        } else {
+            len
+        };
         let (imgs, pts) = inputs(&model, len);
         let mut memory = vec![0.0; model.stream_len(len)];
         let mut stream = Stream::new(&model, len, &mut memory)?;
