@@ -560,54 +560,36 @@ fn baselines_extrapolate_the_observation() {
 #[cfg(feature = "onnx")]
 #[test]
 fn bench_reports_both_backends_on_a_golden_bundle() {
+    let bench = |folder: &str, frames: &str| -> Value {
+        let model = Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/golden")
+            .join(folder);
+        let out = Command::cargo_bin("sutureformer")
+            .unwrap()
+            .args([
+                "bench",
+                "--frames",
+                frames,
+                "--predict",
+                "3",
+                "--repeats",
+                "1",
+            ])
+            .args(["--format", "json", "--model"])
+            .arg(&model)
+            .output()
+            .unwrap();
+        assert!(
+            out.status.success(),
+            "{}",
+            String::from_utf8_lossy(&out.stderr)
+        );
+        serde_json::from_slice(&out.stdout).unwrap()
+    };
     // A stride-3 causal bundle: the streamed push is timed after a frame the stream keeps.
-    let strided = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden/student-causal-s3");
-    let out = Command::cargo_bin("sutureformer")
-        .unwrap()
-        .args([
-            "bench",
-            "--frames",
-            "16",
-            "--predict",
-            "3",
-            "--repeats",
-            "1",
-        ])
-        .args(["--format", "json", "--model"])
-        .arg(&strided)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r = bench("student-causal-s3", "16");
     assert!(r["native_ms_per_frame"].as_f64().unwrap() > 0.0, "{r}");
-    let model = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden/student-causal");
-    let out = Command::cargo_bin("sutureformer")
-        .unwrap()
-        .args([
-            "bench",
-            "--frames",
-            "4",
-            "--predict",
-            "3",
-            "--repeats",
-            "1",
-            "--format",
-            "json",
-            "--model",
-        ])
-        .arg(&model)
-        .output()
-        .unwrap();
-    assert!(
-        out.status.success(),
-        "{}",
-        String::from_utf8_lossy(&out.stderr)
-    );
-    let r: Value = serde_json::from_slice(&out.stdout).unwrap();
+    let r = bench("student-causal", "4");
     for key in [
         "native_ms_per_clip",
         "onnx_ms_per_clip",

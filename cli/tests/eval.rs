@@ -164,41 +164,34 @@ fn a_bundle_runs_natively_and_on_tract_alike() {
     let mean = ades.iter().sum::<f64>() / ades.len() as f64;
     assert!((mean - native[teacher]["keyframe"]["ade"].as_f64().unwrap()).abs() < 1e-9);
     // Oracle guidance changes the rollout (the policy reads its guidance).
-    let oracle = eval_json(
-        &data,
-        &[
-            "--setting",
-            "kf6",
-            "--split",
-            "test",
-            "--methods",
-            teacher,
-            "--guidance",
-            "oracle",
-        ],
-    );
+    let guided = |g: &str| {
+        eval_json(
+            &data,
+            &[
+                "--setting",
+                "kf6",
+                "--split",
+                "test",
+                "--methods",
+                teacher,
+                "--guidance",
+                g,
+            ],
+        )
+    };
+    let oracle = guided("oracle");
     assert_ne!(
         oracle[teacher]["keyframe"]["ade"],
         native[teacher]["keyframe"]["ade"]
     );
     // Kinematic guidance (fitted on the train split) is a third guidance: the bundle's
     // own is quadratic, so all three differ, and the run is deterministic.
-    let kin_args = [
-        "--setting",
-        "kf6",
-        "--split",
-        "test",
-        "--methods",
-        teacher,
-        "--guidance",
-        "kinematic",
-    ];
-    let kinematic = eval_json(&data, &kin_args);
+    let kinematic = guided("kinematic");
     let ade = &kinematic[teacher]["keyframe"]["ade"];
     assert!(ade.as_f64().unwrap().is_finite());
     assert_ne!(ade, &native[teacher]["keyframe"]["ade"]);
     assert_ne!(ade, &oracle[teacher]["keyframe"]["ade"]);
-    assert_eq!(eval_json(&data, &kin_args), kinematic);
+    assert_eq!(guided("kinematic"), kinematic);
 }
 
 #[test]
