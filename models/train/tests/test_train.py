@@ -110,7 +110,13 @@ def test_config_errors_name_the_problem(tmp_path):
     c = tiny_config()
     assert config_from_dict(json.loads(json.dumps(c.to_dict()))).to_dict() == c.to_dict()
     assert {p.stem for p in PRESET_DIR.glob("*.toml")} == {
-        "paper", "reference-kf6", "reference-kf3", "ours-kf6", "ours-kf3"}
+        "paper", "paper-kf6", "reference-kf6", "reference-kf3", "ours-kf6", "ours-kf3"}
+    # paper-kf6: the paper's recipe at ours-kf6's sizes and budget, nothing else.
+    paper, ours, ref = (load_config(n).to_dict() for n in ("paper-kf6", "ours-kf6", "paper"))
+    for k in ("arch", "obs_stride", "epochs", "threads", "device", "batch_size"):
+        assert paper[k] == ours[k], k
+    for k in ("training_guidance", "extrapolator", "alpha_cql", "lambda_bc", "lr_encoder", "gamma"):
+        assert paper[k] == ref[k], k
 
 
 # ----------------------------------------------------------------------------- data
