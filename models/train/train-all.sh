@@ -38,7 +38,7 @@ MODELS=(
   "no-vision-kf6|1|$TRAIN --preset ours-kf6 --ablation no-vision"
   "bc-regress-kf6|1|$TRAIN --preset ours-kf6 --ablation bc-regress"
   "bc-regress-kf3|1|$TRAIN --preset ours-kf3 --ablation bc-regress"
-  "student-kf6|2|$DISTILL --preset student-kf6 --teacher $ROOT/models/paper-kf6  "
+  "student-kf6|2|$DISTILL --preset student-kf6 --teacher $ROOT/models/paper-kf6"
   "student-kf3|2|$DISTILL --preset student-kf3 --teacher $ROOT/models/teacher-kf3"
 )
 
