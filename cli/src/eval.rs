@@ -262,50 +262,44 @@ fn predict(
         .into_iter()
         .map(|p| t.frame.to_normalized(p))
         .collect();
+    // The kinematic predictor's path (the `kinematic` method, or a bundle's guidance).
+    let kinematic_path = |bytes: &[u8]| -> Result<Vec<Point>, EvalError> {
+        let model = Kinematic::from_safetensors(bytes).map_err(|e| run_err(e.to_string()))?;
+        let is_kf: Vec<bool> = t.labels[..s.n_obs].iter().map(|l| l.is_keyframe).collect();
+        let mut out = vec![Point::default(); s.n_pred];
+        model
+            .predict(&observed, &is_kf, &[], &mut out)
+            .map_err(|e| run_err(e.to_string()))?;
+        Ok(out)
+    };
     let mut path = vec![Point::default(); s.n_pred];
     match method {
         Method::Extrapolator(e) => e
             .extrapolate(&observed, t.frame, &mut path)
             .map_err(|e| run_err(e.to_string()))?,
-        Method::Kinematic(bytes) => {
-            let model = Kinematic::from_safetensors(bytes).map_err(|e| run_err(e.to_string()))?;
-            let is_kf: Vec<bool> = t.labels[..s.n_obs].iter().map(|l| l.is_keyframe).collect();
-            model
-                .predict(&observed, &is_kf, &[], &mut path)
-                .map_err(|e| run_err(e.to_string()))?;
-        }
+        Method::Kinematic(bytes) => path = kinematic_path(bytes)?,
         Method::Bundle(bundle) => {
-            let goals = match options.guidance {
-                Guidance::Oracle => t
-                    .pixels(s.n_obs..s.len())
-                    .into_iter()
-                    .map(|p| t.frame.to_normalized(p))
-                    .collect(),
-                Guidance::Kinematic => {
-                    let bytes = options.kinematic.ok_or_else(|| {
+            let goals =
+                match options.guidance {
+                    Guidance::Oracle => t
+                        .pixels(s.n_obs..s.len())
+                        .into_iter()
+                        .map(|p| t.frame.to_normalized(p))
+                        .collect(),
+                    Guidance::Kinematic => kinematic_path(options.kinematic.ok_or_else(|| {
                         run_err("kinematic guidance without fitted weights".into())
-                    })?;
-                    let model =
-                        Kinematic::from_safetensors(bytes).map_err(|e| run_err(e.to_string()))?;
-                    let is_kf: Vec<bool> =
-                        t.labels[..s.n_obs].iter().map(|l| l.is_keyframe).collect();
-                    let mut g = vec![Point::default(); s.n_pred];
-                    model
-                        .predict(&observed, &is_kf, &[], &mut g)
-                        .map_err(|e| run_err(e.to_string()))?;
-                    g
-                }
-                Guidance::Own | Guidance::Extrapolator(_) => {
-                    let e = match options.guidance {
-                        Guidance::Extrapolator(e) => e,
-                        _ => bundle.extrapolator(),
-                    };
-                    let mut g = vec![Point::default(); s.n_pred];
-                    e.extrapolate(&observed, t.frame, &mut g)
-                        .map_err(|e| run_err(e.to_string()))?;
-                    g
-                }
-            };
+                    })?)?,
+                    Guidance::Own | Guidance::Extrapolator(_) => {
+                        let e = match options.guidance {
+                            Guidance::Extrapolator(e) => e,
+                            _ => bundle.extrapolator(),
+                        };
+                        let mut g = vec![Point::default(); s.n_pred];
+                        e.extrapolate(&observed, t.frame, &mut g)
+                            .map_err(|e| run_err(e.to_string()))?;
+                        g
+                    }
+                };
             let images = observations(bundle, item, options.frames)?;
             let start = observed[s.n_obs - 1];
             match runner {

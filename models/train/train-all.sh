@@ -83,8 +83,8 @@ shards() { # setting guidance
   fi
 }
 
-run_one() { # name stage command...
-  local name=$1 cmd=$3 run=$WORK/runs/$1 lock
+run_one() { # name command
+  local name=$1 cmd=$2 run=$WORK/runs/$1 lock
   exec {lock}>"$run.lock"   # two train-all processes never train one run at once
   flock -n "$lock" || { log "$name: another train-all is running it"; return 1; }
   if [[ ! -f $run/summary.json ]]; then
@@ -115,7 +115,7 @@ stage() { # stage: run the wanted models of that stage, $JOBS at a time
     [[ $(field "$m" 2) == "$1" ]] || continue
     [[ " ${wanted[*]} " == *" $name "* ]] || continue
     while [[ $(jobs -rp | wc -l) -ge $JOBS ]]; do wait -n || true; done
-    run_one "$name" "$(field "$m" 2)" "$(field "$m" 3)" &
+    run_one "$name" "$(field "$m" 3)" &
     pids+=($!)
   done
   local failed=0 p
@@ -128,7 +128,7 @@ for s in kf6 kf3; do shards "$s" causal; done
 if [[ $# -gt 0 ]]; then  # the names given, in their order
   for w in "${wanted[@]}"; do
     for m in "${MODELS[@]}"; do
-      [[ $(field "$m" 1) == "$w" ]] && run_one "$w" "$(field "$m" 2)" "$(field "$m" 3)"
+      [[ $(field "$m" 1) == "$w" ]] && run_one "$w" "$(field "$m" 3)"
     done
   done
 else
