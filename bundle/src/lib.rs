@@ -1,5 +1,6 @@
 //! Model bundles (data-format.md §3): `model.json`, `weights.safetensors`,
-//! `encoder.onnx`, `policy.onnx`.
+//! `encoder.onnx`, `policy.onnx`, and for a model guided by a fitted kinematic predictor
+//! (`"extrapolator": "kinematic"`, format version 2) its weights `kinematic.safetensors`.
 //!
 //! [`Bundle::verify`] takes the manifest's bytes and the other files' bytes (from a
 //! folder, an HTTP response or `include_bytes!`: this crate does no I/O, so the CLI and
@@ -22,12 +23,21 @@ use std::collections::BTreeMap;
 use serde::Deserialize;
 use sha2::{Digest, Sha256};
 use sutureformer_core::extrapolate::Extrapolator;
+use sutureformer_core::guide::{Guide, KINEMATIC};
+use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::model::Model;
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::split::Setting;
 
-/// The manifest format version this build reads.
-pub const FORMAT_VERSION: u32 = 1;
+/// The newest manifest format version this build reads: 2 adds kinematic guidance
+/// (`kinematic.safetensors`); version 1 bundles (extrapolator guidance only) still open.
+pub const FORMAT_VERSION: u32 = 2;
+
+/// The oldest manifest format version this build reads.
+pub const MIN_FORMAT_VERSION: u32 = 1;
+
+/// The kinematic predictor's weights in a bundle guided by it (format version 2).
+pub const KINEMATIC_FILE: &str = "kinematic.safetensors";
 
 /// The manifest's file name.
 pub const MANIFEST: &str = "model.json";
@@ -65,6 +75,12 @@ pub enum BundleError {
         /// The core's error.
         #[source]
         source: sutureformer_core::Error,
+    },
+    /// The kinematic predictor's weights are invalid or do not fit the model.
+    #[error("{KINEMATIC_FILE}: {message}")]
+    Kinematic {
+        /// What is wrong.
+        message: String,
     },
 }
 
@@ -110,10 +126,12 @@ pub struct Bundle {
     manifest: Manifest,
     guidance: GuidanceMode,
     setting: Setting,
-    extrapolator: Extrapolator,
+    /// `None`: kinematic guidance from `kinematic`.
+    extrapolator: Option<Extrapolator>,
     weights: Vec<u8>,
     encoder: Vec<u8>,
     policy: Vec<u8>,
+    kinematic: Option<Vec<u8>>,
 }
 
 /// The lowercase hex SHA-256 of `bytes`.
@@ -137,24 +155,46 @@ impl Bundle {
         let bad = |message: String| BundleError::Manifest { message };
         let manifest: Manifest =
             serde_json::from_slice(manifest).map_err(|e| bad(e.to_string()))?;
-        if manifest.format_version != FORMAT_VERSION {
+        if !(MIN_FORMAT_VERSION..=FORMAT_VERSION).contains(&manifest.format_version) {
             return Err(bad(format!(
-                "format version {} (this build reads {FORMAT_VERSION})",
+                "format version {} (this build reads {MIN_FORMAT_VERSION} to {FORMAT_VERSION})",
                 manifest.format_version
             )));
         }
         let parse_err = |e: sutureformer_core::Error| bad(e.to_string());
         let guidance = manifest.guidance_mode.parse().map_err(parse_err)?;
         let setting = manifest.setting.parse().map_err(parse_err)?;
-        let extrapolator = manifest.extrapolator.parse().map_err(parse_err)?;
+        let extrapolator = if manifest.extrapolator == KINEMATIC {
+            if manifest.format_version < 2 {
+                return Err(bad(format!(
+                    "extrapolator {KINEMATIC} needs format version 2, the manifest says {}",
+                    manifest.format_version
+                )));
+            }
+            None
+        } else {
+            Some(manifest.extrapolator.parse().map_err(parse_err)?)
+        };
+        let listed = manifest.files.contains_key(KINEMATIC_FILE);
+        if listed != extrapolator.is_none() {
+            return Err(bad(if listed {
+                format!(
+                    "files lists {KINEMATIC_FILE} but the extrapolator is {}",
+                    manifest.extrapolator
+                )
+            } else {
+                format!("files lists no {KINEMATIC_FILE} (the extrapolator is {KINEMATIC})")
+            }));
+        }
         if !(manifest.delta_max.is_finite() && manifest.delta_max > 0.0) {
             return Err(bad(format!(
                 "delta_max {} must be positive",
                 manifest.delta_max
             )));
         }
-        let mut contents = Vec::with_capacity(FILES.len());
-        for name in FILES {
+        let mut contents = Vec::with_capacity(FILES.len() + 1);
+        let names = FILES.iter().chain(listed.then_some(&KINEMATIC_FILE));
+        for &name in names {
             let entry = manifest
                 .files
                 .get(name)
@@ -180,6 +220,7 @@ impl Bundle {
             }
             contents.push(bytes);
         }
+        let kinematic = listed.then(|| contents.pop()).flatten();
         let [weights, encoder, policy]: [Vec<u8>; 3] = contents
             .try_into()
             .map_err(|_| bad("internal: file count".into()))?;
@@ -191,8 +232,10 @@ impl Bundle {
             weights,
             encoder,
             policy,
+            kinematic,
         };
         bundle.native()?;
+        bundle.guide()?;
         Ok(bundle)
     }
 
@@ -211,9 +254,46 @@ impl Bundle {
         self.setting
     }
 
-    /// The test-time extrapolator its manifest names.
-    pub fn extrapolator(&self) -> Extrapolator {
-        self.extrapolator
+    /// The name of its guidance source: the manifest's `extrapolator` (an extrapolator
+    /// or `kinematic`).
+    pub fn guide_name(&self) -> &str {
+        &self.manifest.extrapolator
+    }
+
+    /// Its test-time guidance: the extrapolator the manifest names, or the kinematic
+    /// predictor of `kinematic.safetensors` (borrowed zero-copy), which must be path-only
+    /// (no scene values: a deployed model has none) and of the bundle's setting.
+    pub fn guide(&self) -> Result<Guide<'_>, BundleError> {
+        if let Some(e) = self.extrapolator {
+            return Ok(Guide::Extrapolator(e));
+        }
+        let bad = |message: String| BundleError::Kinematic { message };
+        let bytes = self
+            .kinematic
+            .as_deref()
+            .ok_or_else(|| bad("missing".to_string()))?;
+        let k = Kinematic::from_safetensors(bytes).map_err(|e| bad(e.to_string()))?;
+        let layout = k.layout();
+        if layout.scene() != 0 {
+            return Err(bad(format!(
+                "the predictor reads {} scene values; guidance must come from the path alone",
+                layout.scene()
+            )));
+        }
+        if layout.keyframes() != self.setting.observed_keyframes() {
+            return Err(bad(format!(
+                "fitted for {} observed keyframes, the bundle's setting {} has {}",
+                layout.keyframes(),
+                self.setting,
+                self.setting.observed_keyframes()
+            )));
+        }
+        Ok(Guide::Kinematic(k))
+    }
+
+    /// `kinematic.safetensors`, in a bundle guided by it.
+    pub fn kinematic_weights(&self) -> Option<&[u8]> {
+        self.kinematic.as_deref()
     }
 
     /// The observation stride (data-format.md §4).
@@ -275,7 +355,10 @@ mod tests {
         let b = Bundle::verify(&manifest, |f| files.get(f).cloned()).unwrap();
         assert_eq!(b.guidance(), GuidanceMode::Causal);
         assert_eq!(b.setting(), Setting::Kf3);
-        assert_eq!(b.extrapolator(), Extrapolator::Quadratic);
+        assert!(matches!(
+            b.guide().unwrap(),
+            Guide::Extrapolator(Extrapolator::Quadratic)
+        ));
         assert_eq!(b.manifest().delta_max, 0.07);
         let model = b.native().unwrap();
         assert_eq!(model.delta_max(), 0.07);
@@ -316,11 +399,11 @@ mod tests {
         assert!(e.contains("policy.onnx: missing"), "{e}");
         let text = String::from_utf8(manifest.clone())
             .unwrap()
-            .replace("\"format_version\": 1", "\"format_version\": 2");
+            .replace("\"format_version\": 1", "\"format_version\": 3");
         let e = Bundle::verify(text.as_bytes(), |f| files.get(f).cloned())
             .unwrap_err()
             .to_string();
-        assert!(e.contains("format version 2"), "{e}");
+        assert!(e.contains("format version 3"), "{e}");
         // A manifest contradicting the weights' metadata (guidance mode) is refused.
         let text = String::from_utf8(manifest).unwrap().replace(
             "\"guidance_mode\": \"window\"",

@@ -262,7 +262,11 @@ pub fn run(bundle: &Bundle, options: Options) -> Result<Report, BundleError> {
         .map_err(core_err)?;
     let onnx_step = median_ms(n, || onnx.step(&z, pos, goal, 0.5).map(drop))?;
 
-    let extrapolator = bundle.extrapolator();
+    let guide = bundle.guide()?;
+    // Keyframe flags of the synthetic observation (read by kinematic guidance only).
+    let is_kf: Vec<bool> = (0..coords.len())
+        .map(|t| t == 0 || t + 1 == coords.len())
+        .collect();
     let (mut goals, mut path) = (vec![Point::default(); p], vec![Point::default(); p]);
     let mut runtime = Runtime::new(&model, &mut scratch);
     let native_pred = median_ms(n, || {
@@ -270,8 +274,9 @@ pub fn run(bundle: &Bundle, options: Options) -> Result<Report, BundleError> {
             &mut runtime,
             &images,
             &coords,
+            &is_kf,
             frame,
-            extrapolator,
+            &guide,
             &mut z,
             &mut goals,
             &mut path,
@@ -280,14 +285,7 @@ pub fn run(bundle: &Bundle, options: Options) -> Result<Report, BundleError> {
     .map_err(core_err)?;
     let onnx_pred = median_ms(n, || {
         predict(
-            &mut onnx,
-            &images,
-            &coords,
-            frame,
-            extrapolator,
-            &mut z,
-            &mut goals,
-            &mut path,
+            &mut onnx, &images, &coords, &is_kf, frame, &guide, &mut z, &mut goals, &mut path,
         )
     })?;
 

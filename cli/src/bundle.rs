@@ -102,6 +102,16 @@ impl Bundle {
             })
     }
 
+    /// The guidance source (see [`sutureformer_bundle::Bundle::guide`]).
+    pub fn guide(&self) -> Result<sutureformer_core::guide::Guide<'_>, BundleError> {
+        self.verified
+            .guide()
+            .map_err(|source| BundleError::Invalid {
+                dir: self.dir.clone(),
+                source,
+            })
+    }
+
     /// The tract backend on the bundle's ONNX graphs, with the manifest's crop and
     /// observation stride.
     #[cfg(feature = "onnx")]

@@ -17,6 +17,7 @@ use rayon::prelude::*;
 use serde::Serialize;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{PixelPoint, Point};
+use sutureformer_core::guide::Guide;
 use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::metrics::{self, Aggregate, Mean, Protocol, Scores};
 use sutureformer_core::model::{Model, Runtime, kept_frame};
@@ -290,12 +291,15 @@ fn predict(
                         run_err("kinematic guidance without fitted weights".into())
                     })?)?,
                     Guidance::Own | Guidance::Extrapolator(_) => {
-                        let e = match options.guidance {
-                            Guidance::Extrapolator(e) => e,
-                            _ => bundle.extrapolator(),
+                        let guide = match options.guidance {
+                            Guidance::Extrapolator(e) => Guide::Extrapolator(e),
+                            _ => bundle.guide().map_err(|e| run_err(e.to_string()))?,
                         };
+                        let is_kf: Vec<bool> =
+                            t.labels[..s.n_obs].iter().map(|l| l.is_keyframe).collect();
                         let mut g = vec![Point::default(); s.n_pred];
-                        e.extrapolate(&observed, t.frame, &mut g)
+                        guide
+                            .goals(&observed, &is_kf, t.frame, &mut g)
                             .map_err(|e| run_err(e.to_string()))?;
                         g
                     }

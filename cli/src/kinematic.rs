@@ -326,6 +326,20 @@ pub fn fit(
         if scene { Scene::Discover } else { Scene::None },
     )?;
     let val_ex = examples(data, Some(val), setting, Scene::Names(names.clone()))?.examples;
+    fit_examples(&train_ex, &val_ex, train, val, setting, names)
+}
+
+/// [`fit`] on given examples: the ridge fit on `train_ex`, `λ` chosen on `val_ex`
+/// (`train` and `val` name them in error messages); `names` are the scene values the
+/// examples carry.
+pub fn fit_examples(
+    train_ex: &[Example],
+    val_ex: &[Example],
+    train: &str,
+    val: &str,
+    setting: Setting,
+    names: Vec<String>,
+) -> Result<Fit, KinematicError> {
     if train_ex.is_empty() {
         return Err(KinematicError::Fit(format!(
             "split {train:?} has no trajectory the setting {setting} predicts"
@@ -415,7 +429,7 @@ pub fn fit(
         let bytes = file(&weight, lambda, &[])?;
         let model = Kinematic::from_safetensors(&bytes)
             .map_err(|e| KinematicError::Fit(format!("the fitted weights do not load: {e}")))?;
-        let ade = keyframe_ade(&val_ex, &predict_examples(&model, &val_ex)?)?.ok_or_else(|| {
+        let ade = keyframe_ade(val_ex, &predict_examples(&model, val_ex)?)?.ok_or_else(|| {
             KinematicError::Fit(format!("split {val:?} has no predicted keyframe"))
         })?;
         grid.push((lambda, ade));

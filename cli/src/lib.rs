@@ -12,6 +12,7 @@ pub mod embedded;
 pub mod eval;
 pub mod figure;
 pub mod kinematic;
+pub mod kinematic_guidance;
 pub mod overlay;
 pub mod predict;
 pub mod prepare;

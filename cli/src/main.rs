@@ -211,6 +211,11 @@ enum Command {
         /// PNGs otherwise.
         #[arg(long, value_enum, default_value_t = FrameInput::Auto)]
         frames: FrameInput,
+        /// Also write `guidance_kinematic`: the path of this fitted `kinematic` predictor
+        /// (`baseline --method kinematic --save-weights`, fitted on train), out of fold
+        /// for the train patients (5 folds by patient, λ on val); copied beside the shards.
+        #[arg(long)]
+        kinematic: Option<PathBuf>,
     },
     /// Time the native runtime against tract on one bundle (median latencies, ratios).
     #[cfg(feature = "onnx")]
@@ -522,9 +527,26 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
             obs_stride,
             frame_size,
             frames,
+            kinematic,
         } => {
             let dataset = open_dataset(&data, splits.as_deref(), frame_size)?;
             let (source, _) = frame_source(&dataset, frames, &data)?;
+            let kinematic = match kinematic {
+                Some(path) => {
+                    let bytes = std::fs::read(&path)
+                        .map_err(|e| format!("cannot read {}: {e}", path.display()))?;
+                    let k = sutureformer::kinematic_guidance::KinematicGuidance::new(
+                        &dataset, setting, &path, bytes,
+                    )?;
+                    let r = k.record();
+                    eprintln!(
+                        "kinematic guidance: {} folds, fold λ {:?}, fold val ADE {:?} px",
+                        r.folds, r.fold_lambdas, r.fold_val_ade
+                    );
+                    Some(std::sync::Arc::new(k))
+                }
+                None => None,
+            };
             let split_names: Vec<Option<String>> = if !split.is_empty() {
                 split.into_iter().map(Some).collect()
             } else if dataset.has_splits() {
@@ -538,6 +560,7 @@ fn run(cli: Cli) -> Result<(), Box<dyn std::error::Error>> {
                 crop,
                 shard_trajectories,
                 obs_stride: obs_stride as usize,
+                kinematic,
             };
             for name in &split_names {
                 let n = dataset.select(name.as_deref())?.len() as u64;

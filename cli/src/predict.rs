@@ -19,6 +19,7 @@ use serde::Serialize;
 use sutureformer_bundle::Bundle;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, PixelPoint, Point};
+use sutureformer_core::guide::Guide;
 use sutureformer_core::metrics::{self, Protocol, Scores};
 use sutureformer_core::model::{Model, Runtime, Stream, kept_frame};
 use sutureformer_core::observe::{GuidanceMode, Track, observation};
@@ -133,7 +134,7 @@ impl ModelInfo {
             name: m.name.clone(),
             setting: bundle.setting().to_string(),
             guidance_mode: bundle.guidance().to_string(),
-            extrapolator: bundle.extrapolator().to_string(),
+            extrapolator: bundle.guide_name().to_string(),
             obs_stride: bundle.obs_stride(),
             backend,
         }
@@ -244,6 +245,7 @@ struct Labelled {
     pixels: Vec<(i64, i64)>,
     confidence: Vec<f32>,
     normalized: Vec<Point>,
+    is_keyframe: Vec<bool>,
 }
 
 fn track_of(source: &Source) -> Labelled {
@@ -251,6 +253,7 @@ fn track_of(source: &Source) -> Labelled {
     let pixels: Vec<(i64, i64)> = t.labels.iter().map(|l| (l.x, l.y)).collect();
     Labelled {
         confidence: t.labels.iter().map(|l| l.confidence as f32).collect(),
+        is_keyframe: t.labels.iter().map(|l| l.is_keyframe).collect(),
         normalized: pixels
             .iter()
             .map(|&(x, y)| t.frame.to_normalized(PixelPoint::new(x as f64, y as f64)))
@@ -298,8 +301,9 @@ fn run_backend<B>(
     backend: &mut B,
     images: &[f32],
     observed: &[Point],
+    is_keyframe: &[bool],
     frame: FrameSize,
-    extrapolator: Extrapolator,
+    guide: &Guide<'_>,
     n_pred: usize,
 ) -> Result<Vec<Point>, String>
 where
@@ -313,8 +317,9 @@ where
         backend,
         images,
         observed,
+        is_keyframe,
         frame,
-        extrapolator,
+        guide,
         &mut z,
         &mut goals,
         &mut positions,
@@ -360,10 +365,15 @@ pub fn predict(
         model: name.clone(),
         source,
     })?;
+    let guide = bundle.guide().map_err(|source| PredictError::Bundle {
+        model: name.clone(),
+        source,
+    })?;
     let frame = traj.frame;
     let track = track_of(source);
     let (n_obs, n_pred) = (split.n_obs, split.n_pred);
     let observed_norm = &track.normalized[..n_obs];
+    let observed_kf = &track.is_keyframe[..n_obs];
     let baseline =
         extrapolate(observed_norm, frame, n_pred).map_err(runtime_error(source, "the baseline"))?;
 
@@ -375,7 +385,7 @@ pub fn predict(
                 "streams with the native runtime only; drop --backend onnx".to_string(),
             ));
         }
-        let (steps, seconds) = stream(source, &track, &model, bundle.extrapolator())?;
+        let (steps, seconds) = stream(source, &track, &model, &guide)?;
         model_seconds = seconds;
         live = steps;
         live.iter()
@@ -403,12 +413,13 @@ pub fn predict(
                     &mut rt,
                     &images,
                     observed_norm,
+                    observed_kf,
                     frame,
-                    bundle.extrapolator(),
+                    &guide,
                     n_pred,
                 )
             }
-            Backend::Onnx => onnx(bundle, &images, observed_norm, frame, n_pred),
+            Backend::Onnx => onnx(bundle, &images, observed_norm, observed_kf, frame, n_pred),
         }
         .map_err(runtime_error(source, "the model"))?;
         model_seconds = start.elapsed().as_secs_f64();
@@ -433,22 +444,32 @@ fn onnx(
     bundle: &Bundle,
     images: &[f32],
     observed: &[Point],
+    is_keyframe: &[bool],
     frame: FrameSize,
     n_pred: usize,
 ) -> Result<Vec<Point>, String> {
     let mut backend = crate::bundle::onnx_backend(bundle).map_err(|e| e.to_string())?;
+    let guide = bundle.guide().map_err(|e| e.to_string())?;
     run_backend(
         &mut backend,
         images,
         observed,
+        is_keyframe,
         frame,
-        bundle.extrapolator(),
+        &guide,
         n_pred,
     )
 }
 
 #[cfg(not(feature = "onnx"))]
-fn onnx(_: &Bundle, _: &[f32], _: &[Point], _: FrameSize, _: usize) -> Result<Vec<Point>, String> {
+fn onnx(
+    _: &Bundle,
+    _: &[f32],
+    _: &[Point],
+    _: &[bool],
+    _: FrameSize,
+    _: usize,
+) -> Result<Vec<Point>, String> {
     Err("this build has no tract backend (the cli's `onnx` feature is off)".to_string())
 }
 
@@ -457,7 +478,7 @@ fn stream(
     source: &Source,
     track: &Labelled,
     model: &Model<'_>,
-    extrapolator: Extrapolator,
+    guide: &Guide<'_>,
 ) -> Result<(Vec<LiveStep>, f64), PredictError> {
     if model.guidance() != GuidanceMode::Causal {
         return Err(PredictError::Live(format!(
@@ -499,8 +520,9 @@ fn stream(
             &mut policy,
             z,
             observed,
+            &track.is_keyframe[..=t],
             frame,
-            extrapolator,
+            guide,
             &mut goals,
             &mut positions,
         )

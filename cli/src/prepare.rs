@@ -44,6 +44,7 @@ use sutureformer_core::split::Setting;
 use sutureformer_synth::{Clip, Generator};
 
 use crate::dataset::{Dataset, DatasetError, Trajectory, TrajectoryRef, write_json};
+use crate::kinematic_guidance::{KinematicGuidance, KinematicRecord, WEIGHTS_FILE};
 use crate::synth;
 
 /// A failed `prepare` run.
@@ -248,6 +249,9 @@ pub struct Options {
     pub shard_trajectories: usize,
     /// Observation stride `S >= 1`: keep observed frames `0, S, 2S, …` and the last.
     pub obs_stride: usize,
+    /// The fitted `kinematic` predictors that make `guidance_kinematic` (out of fold for
+    /// train patients; see [`crate::kinematic_guidance`]); `None`: no such tensor.
+    pub kinematic: Option<std::sync::Arc<KinematicGuidance>>,
 }
 
 /// The observed frames kept under stride `stride`: those [`kept_frame`] selects (`0, S,
@@ -291,6 +295,8 @@ pub struct Record {
     pub test_guidance: Vec<f32>,
     /// `[n_pred, 2]` guidance of each extrapolator, in [`Extrapolator::ALL`] order.
     pub guidance: [Vec<f32>; N_EXTRAPOLATORS],
+    /// `[n_pred, 2]` the fitted kinematic predictor's path ([`Options::kinematic`]).
+    pub guidance_kinematic: Option<Vec<f32>>,
 }
 
 impl Record {
@@ -375,6 +381,19 @@ pub fn record(
         .iter()
         .position(|&e| e == Extrapolator::default())
         .unwrap_or(0);
+    let guidance_kinematic = match &options.kinematic {
+        Some(k) => {
+            let weights = k.weights_for(&t.id.patient);
+            let model =
+                sutureformer_core::kinematic::Kinematic::from_safetensors(weights).map_err(core)?;
+            let obs_kf: Vec<bool> = t.labels[..s.n_obs].iter().map(|l| l.is_keyframe).collect();
+            model
+                .predict(&obs, &obs_kf, &[], &mut goals)
+                .map_err(core)?;
+            Some(flat(&goals))
+        }
+        None => None,
+    };
     let kept_obs: Vec<Point> = kept.iter().map(|&i| obs[i]).collect();
     Ok(Some(Record {
         id: key.clone(),
@@ -387,6 +406,7 @@ pub fn record(
         transitions,
         test_guidance: guidance[default].clone(),
         guidance,
+        guidance_kinematic,
     }))
 }
 
@@ -411,6 +431,9 @@ pub struct ShardMeta {
     pub extrapolator: String,
     /// `"<patient>/<trajectory>"` of each row.
     pub trajectories: Vec<String>,
+    /// How `guidance_kinematic` was made (absent without it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub kinematic: Option<KinematicRecord>,
 }
 
 /// The metadata key of a shard.
@@ -555,9 +578,30 @@ pub fn write_shard(path: &Path, meta: &ShardMeta, records: &[Record]) -> Result<
             )
         })
         .collect();
+    let kinematic_rows = records
+        .iter()
+        .filter(|r| r.guidance_kinematic.is_some())
+        .count();
+    let kinematic: Vec<(&str, Dtype, Vec<usize>, Vec<u8>)> = match (kinematic_rows, &meta.kinematic)
+    {
+        (0, None) => Vec::new(),
+        (n, Some(_)) if n == records.len() => vec![(
+            "guidance_kinematic",
+            Dtype::F32,
+            vec![fp, 2],
+            cat_f32(&|r| r.guidance_kinematic.clone().unwrap_or_default()),
+        )],
+        _ => {
+            return Err(shard_err(
+                "guidance_kinematic must be on every row, with its record in the metadata, or on none"
+                    .to_string(),
+            ));
+        }
+    };
     let views = tensors
         .iter()
         .chain(&per_extrapolator)
+        .chain(&kinematic)
         .map(|(name, dtype, shape, data)| {
             TensorView::new(*dtype, shape.clone(), data)
                 .map(|v| (name.to_string(), v))
@@ -672,6 +716,32 @@ pub fn prepare_split(
             });
         }
     }
+    // The full-train weights the deployed model uses, beside the shards.
+    let weights_path = dir.join(WEIGHTS_FILE);
+    match &options.kinematic {
+        Some(k) => {
+            std::fs::create_dir_all(&dir).map_err(|e| PrepareError::Shard {
+                path: dir.clone(),
+                message: e.to_string(),
+            })?;
+            crate::atomic::write_atomic(&weights_path, k.full()).map_err(|e| {
+                PrepareError::Shard {
+                    path: weights_path.clone(),
+                    message: e.to_string(),
+                }
+            })?;
+        }
+        None => match std::fs::remove_file(&weights_path) {
+            Ok(()) => {}
+            Err(e) if e.kind() == std::io::ErrorKind::NotFound => {}
+            Err(e) => {
+                return Err(PrepareError::Shard {
+                    path: weights_path,
+                    message: e.to_string(),
+                });
+            }
+        },
+    }
     let mut index = Index {
         dataset: dataset.clone(),
         setting: options.setting.to_string(),
@@ -706,6 +776,7 @@ pub fn prepare_split(
             frame_height: frame.height(),
             extrapolator: Extrapolator::default().name().to_string(),
             trajectories: chunk.iter().map(|t| t.id.to_string()).collect(),
+            kinematic: options.kinematic.as_ref().map(|k| k.record().clone()),
         };
         for t in chunk {
             // Sizes follow from the labels alone.

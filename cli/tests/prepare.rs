@@ -359,6 +359,7 @@ fn options(setting: Setting, guidance: GuidanceMode, obs_stride: usize) -> Optio
         crop: 24,
         shard_trajectories: 2,
         obs_stride,
+        kinematic: None,
     }
 }
 
@@ -516,6 +517,7 @@ fn missing_frames_are_reported() {
         crop: 8,
         shard_trajectories: 4,
         obs_stride: 1,
+        kinematic: None,
     };
     let err = prepare::prepare_split(
         &data,

@@ -161,6 +161,7 @@ fn rendered_crops_equal_png_crops() {
         crop: 128,
         shard_trajectories: 4,
         obs_stride: 1,
+        kinematic: None,
     };
     let (a, b) = (d.path().join("png"), d.path().join("render"));
     prepare::prepare_split(&data, Some("train"), &opts, &PngFrames, &a, &|_| {}).unwrap();

@@ -12,6 +12,7 @@
 //! | [`split`] | the kfK observation/prediction split |
 //! | [`extrapolate`] | test-time guidance: quadratic, hold, constant velocity, circle |
 //! | [`kinematic`] | the learned kinematic predictor (ridge weights borrowed from safetensors): baseline and guidance |
+//! | [`guide`] | a model's guidance source: an extrapolator or a kinematic predictor |
 //! | [`metrics`] | ADE, FDE, discrete Fréchet distance, the two protocols, aggregation |
 //! | [`observe`] | the crop and the guidance channel of an observed frame |
 //! | [`reward`] | expert transitions, rewards and done flags for training |
@@ -38,6 +39,7 @@ pub mod annotate;
 mod error;
 pub mod extrapolate;
 pub mod geometry;
+pub mod guide;
 pub mod kinematic;
 pub mod metrics;
 pub mod model;

@@ -6,8 +6,8 @@
 //! backend). The loop itself is the same code for all:
 //!
 //! 1. `z_ctx` from the encoder;
-//! 2. goals `g_0..g_{P-1}` from the test-time extrapolator (the model's manifest names
-//!    it);
+//! 2. goals `g_0..g_{P-1}` from the model's test-time guidance source, a [`Guide`] (an
+//!    extrapolator or a fitted kinematic predictor; the model's manifest names it);
 //! 3. `p_0` = the last observed coordinate;
 //! 4. for `k = 0..P-1`: `(logits, m_k) = policy(z_ctx, p_k, g_k, k / P)`,
 //!    `π = softmax(logits)`, `p_{k+1} = clamp(p_k + m_k Σ_a π_a u_a, 0, 1)`; the
@@ -16,6 +16,7 @@
 //! ```
 //! use sutureformer_core::extrapolate::Extrapolator;
 //! use sutureformer_core::geometry::{FrameSize, Point};
+//! use sutureformer_core::guide::Guide;
 //! use sutureformer_core::rollout::{Policy, PolicyOutput, rollout};
 //!
 //! /// A policy that always moves right by 0.01.
@@ -31,14 +32,15 @@
 //! let observed = [Point::new(0.5, 0.5)];
 //! let (mut goals, mut path) = ([Point::default(); 3], [Point::default(); 3]);
 //! let frame = FrameSize::new(101, 101)?;
-//! rollout(&mut Right, &[], &observed, frame, Extrapolator::Hold, &mut goals, &mut path)?;
+//! let hold = Guide::Extrapolator(Extrapolator::Hold);
+//! rollout(&mut Right, &[], &observed, &[true], frame, &hold, &mut goals, &mut path)?;
 //! assert!((path[2].x - 0.53).abs() < 1e-6);
 //! # Ok::<(), sutureformer_core::Error>(())
 //! ```
 
 use crate::Error;
-use crate::extrapolate::Extrapolator;
 use crate::geometry::{self, FrameSize, N_ACTIONS, Point};
+use crate::guide::Guide;
 
 /// What one policy step returns.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -84,20 +86,23 @@ pub trait Policy {
 }
 
 /// Rolls `policy` out from `z_ctx` (method.md §6 steps 2–4): `goals` receives the
-/// extrapolated guidance and `positions` the predictions `p_1..p_P`, `P = positions.len()`
+/// guidance of `guide` and `positions` the predictions `p_1..p_P`, `P = positions.len()`
 /// (= `goals.len()`). `observed` are the observation's normalised coordinates in time
-/// order; `frame` is the clip's frame size (for the circle extrapolator).
+/// order, `is_keyframe` their keyframe flags (read by kinematic guidance); `frame` is the
+/// clip's frame size (for the circle extrapolator).
+#[allow(clippy::too_many_arguments)]
 pub fn rollout<P: Policy + ?Sized>(
     policy: &mut P,
     z_ctx: &[f32],
     observed: &[Point],
+    is_keyframe: &[bool],
     frame: FrameSize,
-    extrapolator: Extrapolator,
+    guide: &Guide<'_>,
     goals: &mut [Point],
     positions: &mut [Point],
 ) -> core::result::Result<(), P::Error> {
-    extrapolator.extrapolate(observed, frame, goals)?;
-    // `extrapolate` has checked that `observed` is non-empty and finite;
+    guide.goals(observed, is_keyframe, frame, goals)?;
+    // `goals` has checked that `observed` is non-empty and finite;
     // `rollout_with_goals` checks that `goals` and `positions` have one length.
     rollout_with_goals(
         policy,
@@ -162,8 +167,9 @@ pub fn predict<B>(
     backend: &mut B,
     images: &[f32],
     observed: &[Point],
+    is_keyframe: &[bool],
     frame: FrameSize,
-    extrapolator: Extrapolator,
+    guide: &Guide<'_>,
     z_ctx: &mut [f32],
     goals: &mut [Point],
     positions: &mut [Point],
@@ -176,8 +182,9 @@ where
         backend,
         z_ctx,
         observed,
+        is_keyframe,
         frame,
-        extrapolator,
+        guide,
         goals,
         positions,
     )

@@ -7,6 +7,7 @@ use common::{Rng, arch_json, random_weights, random_weights_with, tensors, tiny}
 use sutureformer_core::Error;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
+use sutureformer_core::guide::Guide;
 use sutureformer_core::model::{Architecture, Model, Runtime, Stream, kept_frame};
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::rollout::{Encode, predict};
@@ -549,8 +550,9 @@ fn predict_runs_the_whole_pipeline() {
         &mut rt,
         &images,
         &coords,
+        &[false; 6],
         frame,
-        Extrapolator::Quadratic,
+        &Guide::Extrapolator(Extrapolator::Quadratic),
         &mut z,
         &mut goals,
         &mut path,
@@ -569,8 +571,9 @@ fn predict_runs_the_whole_pipeline() {
             &mut rt,
             &images,
             &coords,
+            &[false; 6],
             frame,
-            Extrapolator::Quadratic,
+            &Guide::Extrapolator(Extrapolator::Quadratic),
             &mut z,
             &mut short,
             &mut path

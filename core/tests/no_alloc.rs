@@ -7,6 +7,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
+use sutureformer_core::guide::Guide;
 use sutureformer_core::model::{Model, Runtime, Stream};
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::rollout::predict;
@@ -100,8 +101,9 @@ fn inference_never_allocates() {
         &mut rt,
         &images,
         &coords,
+        &[true, false, true],
         frame,
-        Extrapolator::Quadratic,
+        &Guide::Extrapolator(Extrapolator::Quadratic),
         &mut z,
         &mut goals,
         &mut path,

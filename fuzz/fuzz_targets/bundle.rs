@@ -54,7 +54,7 @@ fuzz_target!(|data: &[u8]| {
             assert_eq!(model.crop(), m.crop_size);
             assert_eq!(model.delta_max(), m.delta_max);
             assert_eq!(b.weights(), files[0]);
-            let _ = (b.guidance(), b.setting(), b.extrapolator(), b.obs_stride());
+            let _ = (b.guidance(), b.setting(), b.guide(), b.obs_stride());
         }
         Err(e) => {
             let _ = e.to_string();

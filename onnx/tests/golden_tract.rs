@@ -7,6 +7,7 @@ use std::path::{Path, PathBuf};
 use safetensors::SafeTensors;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
+use sutureformer_core::guide::Guide;
 use sutureformer_core::rollout::{Encode, rollout};
 use sutureformer_onnx::OnnxBackend;
 
@@ -157,8 +158,9 @@ fn tract_matches_pytorch_on_every_golden_bundle() {
                 &mut backend,
                 &z[s * d..(s + 1) * d],
                 &observed,
+                &vec![false; observed.len()],
                 frame,
-                m.extrapolator,
+                &Guide::Extrapolator(m.extrapolator),
                 &mut goals,
                 &mut path,
             )

@@ -19,6 +19,7 @@ use core::fmt;
 
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
+use sutureformer_core::guide::Guide;
 use sutureformer_core::model::{JsonCursor, Model, Runtime, Stream};
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::rollout::rollout;
@@ -733,8 +734,10 @@ pub fn run<'w>(
             &mut rt,
             &z_ctx[s * d..][..d],
             observed,
+            // Keyframe flags are read by kinematic guidance only.
+            &[false; T][..observed.len()],
             inp.frame,
-            m.extrapolator,
+            &Guide::Extrapolator(m.extrapolator),
             &mut goals[..np],
             &mut positions[..np],
         )

@@ -113,7 +113,7 @@ impl Predictor {
     /// The test-time extrapolator of its manifest.
     #[wasm_bindgen(getter)]
     pub fn extrapolator(&self) -> String {
-        self.0.extrapolator().name().to_string()
+        self.0.extrapolator().to_string()
     }
 
     /// Crop size `S`.

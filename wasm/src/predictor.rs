@@ -11,11 +11,10 @@ use core::mem::ManuallyDrop;
 use core::ptr::NonNull;
 
 use sutureformer_bundle::Bundle;
-use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, PixelPoint, Point};
 use sutureformer_core::model::{Model, Runtime, Stream};
 use sutureformer_core::observe::{self, GuidanceMode, Track};
-use sutureformer_core::rollout::rollout;
+use sutureformer_core::rollout::rollout_with_goals;
 
 use crate::Error;
 use crate::error::During;
@@ -485,7 +484,9 @@ impl Predictor {
     }
 
     /// Predicts the next `n_pred` frames' tip pixels from the frames pushed so far
-    /// (method.md §6), with the bundle's extrapolator as test-time guidance.
+    /// (method.md §6), with the bundle's guidance source (its extrapolator, or its
+    /// kinematic predictor, which reads the keyframes: the frames pushed with confidence
+    /// 1, data-format.md §1).
     pub fn predict(&mut self, n_pred: usize) -> Result<Prediction, Error> {
         let frame = self
             .frame
@@ -496,7 +497,13 @@ impl Predictor {
                 format!("{n_pred} (1..={MAX_PREDICT})"),
             ));
         }
-        let extrapolator = self.bundle().extrapolator();
+        // The guidance first (it borrows the bundle; the rollout below borrows `scratch`).
+        let is_keyframe: Vec<bool> = self.confidence.iter().map(|&c| c >= 1.0).collect();
+        let mut goals = vec![Point::default(); n_pred];
+        self.bundle()
+            .guide()?
+            .goals(&self.coords, &is_keyframe, frame, &mut goals)
+            .during("guidance")?;
         let d = self.model().d_model();
         let mut z = vec![0.0f32; d];
         // SAFETY: `owned.model` lives as long as `self`; `Runtime` below borrows it only
@@ -533,19 +540,13 @@ impl Predictor {
                     .during("encoding the observation")?;
             }
         }
-        let mut goals = vec![Point::default(); n_pred];
         let mut positions = vec![Point::default(); n_pred];
         let mut rt = Runtime::new(model, &mut self.scratch);
-        rollout(
-            &mut rt,
-            &z,
-            &self.coords,
-            frame,
-            extrapolator,
-            &mut goals,
-            &mut positions,
-        )
-        .during("rollout")?;
+        let start = *self
+            .coords
+            .last()
+            .ok_or_else(|| Error::argument("predict", "no frame has been pushed"))?;
+        rollout_with_goals(&mut rt, &z, start, &goals, &mut positions).during("rollout")?;
         let px = |p: &[Point]| p.iter().map(|&q| frame.to_pixels(q)).collect();
         Ok(Prediction {
             positions: px(&positions),
@@ -560,8 +561,8 @@ impl Predictor {
             .map(|&(x, y)| PixelPoint::new(x as f64, y as f64))
     }
 
-    /// The bundle's test-time extrapolator.
-    pub fn extrapolator(&self) -> Extrapolator {
-        self.bundle().extrapolator()
+    /// The name of the bundle's guidance source (an extrapolator or `kinematic`).
+    pub fn extrapolator(&self) -> &str {
+        self.bundle().guide_name()
     }
 }

@@ -35,6 +35,7 @@ use cortex_m_semihosting::{debug, hprintln};
 // Measuring only (the stack's high-water mark); a firmware of your own does not need it.
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, PixelPoint, Point};
+use sutureformer_core::guide::Guide;
 use sutureformer_core::model::{Model, Runtime, Stream};
 use sutureformer_core::observe::{self, GuidanceMode, Track};
 use sutureformer_core::rollout::rollout;
@@ -164,8 +165,9 @@ fn run() -> sutureformer_core::Result<()> {
         &mut policy,
         z,
         &observed,
+        &[true; MAX_T],
         size,
-        Extrapolator::Quadratic,
+        &Guide::Extrapolator(Extrapolator::Quadratic),
         &mut goals,
         &mut positions,
     )?;

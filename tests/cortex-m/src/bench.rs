@@ -5,6 +5,7 @@
 //! equals a full `encode` bit for bit).
 
 use sutureformer_core::geometry::{FrameSize, Point};
+use sutureformer_core::guide::Guide;
 use sutureformer_core::model::{Runtime, Stream};
 use sutureformer_core::rollout::rollout;
 use sutureformer_golden::run::{self, Bundle, Error};
@@ -112,8 +113,9 @@ pub fn bench(work: &mut [f32], clock: &mut dyn FnMut() -> u64) -> Result<Report,
         &mut rt,
         z,
         &coords,
+        &[false; FRAMES],
         frame_size,
-        m.extrapolator,
+        &Guide::Extrapolator(m.extrapolator),
         &mut goals,
         &mut positions,
     )

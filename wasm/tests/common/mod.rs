@@ -158,12 +158,14 @@ pub fn reference(bundle: &Bundle) -> Vec<(Vec<PixelPoint>, Vec<PixelPoint>)> {
         let n = (N - 1 - t).max(1);
         let (mut goals, mut pos) = (vec![Point::default(); n], vec![Point::default(); n]);
         let mut rt = Runtime::new(&model, &mut scratch);
+        let is_kf: Vec<bool> = conf.iter().map(|&c| c >= 1.0).collect();
         rollout(
             &mut rt,
             &z,
             &coords,
+            &is_kf,
             frame_size,
-            bundle.extrapolator(),
+            &bundle.guide().unwrap(),
             &mut goals,
             &mut pos,
         )
