@@ -69,7 +69,7 @@ def step_macs(arch: Architecture) -> int:
     def mlp(dims):
         return sum(x * y for x, y in zip(dims, dims[1:]))
 
-    return (3 * coord + a.step_dim + mlp([a.d_state, *a.dir_hidden, N_ACTIONS])
+    return (3 * coord + a.step_inputs * a.step_dim + mlp([a.d_state, *a.dir_hidden, N_ACTIONS])
             + mlp([a.d_state, *a.mag_hidden, 1]))
 
 
@@ -91,7 +91,7 @@ def weight_values(arch: Architecture) -> int:
     encoder = (convs + lin(a.cnn_channels[-1], a.cnn_feat) + coord
                + lin(a.cnn_feat + a.coord_out, a.d_model) + a.max_len * a.d_model
                + a.n_layers * layer + 2 * a.d_model)
-    policy = (3 * coord + lin(1, a.step_dim) + mlp([a.d_state, *a.dir_hidden, N_ACTIONS])
+    policy = (3 * coord + lin(a.step_inputs, a.step_dim) + mlp([a.d_state, *a.dir_hidden, N_ACTIONS])
               + mlp([a.d_state, *a.mag_hidden, 1]))
     return encoder + policy
 

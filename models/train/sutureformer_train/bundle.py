@@ -2,7 +2,10 @@
 
 A bundle folder holds ``model.json`` (manifest), ``weights.safetensors`` (BatchNorm folded,
 names in WEIGHTS.md), ``encoder.onnx`` and ``policy.onnx`` (ONNX contract, opset 18,
-dynamo exporter, dynamic B and T).
+dynamo exporter, dynamic B and T). A bundle guided by the learned ``kinematic``
+extrapolator also carries its weights, ``kinematic.safetensors`` (a byte copy of the
+shards' full-train fit, listed in ``files`` like the others), and its manifest has
+``format_version`` :data:`config.KINEMATIC_FORMAT_VERSION` (2); every other bundle keeps 1.
 """
 
 from __future__ import annotations
@@ -20,8 +23,9 @@ import numpy as np
 import torch
 
 from . import st
-from .config import CROP_SIZE, FORMAT_VERSION, ModelSpec
+from .config import CROP_SIZE, FORMAT_VERSION, KINEMATIC_FORMAT_VERSION, ModelSpec
 from .model import SutureFormer, bundle_state, fold_batchnorm
+from .shards import KINEMATIC_FILE
 
 OPSET = 18
 ENCODER_INPUTS = ["images", "coords", "mask"]
@@ -30,6 +34,8 @@ POLICY_INPUTS = ["z_ctx", "pos", "goal", "step_ratio"]
 POLICY_OUTPUTS = ["logits", "magnitude"]
 ACTION_NAMES = ["up", "NE", "right", "SE", "down", "SW", "left", "NW", "idle"]
 BUNDLE_FILES = ["weights.safetensors", "encoder.onnx", "policy.onnx"]
+#: Manifest format versions a loader of this package accepts.
+FORMAT_VERSIONS = (FORMAT_VERSION, KINEMATIC_FORMAT_VERSION)
 
 #: Upper bound of the dynamic batch dimension given to torch.export.
 MAX_BATCH = 4096
@@ -58,13 +64,13 @@ def example_encoder_inputs(b: int = 2, t: int = 3) -> tuple[torch.Tensor, ...]:
     return images, coords, mask
 
 
-def example_policy_inputs(d_model: int, b: int = 2) -> tuple[torch.Tensor, ...]:
+def example_policy_inputs(d_model: int, b: int = 2, step_inputs: int = 1) -> tuple[torch.Tensor, ...]:
     g = torch.Generator().manual_seed(0)
     return (
         torch.randn(b, d_model, generator=g),
         torch.rand(b, 2, generator=g),
         torch.rand(b, 2, generator=g),
-        torch.rand(b, 1, generator=g),
+        torch.rand(b, step_inputs, generator=g),
     )
 
 
@@ -128,12 +134,14 @@ def export_encoder(model: SutureFormer, path: Path) -> None:
 
 
 def export_policy(model: SutureFormer, path: Path) -> None:
-    """policy.onnx: z_ctx [B,D], pos [B,2], goal [B,2], step_ratio [B,1] → logits, magnitude."""
+    """policy.onnx: z_ctx [B,D], pos [B,2], goal [B,2], step_ratio [B,S] → logits, magnitude
+    (S = arch.step_inputs: 1 in the method's contract, 3 with the horizon in the state)."""
     bdim = torch.export.Dim("B", min=1, max=MAX_BATCH)
     dyn = {"z_ctx": {0: bdim}, "pos": {0: bdim}, "goal": {0: bdim}, "step_ratio": {0: bdim}}
+    example = example_policy_inputs(model.arch.d_model, step_inputs=model.arch.step_inputs)
     with _quiet():
         torch.onnx.export(
-            model.policy, example_policy_inputs(model.arch.d_model), str(path), dynamo=True,
+            model.policy, example, str(path), dynamo=True,
             opset_version=OPSET, input_names=POLICY_INPUTS, output_names=POLICY_OUTPUTS,
             dynamic_shapes=dyn, external_data=False, verbose=False,
         )
@@ -155,9 +163,35 @@ def write_weights(model: SutureFormer, path: Path, spec: ModelSpec | None = None
     st.write(path, tensors, meta)
 
 
+def format_version(spec: ModelSpec) -> int:
+    """2 for a bundle guided by `kinematic` (it carries the predictor's weights), else 1."""
+    return KINEMATIC_FORMAT_VERSION if spec.extrapolator == "kinematic" else FORMAT_VERSION
+
+
+def kinematic_source(folders) -> Path:
+    """The one ``kinematic.safetensors`` of ``folders`` (the train and val split folders,
+    and any other holder such as a teacher bundle): every folder must have it and every
+    copy must be byte-identical (one fit guides training, validation and deployment)."""
+    folders = [Path(f) for f in folders]
+    if not folders:
+        raise ValueError("a kinematic-guided bundle needs the split folders holding "
+                         f"{KINEMATIC_FILE} (none given)")
+    missing = [str(f / KINEMATIC_FILE) for f in folders if not (f / KINEMATIC_FILE).is_file()]
+    if missing:
+        raise ValueError(f"kinematic guidance: {', '.join(missing)} missing (sutureformer "
+                         "prepare --kinematic copies the weights beside the shards)")
+    first = folders[0] / KINEMATIC_FILE
+    data = first.read_bytes()
+    for f in folders[1:]:
+        if (f / KINEMATIC_FILE).read_bytes() != data:
+            raise ValueError(f"kinematic guidance: {f / KINEMATIC_FILE} differs from {first}; "
+                             "the splits were prepared with different kinematic weights")
+    return first
+
+
 def manifest(spec: ModelSpec, name: str, training: dict, evaluation: dict, files: dict) -> dict:
     return {
-        "format_version": FORMAT_VERSION,
+        "format_version": format_version(spec),
         "name": name,
         "architecture": spec.arch.to_dict(),
         "crop_size": spec.crop_size,
@@ -185,30 +219,45 @@ def write_bundle(
     name: str,
     training: dict,
     evaluation: dict | None = None,
+    kinematic_from=(),
 ) -> dict:
-    """Write a full bundle for `model` (any weights; it is copied, folded, set to eval)."""
+    """Write a full bundle for `model` (any weights; it is copied, folded, set to eval).
+    A `kinematic` spec copies ``kinematic.safetensors`` from the folders
+    ``kinematic_from`` (see :func:`kinematic_source`; refused when missing or different);
+    other specs ignore them."""
     if spec.arch != model.arch:
         raise ValueError("spec.arch differs from the model's architecture")
     if spec.delta_max != model.policy.delta_max:
         raise ValueError("spec.delta_max differs from the model's delta_max")
+    kin = kinematic_source(kinematic_from) if spec.extrapolator == "kinematic" else None
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     m = inference_copy(model)
     write_weights(m, out_dir / "weights.safetensors", spec)
     export_encoder(m, out_dir / "encoder.onnx")
     export_policy(m, out_dir / "policy.onnx")
-    files = {f: {"sha256": sha256(out_dir / f), "bytes": (out_dir / f).stat().st_size} for f in BUNDLE_FILES}
+    names = list(BUNDLE_FILES)
+    if kin is not None:
+        (out_dir / KINEMATIC_FILE).write_bytes(kin.read_bytes())
+        names.append(KINEMATIC_FILE)
+    files = {f: {"sha256": sha256(out_dir / f), "bytes": (out_dir / f).stat().st_size} for f in names}
     man = manifest(spec, name, training, evaluation or {}, files)
     (out_dir / "model.json").write_text(json.dumps(man, indent=2) + "\n")
     return man
 
 
 def verify_manifest(bundle_dir: Path) -> dict:
-    """Load model.json and check format version and file hashes; return the manifest."""
+    """Load model.json and check format version (1, or 2 for a kinematic-guided bundle,
+    which must list its ``kinematic.safetensors``) and file hashes; return the manifest."""
     bundle_dir = Path(bundle_dir)
     man = json.loads((bundle_dir / "model.json").read_text())
-    if man["format_version"] != FORMAT_VERSION:
-        raise ValueError(f"format_version {man['format_version']} != {FORMAT_VERSION}")
+    if man["format_version"] not in FORMAT_VERSIONS:
+        raise ValueError(f"format_version {man['format_version']} not in {FORMAT_VERSIONS}")
+    kinematic = man.get("extrapolator") == "kinematic"
+    if kinematic and man["format_version"] != KINEMATIC_FORMAT_VERSION:
+        raise ValueError(f"a kinematic-guided bundle has format_version {KINEMATIC_FORMAT_VERSION}")
+    if kinematic and KINEMATIC_FILE not in man["files"]:
+        raise ValueError(f"a kinematic-guided bundle must list {KINEMATIC_FILE} in its files")
     for f, info in man["files"].items():
         if sha256(bundle_dir / f) != info["sha256"]:
             raise ValueError(f"{bundle_dir / f}: SHA-256 mismatch")

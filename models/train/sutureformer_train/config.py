@@ -14,6 +14,19 @@ from dataclasses import asdict, dataclass
 #: Format version of the bundle manifest and of the weight naming (WEIGHTS.md).
 FORMAT_VERSION = 1
 
+#: Manifest format version of a bundle guided by the `kinematic` extrapolator: such a bundle
+#: also carries the predictor's weights (``kinematic.safetensors``, listed in ``files``).
+#: Every other bundle keeps :data:`FORMAT_VERSION`, so existing bundles are unchanged.
+KINEMATIC_FORMAT_VERSION = 2
+
+#: Horizon scale ν (frames) of the step input's `n_pred / ν` column (method.md §8.3).
+HORIZON_SCALE = 64.0
+
+#: Widths of the policy's step input (:func:`model.step_input`): 1 = `[k/n_pred]` (method.md
+#: §5, every runtime), 3 = `[k/n_pred, (k+1)/n_pred, n_pred/ν]` (§8.3, training-side
+#: experiment; the Rust runtimes do not read it yet).
+STEP_INPUTS = (1, 3)
+
 #: Crop edge in pixels (method.md §4); fixed by the ONNX contract.
 CROP_SIZE = 128
 
@@ -28,7 +41,9 @@ DELTA_MAX = {"kf6": 0.05, "kf3": 0.07}
 
 GUIDANCE_MODES = ("window", "causal")
 SETTINGS = ("kf6", "kf3")
-EXTRAPOLATORS = ("quadratic", "hold", "constant-velocity", "circle")
+#: Test-time extrapolators (method.md §7). `kinematic` is the learned ridge predictor: its
+#: guidance comes from the shards' `guidance_kinematic` and its weights travel in the bundle.
+EXTRAPOLATORS = ("quadratic", "hold", "constant-velocity", "circle", "kinematic")
 
 
 @dataclass(frozen=True)
@@ -55,6 +70,9 @@ class Architecture:
     dir_hidden: tuple[int, ...] = (256, 128)
     mag_hidden: tuple[int, ...] = (128, 64)
     critic_hidden: int = 256
+    #: Width of the step input (:data:`STEP_INPUTS`). Written to the manifest and the
+    #: weights' metadata only when it is not 1, so bundles of width 1 are unchanged.
+    step_inputs: int = 1
 
     def __post_init__(self) -> None:
         if self.cnn_channels[0] != 4:
@@ -63,6 +81,8 @@ class Architecture:
             raise ValueError("one stride per convolution")
         if self.d_model % self.n_heads != 0:
             raise ValueError("d_model must be a multiple of n_heads")
+        if self.step_inputs not in STEP_INPUTS:
+            raise ValueError(f"step_inputs must be one of {STEP_INPUTS}")
 
     @property
     def d_head(self) -> int:
@@ -87,6 +107,8 @@ class Architecture:
         """Sizes plus the fixed choices, as written to model.json and safetensors metadata."""
         d = asdict(self)
         d = {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        if d["step_inputs"] == 1:  # the default: absent, as in every bundle before it
+            del d["step_inputs"]
         d.update(
             d_head=self.d_head,
             coord_in=self.coord_in,

@@ -24,7 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from .config import CROP_SIZE, N_ACTIONS, NORM_EPS, Architecture
+from .config import CROP_SIZE, HORIZON_SCALE, N_ACTIONS, NORM_EPS, STEP_INPUTS, Architecture
 
 #: Dropout rate of the Transformer layers in training mode (method.md §5).
 TRAIN_DROPOUT = 0.1
@@ -306,8 +306,38 @@ class ObservationEncoder(nn.Module):
         return last_valid(self.frame_outputs(images, coords, mask, frame_index), mask)
 
 
+def step_input(k, n_pred, step_inputs: int = 1) -> torch.Tensor:
+    """The policy's step input for prediction step ``k`` of ``n_pred`` — the one definition
+    that batches, validation and reference rollouts, distillation and exports share.
+
+    ``k`` and ``n_pred`` are integers or tensors that broadcast together (shape ``S``); the
+    result is f32 ``[*S, step_inputs]``: width 1 ``[k/n_pred]`` (method.md §5, f32(k) /
+    f32(n_pred), what every runtime computes), width 3 ``[k/n_pred, (k+1)/n_pred,
+    n_pred/ν]`` with ν = :data:`config.HORIZON_SCALE` = 64 frames (§8.3: the horizon in
+    the state; the Rust runtimes do not support it yet)."""
+    if step_inputs not in STEP_INPUTS:
+        raise ValueError(f"step_inputs must be one of {STEP_INPUTS}, not {step_inputs}")
+    device = next((x.device for x in (k, n_pred) if isinstance(x, torch.Tensor)), None)
+    kf = torch.as_tensor(k, device=device).to(torch.float32)
+    nf = torch.as_tensor(n_pred, device=device).to(torch.float32)
+    kf, nf = torch.broadcast_tensors(kf, nf)
+    cols = [kf / nf]
+    if step_inputs == 3:
+        cols += [(kf + 1.0) / nf, nf / HORIZON_SCALE]
+    return torch.stack(cols, dim=-1)
+
+
+def step_inputs_of(policy) -> int:
+    """The step-input width a policy expects (``policy.arch.step_inputs``; 1 for a callable
+    without an architecture, e.g. a test stand-in)."""
+    arch = getattr(policy, "arch", None)
+    return int(getattr(arch, "step_inputs", 1))
+
+
 class Policy(nn.Module):
-    """z_ctx [B,D], pos [B,2], goal [B,2], step_ratio [B,1] → logits [B,9], magnitude [B,1]."""
+    """z_ctx [B,D], pos [B,2], goal [B,2], step [B,step_inputs] → logits [B,9], magnitude
+    [B,1]. The step input (:func:`step_input`; ONNX name ``step_ratio``) is ``[k/n_pred]``
+    for ``arch.step_inputs = 1``, the method's and every runtime's."""
 
     def __init__(self, arch: Architecture, delta_max: float) -> None:
         super().__init__()
@@ -317,7 +347,7 @@ class Policy(nn.Module):
         self.coord_pos = mk()
         self.coord_guid = mk()
         self.coord_rel = mk()
-        self.step = nn.Linear(1, arch.step_dim)
+        self.step = nn.Linear(arch.step_inputs, arch.step_dim)
         self.dir_head = MLP([arch.d_state, *arch.dir_hidden, N_ACTIONS])
         self.mag_head = MLP([arch.d_state, *arch.mag_hidden, 1])
 

@@ -3,6 +3,8 @@
 Training data come from core's ``prepare`` (data-format.md §4); these Python versions
 exist so that golden bundles carry complete, independently computed expectations:
 the guidance channel (method.md §4), the quadratic extrapolator (§7) and the rollout (§6).
+:func:`expert_action` (core's `geometry::discretize`, §8) relabels the rollout states of
+the trainer's `rollout_share` variant (§8.1).
 """
 
 from __future__ import annotations
@@ -11,6 +13,7 @@ import numpy as np
 import torch
 
 from .config import CROP_SIZE
+from .model import step_input, step_inputs_of
 
 #: Unit action vectors (x, y), y down, in the order of method.md §5; a = f32(1/sqrt 2).
 _A = np.float32(1.0 / np.sqrt(2.0))
@@ -18,6 +21,29 @@ ACTION_VECTORS = np.array(
     [[0, -1], [_A, -_A], [1, 0], [_A, _A], [0, 1], [-_A, _A], [-1, 0], [-_A, -_A], [0, 0]],
     dtype=np.float32,
 )
+
+
+#: Displacements shorter than this (normalised units) are idle (method.md §8, core's
+#: ``geometry::IDLE_THRESHOLD``).
+IDLE_THRESHOLD = 1e-6
+IDLE = 8
+
+
+def expert_action(delta: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """Expert transition of displacements ``delta`` [..., 2] (method.md §8), in f32 as core's
+    ``geometry::discretize``: the magnitude ``|Δ| = sqrt(dx² + dy²)``; the action idle if
+    ``|Δ| < 1e-6``, else the compass action with the largest cosine similarity
+    ``(Δ · u_a) / (|Δ| |u_a|)`` (ties: the lowest index). Returns (action int64 [...],
+    magnitude f32 [..., 1]); the magnitude is not clipped."""
+    d = delta.to(torch.float32)
+    u = torch.from_numpy(ACTION_VECTORS[:IDLE]).to(d.device)
+    u_norm = torch.sqrt(u[:, 0] * u[:, 0] + u[:, 1] * u[:, 1])
+    mag = torch.sqrt(d[..., 0] * d[..., 0] + d[..., 1] * d[..., 1])
+    dot = d[..., 0:1] * u[:, 0] + d[..., 1:2] * u[:, 1]  # [..., 8]
+    cos = dot / (mag[..., None] * u_norm)
+    best = torch.argmax(torch.nan_to_num(cos, nan=-2.0), dim=-1)  # first maximum on ties
+    action = torch.where(mag < IDLE_THRESHOLD, torch.full_like(best, IDLE), best)
+    return action, mag[..., None]
 
 
 def guidance_bytes(px: np.ndarray, conf: np.ndarray, t: int, mode: str) -> np.ndarray:
@@ -139,7 +165,8 @@ def rollout(policy, z_ctx: torch.Tensor, p0: torch.Tensor, guidance: torch.Tenso
     """Deterministic rollout (method.md §6) in float32.
 
     z_ctx [B,D], p0 [B,2] (last observed coordinate), guidance [B,P,2]. For k = 0..P-1:
-    step_ratio = f32(k) / f32(n_pred); (logits, m) = policy(z_ctx, p_k, g_k, step_ratio);
+    step = model.step_input(k, n_pred, step_inputs_of(policy)) (width 1: f32(k) / f32(n_pred));
+    (logits, m) = policy(z_ctx, p_k, g_k, step);
     pi = softmax(logits); d = pi @ ACTION_VECTORS; p_{k+1} = clamp(p_k + m d, 0, 1).
     Returns positions p_1..p_P [B,P,2], logits [B,P,9], magnitudes [B,P,1].
     """
@@ -148,7 +175,7 @@ def rollout(policy, z_ctx: torch.Tensor, p0: torch.Tensor, guidance: torch.Tenso
     p = p0.to(torch.float32)
     positions, all_logits, mags = [], [], []
     for k in range(p_len):
-        sr = torch.full((b, 1), k, dtype=torch.float32) / torch.tensor(float(n_pred), dtype=torch.float32)
+        sr = step_input(torch.full((b,), k), n_pred, step_inputs_of(policy))
         logits, m = policy(z_ctx, p, guidance[:, k], sr)
         d = torch.softmax(logits, dim=-1) @ u
         p = torch.clamp(p + m * d, 0.0, 1.0)

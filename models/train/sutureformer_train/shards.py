@@ -10,11 +10,16 @@ Optional tensors: ``obs_frame_index`` (i64 ``[F]``, position-embedding row of ea
 observed frame; absent in shards written without ``--obs-stride``, meaning
 ``0..n_obs-1``) and ``guidance_<name>`` (the ``matched`` training guidance of each
 extrapolator; when absent, the default extrapolator's ``test_guidance`` stands in for the
-extrapolator the metadata names).
+extrapolator the metadata names). ``guidance_kinematic`` (``prepare --kinematic``) is the
+fitted kinematic predictor's path, out-of-fold for train rows; its shards' metadata then
+hold a ``kinematic`` record (the fit: weights file, its SHA-256, folds, λ values) and the
+full-train weights file ``kinematic.safetensors`` lies beside ``index.json``
+(:data:`KINEMATIC_FILE`, what a kinematic-guided bundle carries).
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import struct
 from dataclasses import dataclass
@@ -42,7 +47,9 @@ REQUIRED = {
 }
 OPTIONAL = {"obs_frame_index": ("I64", (), "obs")}
 #: Extrapolator names of method.md §7 as they appear in ``guidance_<name>`` tensors.
-GUIDANCE_TENSOR_NAMES = ("hold", "constant_velocity", "quadratic", "circle")
+GUIDANCE_TENSOR_NAMES = ("hold", "constant_velocity", "quadratic", "circle", "kinematic")
+#: The full-train kinematic weights beside a split's index.json (and in a bundle).
+KINEMATIC_FILE = "kinematic.safetensors"
 META_KEY = "sutureformer"
 
 
@@ -199,7 +206,7 @@ class SplitData:
         self.shards = [load_shard(folder / name) for name in names]
         first = self.shards[0].meta
         for s in self.shards[1:]:
-            for key in ("setting", "guidance", "crop", "dataset", "extrapolator"):
+            for key in ("setting", "guidance", "crop", "dataset", "extrapolator", "kinematic"):
                 if s.meta.get(key) != first.get(key):
                     raise ShardError(f"{s.path}: metadata '{key}' = {s.meta.get(key)!r} differs "
                                      f"from {self.shards[0].path} ({first.get(key)!r})")
@@ -278,8 +285,30 @@ class SplitData:
                          f"{self.meta.get('extrapolator')!r}); re-run prepare with a version "
                          "that writes guidance_<name> (data-format.md §4)")
 
+    @property
+    def kinematic_record(self) -> dict | None:
+        """The shards' ``kinematic`` metadata record (how ``guidance_kinematic`` was made),
+        or None when the shards carry no kinematic guidance."""
+        rec = self.meta.get("kinematic")
+        return rec if isinstance(rec, dict) else None
+
+    def kinematic_weights(self) -> Path:
+        """The split's ``kinematic.safetensors`` (the full-train fit); checked against the
+        SHA-256 the shards' kinematic record names, when it names one."""
+        path = self.folder / KINEMATIC_FILE
+        if not path.is_file():
+            raise ShardError(f"{path}: missing (kinematic guidance needs the fitted weights "
+                             "beside the shards: sutureformer prepare --kinematic)")
+        want = (self.kinematic_record or {}).get("weights_sha256")
+        if want is not None:
+            got = hashlib.sha256(path.read_bytes()).hexdigest()
+            if got != want:
+                raise ShardError(f"{path}: SHA-256 {got} differs from the shards' kinematic "
+                                 f"record ({want})")
+        return path
+
     def summary(self) -> dict:
-        return {
+        out = {
             "folder": str(self.folder),
             "dataset": self.meta.get("dataset"),
             "setting": self.setting,
@@ -291,3 +320,6 @@ class SplitData:
             "predicted_frames": sum(t.n_pred for t in self.trajectories),
             "shards": len(self.shards),
         }
+        if self.kinematic_record is not None:  # absent otherwise: summaries stay as they were
+            out["kinematic"] = self.kinematic_record
+        return out

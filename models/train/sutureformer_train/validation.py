@@ -7,7 +7,7 @@ import torch
 
 from .batches import Prepared, encode, make_batch
 from .metrics import mean_scores, trajectory_scores
-from .model import SutureFormer
+from .model import SutureFormer, step_input, step_inputs_of
 from .reference import ACTION_VECTORS
 from .trainconfig import TrainConfig
 
@@ -15,15 +15,16 @@ from .trainconfig import TrainConfig
 @torch.no_grad()
 def rollout_ragged(policy, z_ctx: torch.Tensor, p0: torch.Tensor, guidance: torch.Tensor,
                    n_pred: torch.Tensor) -> torch.Tensor:
-    """method.md §6 for a batch of different lengths: row b runs n_pred[b] steps with
-    step_ratio f32(k)/f32(n_pred[b]) (as reference.rollout); later steps are ignored."""
+    """method.md §6 for a batch of different lengths: row b runs n_pred[b] steps with the
+    step input ``step_input(k, n_pred[b])`` (width 1: f32(k)/f32(n_pred[b]), as
+    reference.rollout); later steps are ignored."""
     u = torch.from_numpy(ACTION_VECTORS).to(z_ctx.device)
     b, p_len, _ = guidance.shape
     p = p0.float()
-    n_f = n_pred.to(torch.float32)[:, None]
+    width = step_inputs_of(policy)
     out = []
     for k in range(p_len):
-        sr = torch.full((b, 1), float(k), device=z_ctx.device) / n_f
+        sr = step_input(k, n_pred, width)
         logits, m = policy(z_ctx, p, guidance[:, k], sr)
         step = torch.clamp(p + m * (torch.softmax(logits, dim=-1) @ u), 0.0, 1.0)
         p = torch.where((k < n_pred)[:, None], step, p)
