@@ -2,10 +2,12 @@
 
 A batch packs the valid observed frames of its trajectories (so the CNN never runs on
 padding and BatchNorm statistics exclude it) and lists every transition k = 0..n_pred-1
-of each trajectory with its teacher-forced state inputs (p_k, g_k, k/n_pred), expert
-action and magnitude, and n-step return tables. Augmentations (§8: coordinate jitter,
-brightness, temporal dropout, guidance noise) are drawn here, in the order of §8.2.
-Nothing geometric is computed: every target comes from the shards (core).
+of each trajectory with its teacher-forced state inputs (p_k, g_k, the step input of
+k/n_pred), expert action and magnitude, the clip's pixel scale, and n-step return
+tables. Augmentations (§8: coordinate jitter, brightness, temporal dropout, guidance
+noise) are drawn here, in the order of §8.2, and so is the choice of the trajectories
+whose states the trainer replaces by its own rollout's (`rollout_share`, §8.1). Nothing
+geometric is computed: every target comes from the shards (core).
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ import numpy as np
 import torch
 
 from . import cql
-from .model import SutureFormer, last_valid
+from .model import SutureFormer, last_valid, step_input
 from .shards import ShardError, SplitData
 from .trainconfig import TrainConfig
 
@@ -88,10 +90,12 @@ class Batch:
     row: torch.Tensor         # [M] batch row of each transition
     pos: torch.Tensor         # [M,2] p_k
     goal: torch.Tensor        # [M,2] g_k
-    ratio: torch.Tensor       # [M,1] k / n_pred
+    ratio: torch.Tensor       # [M,S] step input (model.step_input; column 0 = k / n_pred)
     action: torch.Tensor      # [M] expert action
     mag: torch.Tensor         # [M,1] expert magnitude
     target: torch.Tensor      # [M,2] p*_k, the true point the transition leads to
+    scale: torch.Tensor       # [M,2] (W-1, H-1) of the transition's clip: normalised → pixels
+    relabel: torch.Tensor     # [M] bool: k >= 1 of a trajectory drawn for rollout states
     R: torch.Tensor
     done: torch.Tensor
     discount: torch.Tensor
@@ -118,12 +122,19 @@ def make_batch(p: Prepared, rows: np.ndarray, cfg: TrainConfig, rng: np.random.G
     are applied in the order of §8.2 (jitter, brightness, temporal dropout; guidance
     noise), without it (validation) nothing is. ``share = (rank, world)``: materialise
     only rows ``rank::world`` of the global batch; the random draws are made for every
-    row, so each process's share equals that part of the one-process batch."""
+    row, so each process's share equals that part of the one-process batch.
+
+    With ``cfg.rollout_share > 0`` (and `rng`) each trajectory is drawn for rollout states
+    with that probability (one draw after its guidance noise); ``relabel`` marks its
+    transitions k >= 1. Without it nothing extra is drawn, so the random stream of every
+    other configuration is unchanged. A ``guidance_noise_fraction`` of 0 applies no noise
+    (the coin is still tossed, keeping the stream of the runs made before)."""
     d = p.data
     rank, world = share
+    width = cfg.architecture().step_inputs
     frames, coords, findex, n_kept = [], [], [], []
-    trans = {k: [] for k in ("row", "pos", "goal", "ratio", "action", "mag", "target", "R", "done",
-                             "discount", "next", "tglobal")}
+    trans = {k: [] for k in ("row", "pos", "goal", "ratio", "action", "mag", "target", "scale",
+                             "relabel", "R", "done", "discount", "next", "tglobal")}
     m_global = m_local = 0
     for pos_in_batch, i in enumerate(rows):
         i = int(i)
@@ -146,6 +157,7 @@ def make_batch(p: Prepared, rows: np.ndarray, cfg: TrainConfig, rng: np.random.G
         noise = None
         if rng is not None and cfg.guidance_noise_std > 0 and rng.random() < cfg.guidance_noise_fraction:
             noise = rng.normal(0.0, cfg.guidance_noise_std, (n_pred, 2))
+        rolled = rng is not None and cfg.rollout_share > 0 and rng.random() < cfg.rollout_share
         first = m_global
         m_global += n_pred
         if pos_in_batch % world != rank:
@@ -172,10 +184,12 @@ def make_batch(p: Prepared, rows: np.ndarray, cfg: TrainConfig, rng: np.random.G
         trans["row"].append(np.full(n_pred, b, np.int64))
         trans["pos"].append(pos)
         trans["goal"].append(goal.astype(np.float32))
-        trans["ratio"].append((np.arange(n_pred, dtype=np.float32) / np.float32(n_pred))[:, None])
+        trans["ratio"].append(step_input(torch.arange(n_pred), n_pred, width).numpy())
         trans["action"].append(np.asarray(d.pred(i, "expert_action"), np.int64))
         trans["mag"].append(np.asarray(d.pred(i, "expert_mag"), np.float32)[:, None])
         trans["target"].append(gt)
+        trans["scale"].append(np.repeat(d.frame_scale(i).astype(np.float32)[None], n_pred, axis=0))
+        trans["relabel"].append(np.arange(n_pred) >= 1 if rolled else np.zeros(n_pred, bool))
         trans["R"].append(p.R[a:e])
         trans["done"].append(p.done_n[a:e])
         trans["discount"].append(p.discount[a:e])
@@ -192,8 +206,10 @@ def make_batch(p: Prepared, rows: np.ndarray, cfg: TrainConfig, rng: np.random.G
         mask[b, :n] = 1.0
         fi_p[b, :n] = findex[b]
         pack.append(torch.arange(n) + b * t_max)
-    empty = {"row": np.int64, "action": np.int64, "next": np.int64, "tglobal": np.int64}
-    widths = {"pos": (2,), "goal": (2,), "ratio": (1,), "mag": (1,), "target": (2,)}
+    empty = {"row": np.int64, "action": np.int64, "next": np.int64, "tglobal": np.int64,
+             "relabel": np.bool_}
+    widths = {"pos": (2,), "goal": (2,), "ratio": (width,), "mag": (1,), "target": (2,),
+              "scale": (2,)}
     cat = {k: torch.from_numpy(np.concatenate(v) if v else
                                np.zeros((0, *widths.get(k, ())), empty.get(k, np.float32)))
            for k, v in trans.items()}
@@ -203,7 +219,7 @@ def make_batch(p: Prepared, rows: np.ndarray, cfg: TrainConfig, rng: np.random.G
         pack_index=torch.cat(pack), coords=coords_p, mask=mask,
         frame_index=fi_p, row=cat["row"], pos=cat["pos"].float(), goal=cat["goal"].float(),
         ratio=cat["ratio"].float(), action=cat["action"], mag=cat["mag"].float(),
-        target=cat["target"].float(),
+        target=cat["target"].float(), scale=cat["scale"].float(), relabel=cat["relabel"],
         R=cat["R"].float(), done=cat["done"].float(), discount=cat["discount"].float(),
         next=cat["next"], tglobal=cat["tglobal"], m_global=torch.tensor(m_global),
     )

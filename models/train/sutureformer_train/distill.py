@@ -23,6 +23,14 @@ A run folder mirrors the trainer's: ``config.json``, ``log.csv`` (per epoch),
 ``bundle/`` (the student with the strictly lowest validation distillation loss
 ``λ_KL KL + λ_mag MSE``), ``summary.json``. Randomness is seeded by ``(seed, epoch)`` at
 every epoch start, so a resumed run equals an uninterrupted one. One process only (no DDP).
+
+Of the trainer's method.md §8.3 values the student takes its architecture ones
+(``coord_freqs``, ``step_inputs``: teacher and student each get their own step input),
+its augmentations (``coord_jitter``) and kinematic guidance (a kinematic teacher's
+student is kinematic-guided and its bundle carries the same ``kinematic.safetensors``);
+``step_loss``, ``ema_decay``, ``rollout_share`` and ``regress_detach`` are trainer values
+that distillation does not use (its magnitude target is the teacher's, its rollout states
+the teacher's).
 """
 
 from __future__ import annotations
@@ -45,9 +53,9 @@ import torch.nn.functional as F
 
 from .batches import Prepared, encode, make_batch, open_split, prepare_split, buckets_batches
 from .budget import budget
-from .bundle import verify_manifest, write_bundle
+from .bundle import kinematic_source, verify_manifest, write_bundle
 from .config import TEACHER, Architecture, ModelSpec
-from .model import SutureFormer, fold_batchnorm, load_bundle_state
+from .model import SutureFormer, fold_batchnorm, load_bundle_state, step_input
 from .shards import ShardError
 from .trainconfig import PRESET_DIR, ConfigError, TrainConfig, config_from_dict, load_config
 from .trainer import base_lr, build_model, lr_factor, model_spec, pick_device
@@ -238,8 +246,8 @@ def load_teacher(path: str | Path) -> Teacher:
         try:
             ck = torch.load(p, map_location="cpu", weights_only=False)
             tcfg = config_from_dict(ck["config"])
-            state = (ck["best"]["model"] if ck["best"].get("model") is not None
-                     else ck["learner"]["model"])
+            last = ck["learner"].get("ema", {}).get("model", ck["learner"]["model"])
+            state = ck["best"]["model"] if ck["best"].get("model") is not None else last
         except (OSError, KeyError, TypeError, RuntimeError, ConfigError) as e:
             raise DistillError(f"teacher checkpoint {p}: {e}") from e
         arch = tcfg.architecture()
@@ -304,17 +312,18 @@ def teacher_targets(teacher: Teacher, p: Prepared, cfg: TrainConfig, device,
         rows = np.arange(start, min(len(p.data), start + batch_size))
         batch = make_batch(p, rows, cfg, None, 0.0, e).to(device)
         z = encode(model, batch)
-        logits, mag = model.policy(z[batch.row], batch.pos, batch.goal, batch.ratio)
         n_pred = torch.tensor([p.data.trajectories[i].n_pred for i in rows], device=device)
         first = torch.cumsum(torch.cat([n_pred.new_zeros(1), n_pred[:-1]]), 0)
         k = torch.arange(batch.row.shape[0], device=device) - first[batch.row]
+        st = step_input(k, n_pred[batch.row], model.arch.step_inputs)  # the teacher's width
+        logits, mag = model.policy(z[batch.row], batch.pos, batch.goal, st)
         g = batch.goal.new_zeros(len(rows), int(n_pred.max()), 2)
         g[batch.row, k] = batch.goal
         p0 = batch.pos[first]
         positions = rollout_ragged(model.policy, z, p0, g, n_pred)  # [B, P, 2]: q_1..q_P
         before = torch.cat([p0[:, None], positions[:, :-1]], 1)    # q_0..q_{P-1}
         q = before[batch.row, k]
-        r_logits, r_mag = model.policy(z[batch.row], q, batch.goal, batch.ratio)
+        r_logits, r_mag = model.policy(z[batch.row], q, batch.goal, st)
         idx = _transitions(p, rows)
         for name, v in (("logits", logits), ("mag", mag), ("roll_pos", q),
                         ("roll_logits", r_logits), ("roll_mag", r_mag)):
@@ -343,7 +352,7 @@ def distill_losses(student: SutureFormer, batch, tgt: dict, cfg: DistillConfig) 
     kls, mses = [kl_e], [mse_e]
     kl_r = torch.zeros(0)
     if cfg.rollout_states:
-        sel = (batch.ratio.squeeze(1) > 0).nonzero().squeeze(1)  # k >= 1 (k = 0: expert state)
+        sel = (batch.ratio[:, 0] > 0).nonzero().squeeze(1)  # k >= 1 (k = 0: expert state)
         r_logits, r_mag = student.policy(z[sel], tgt["roll_pos"][sel], batch.goal[sel],
                                          batch.ratio[sel])
         kl_r = kl_teacher_student(tgt["roll_logits"][sel], r_logits)
@@ -475,6 +484,15 @@ def distill(cfg: DistillConfig | None, data_root: Path, out: Path, resume: bool 
             sets[split] = (s, t)
     except ShardError as err:
         raise DistillError(str(err)) from err
+    kin_folders = []
+    if e == "kinematic":  # the bundle will carry the weights: check them now
+        kin_folders = [sets[sp][0].data.folder for sp in ("train", "val")]
+        if teacher.info["kind"] == "bundle":
+            kin_folders.append(Path(teacher.info["path"]))
+        try:
+            kinematic_source(kin_folders)
+        except ValueError as err:
+            raise DistillError(str(err)) from err
     t0 = time.perf_counter()
     targets = {split: teacher_targets(teacher, t, tcfg, device) for split, (_, t) in sets.items()}
     log(f"teacher targets in {time.perf_counter() - t0:.1f} s")
@@ -502,8 +520,9 @@ def distill(cfg: DistillConfig | None, data_root: Path, out: Path, resume: bool 
                             "opt": {g: o.state_dict() for g, o in opt.items()},
                             "best": best, "log": rows}, out / "checkpoint.pt")
 
-    # No guidance noise: the student's states must be the teacher's.
-    bcfg = dataclasses.replace(scfg, guidance_noise_fraction=0.0)
+    # No guidance noise: the student's states must be the teacher's (and no trainer
+    # rollout states: distillation has the teacher's).
+    bcfg = dataclasses.replace(scfg, guidance_noise_fraction=0.0, rollout_share=0.0)
     lengths = np.array([t.n_obs + t.n_pred for t in train_set.data.trajectories])
     _write_csv(out / "log.csv", rows)
     for epoch in range(epoch0, scfg.epochs):
@@ -574,7 +593,8 @@ def distill(cfg: DistillConfig | None, data_root: Path, out: Path, resume: bool 
             "epochs_run": len(rows),
             "torch": torch.__version__,
         }
-        write_bundle(model, model_spec(scfg, model.arch), out / "bundle", cfg.name, training)
+        write_bundle(model, model_spec(scfg, model.arch), out / "bundle", cfg.name, training,
+                     kinematic_from=kin_folders)
         summary["bundle"] = str(out / "bundle")
     (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary

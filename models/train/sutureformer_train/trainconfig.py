@@ -10,6 +10,7 @@ configuration (every value, the setting's constants filled in) is what a run sto
 from __future__ import annotations
 
 import dataclasses
+import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,8 +22,15 @@ ABLATION_DIR = PRESET_DIR / "ablations"
 
 #: Temporal-dropout probability per setting (method.md §8; it belongs to the setting).
 TEMPORAL_DROPOUT = {"kf6": 0.2, "kf3": 0.1}
-#: Extrapolators the `matched` guidance may name (kinematic: designed for, see below).
-MATCHED_EXTRAPOLATORS = (*EXTRAPOLATORS, "kinematic")
+#: Extrapolators the `matched` guidance may name: every test-time extrapolator, the learned
+#: `kinematic` one included (its shards' `guidance_kinematic` is out-of-fold on train).
+MATCHED_EXTRAPOLATORS = EXTRAPOLATORS
+#: Architecture keys a configuration may leave out (their defaults apply); they are written
+#: to the resolved configuration only when they differ from the default, so the stored
+#: configurations of runs made before they existed are unchanged.
+OPTIONAL_ARCH = {"step_inputs": 1}
+#: `step_loss` values (see TrainConfig.step_loss).
+STEP_LOSSES = ("magnitude", "pixel")
 
 
 class ConfigError(ValueError):
@@ -46,7 +54,8 @@ class TrainConfig:
     #: annealed linearly to 0 at `oracle_mix_epochs` (0 = no mixture).
     oracle_mix: float = 0.0
     oracle_mix_epochs: int = 0
-    #: Guidance noise: N(0, std²) on all steps of this fraction of samples (clamped).
+    #: Guidance noise: N(0, std²) on all steps of this fraction of samples (clamped). The
+    #: oracle recipe's cure; under `matched` ours v2 sets the fraction to 0 (no noise at all).
     guidance_noise_std: float = 0.02
     guidance_noise_fraction: float = 0.5
     #: Observed-frame stride the shards must have been prepared with (data-format.md §4).
@@ -72,6 +81,15 @@ class TrainConfig:
     alpha_cql: float = 0.01
     lambda_bc: float = 1.0
     lambda_mag: float = 100.0
+    #: The magnitude part of the actor's loss (method.md §8, §8.3). `magnitude`: the
+    #: release's `lambda_mag MSE(m, m*)` in normalised units. `pixel` (ours v2): the squared
+    #: error of the realised step, |p_k + m Σ_a π_a u_a − p*_k|², in pixels of the
+    #: transition's clip ((W−1, H−1), method.md §1), summed over x and y and averaged over
+    #: the policy subset, weighted by `lambda_step`; its gradient reaches both heads and the
+    #: encoders, `lambda_mag` is then unused. The direction cross-entropy stays in both.
+    #: `log.csv` has both columns (`mag_loss`, `step_loss`) whichever is trained.
+    step_loss: str = "magnitude"
+    lambda_step: float = 0.1
     n_step: int = 3
     tau: float = 0.005
     policy_subset: int = 2048
@@ -82,6 +100,27 @@ class TrainConfig:
     #: coordinates (the differentiable rollout of §6 from the last observed point, no
     #: teacher forcing, no action labels, no critics), so its bundle runs everywhere.
     objective: str = "cql"
+    #: `regress`: the rolled-out position enters the next step's state encoders detached
+    #: (method.md §8.3: the coordinate features' derivatives explode through ~50 steps
+    #: otherwise); the error still flows through each step's m and d and the additive
+    #: chain of positions. False reproduces the first `bc-regress` runs.
+    regress_detach: bool = True
+    #: Rollout states (method.md §8.1, DAgger-style): each batch the current policy is
+    #: rolled out without gradient from the last kept observed point with the batch's
+    #: guidance (§6), and for each trajectory drawn with this probability the start p_k of
+    #: every transition k >= 1 becomes the visited q_k, relabelled with the expert
+    #: transition toward the same target p*_k (action of Δ = p*_k − q_k by core's rule,
+    #: magnitude |Δ|, not clipped). Relabelled transitions feed the BC, step/magnitude and
+    #: actor losses only; the critics train on the teacher-forced transitions. 0 = off.
+    rollout_share: float = 0.0
+    #: Exponential moving average of the encoder and policy (every floating parameter and
+    #: the BatchNorm running statistics), updated after every batch with decay
+    #: min(ema_decay, (1 + t) / (10 + t)) at update t (a warm-up, so early epochs are not
+    #: dominated by the initialisation); validation and the exported bundle use it, and it
+    #: is part of checkpoint.pt. 0 = off.
+    ema_decay: float = 0.0
+    #: Coordinate jitter: N(0, std²) on the encoder's observed coordinates only (normalised
+    #: units; 0.002 ≈ 2.5 px on a 1264-px-wide clip; ours v2 0.0004 ≈ 0.5 px). 0 = none.
     coord_jitter: float = 0.002
     brightness: float = 0.1
     #: Filled in from the setting (kf6 0.2, kf3 0.1); a preset must not set it.
@@ -102,7 +141,7 @@ class TrainConfig:
         base = a.pop("base", None)
         if base is not None and base not in PRESETS:
             raise ConfigError(f"arch.base {base!r} is not one of {sorted(PRESETS)}")
-        start = dataclasses.asdict(PRESETS[base]) if base else {}
+        start = dataclasses.asdict(PRESETS[base]) if base else dict(OPTIONAL_ARCH)
         unknown = set(a) - set(Architecture.__dataclass_fields__)
         if unknown:
             raise ConfigError(f"arch: unknown keys {sorted(unknown)}")
@@ -110,7 +149,10 @@ class TrainConfig:
         missing = set(Architecture.__dataclass_fields__) - set(start)
         if missing:
             raise ConfigError(f"arch: no base and missing sizes {sorted(missing)}")
-        return Architecture.from_dict(start)
+        try:
+            return Architecture.from_dict(start)
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"arch: {e}") from e
 
     @property
     def guidance_kind(self) -> str:
@@ -140,9 +182,6 @@ class TrainConfig:
             if e not in MATCHED_EXTRAPOLATORS:
                 raise ConfigError(f"training_guidance matched:{e}: extrapolator not in "
                                   f"{MATCHED_EXTRAPOLATORS}")
-            if e == "kinematic":
-                raise ConfigError("matched:kinematic needs kinematic guidance tensors in the "
-                                  "shards and its weights in the bundle; neither exists yet")
             if e != self.extrapolator:
                 raise ConfigError(f"matched:{e} trains on {e}'s guidance, so the bundle's "
                                   f"extrapolator must be {e!r}, not {self.extrapolator!r}")
@@ -162,10 +201,20 @@ class TrainConfig:
             ("lr_final_fraction", 0.0 <= self.lr_final_fraction <= 1.0),
             ("device", self.device in ("cpu", "cuda", "auto")),
             ("objective", self.objective in ("cql", "regress")),
+            ("step_loss", self.step_loss in STEP_LOSSES),
+            ("lambda_step", math.isfinite(self.lambda_step) and self.lambda_step >= 0.0),
+            ("coord_jitter", math.isfinite(self.coord_jitter) and self.coord_jitter >= 0.0),
+            ("guidance_noise_std", math.isfinite(self.guidance_noise_std)
+             and self.guidance_noise_std >= 0.0),
+            ("rollout_share", 0.0 <= self.rollout_share <= 1.0),
+            ("ema_decay", 0.0 <= self.ema_decay < 1.0),
         ]
         for key, ok in checks:
             if not ok:
                 raise ConfigError(f"{key} = {getattr(self, key)!r} is out of range")
+        if self.rollout_share > 0 and self.objective != "cql":
+            raise ConfigError("rollout_share relabels transitions of the `cql` objective; "
+                              "`regress` already trains on its own rollout")
         self.architecture()
 
     def resolved(self) -> "TrainConfig":
@@ -183,7 +232,8 @@ class TrainConfig:
             raise ConfigError("temporal_dropout and delta_max belong to the setting "
                               f"({c.setting}); presets must not change them")
         c.arch = {k: list(v) if isinstance(v, tuple) else v
-                  for k, v in dataclasses.asdict(self.architecture()).items()}
+                  for k, v in dataclasses.asdict(self.architecture()).items()
+                  if not (k in OPTIONAL_ARCH and v == OPTIONAL_ARCH[k])}
         c.validate()
         return c
 

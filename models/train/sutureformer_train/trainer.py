@@ -12,9 +12,18 @@ Per batch (§8.2): one encoder forward over the packed valid frames (the CNN nev
 on padding), states of every transition; the critic step (twin critics on detached
 states, one joint gradient clip, Polyak update of the targets) with `V(s')` from the
 direction head before this batch's actor update; then one backward pass of the actor,
-BC and magnitude losses against the just-updated critics, on a random subset of at most
-`policy_subset` transitions, each of the encoder / actor / magnitude groups clipped and
-stepped by its own Adam.
+BC and magnitude (or pixel step) losses against the just-updated critics, on a random
+subset of at most `policy_subset` transitions, each of the encoder / actor / magnitude
+groups clipped and stepped by its own Adam; then the EMA update when `ema_decay > 0`.
+
+Ours v2 (method.md §8.3), each a preset value off by default: `step_loss = "pixel"` (the
+realised step's squared error in pixels instead of the magnitude MSE), `rollout_share`
+(DAgger-style rollout states, §8.1: the policy's own visited positions, relabelled with
+the expert transition toward the same target, replace the teacher-forced start points of
+a share of the trajectories for the BC, step/magnitude and actor losses; the critics
+keep training on the teacher-forced transitions only, whose rewards core computed),
+`ema_decay` (validation, the best model and the bundle use the moving average), and for
+`bc-regress` `regress_detach` (the rolled-out position enters the next state detached).
 
 Randomness is drawn from generators seeded by ``(seed, epoch)`` at the start of every
 epoch (batch order, augmentations, policy subsets, dropout), so a run resumed from an
@@ -39,10 +48,11 @@ from . import cql
 from .batches import Batch, encode, make_batch, oracle_fraction, open_split, prepare_split, \
     buckets_batches
 from .bundle import write_bundle
+from .bundle import kinematic_source
 from .config import N_ACTIONS, ModelSpec
 from .distributed import DistInfo, all_reduce_sum, globalise_batchnorm, init_from_env
 from .model import SutureFormer
-from .reference import ACTION_VECTORS
+from .reference import ACTION_VECTORS, expert_action
 from .shards import ShardError
 from .trainconfig import TrainConfig, config_from_dict
 from .validation import validate
@@ -51,7 +61,7 @@ CHECKPOINT_FORMAT = 1
 LOG_COLUMNS = [
     "epoch", "steps", "seconds", "lr_encoder", "lr_actor", "lr_critic", "lr_magnitude",
     "critic_loss", "critic_td", "cql_penalty", "q_mean", "policy_loss", "bc_loss", "mag_loss",
-    "actor_loss", "regress_loss", "oracle_fraction", "val_ade", "val_fde", "val_fd", "val_n", "best",
+    "step_loss", "actor_loss", "regress_loss", "oracle_fraction", "val_ade", "val_fde", "val_fd", "val_n", "best",
 ]
 GROUPS = ("encoder", "actor", "critic", "magnitude")
 
@@ -109,20 +119,118 @@ def base_lr(cfg: TrainConfig) -> dict[str, float]:
             "magnitude": cfg.lr_magnitude}
 
 
-class ActorNet(torch.nn.Module):
-    """Encoder + policy as one module (what DDP wraps): states of every transition and the
-    heads on the selected (policy-subset) ones."""
+def rollout_transitions(policy, z: torch.Tensor, batch: Batch, detach: bool = False) -> torch.Tensor:
+    """The §6 rollout of every trajectory of the batch from its first transition's start
+    point (the last kept observed point) with the batch's guidance and step inputs:
+    ``p_{k+1}`` for every transition, [M,2] in transition order. Differentiable; with
+    ``detach`` the position enters each step's state encoders detached, while the returned
+    chain ``p_{k+1} = clamp(p_k + m_k d_k)`` keeps its gradient through every m and d."""
+    rows = batch.row
+    b, m_n = z.shape[0], rows.shape[0]
+    if m_n == 0:
+        return z.new_zeros(0, 2)
+    counts = torch.bincount(rows, minlength=b)
+    starts = torch.cumsum(counts, 0) - counts
+    local = torch.arange(m_n, device=rows.device) - starts[rows]
+    p_len = int(counts.max())
+    goal = z.new_zeros(b, p_len, 2).index_put((rows, local), batch.goal)
+    step = z.new_zeros(b, p_len, batch.ratio.shape[1]).index_put((rows, local), batch.ratio)
+    p = batch.pos[starts.clamp(max=m_n - 1)]
+    u = torch.from_numpy(ACTION_VECTORS).to(z.device)
+    out = []
+    for k in range(p_len):
+        logits, m = policy(z, p.detach() if detach else p, goal[:, k], step[:, k])
+        live = (k < counts)[:, None]
+        p = torch.where(live, torch.clamp(p + m * (torch.softmax(logits, dim=-1) @ u), 0.0, 1.0), p)
+        out.append(p)
+    return torch.stack(out, 1)[rows, local]
 
-    def __init__(self, model: SutureFormer) -> None:
+
+@torch.no_grad()
+def rollout_relabel(policy, z: torch.Tensor, batch: Batch):
+    """Rollout states (method.md §8.1): the positions q_k the current policy visits (no
+    gradient; q_0 is the last kept observed point), and for the transitions marked
+    ``batch.relabel`` (k >= 1 of the drawn trajectories) the start point replaced by q_k
+    and the expert transition toward the same target p*_k (reference.expert_action: core's
+    rule, magnitude |Δ| not clipped). Returns (pos [M,2], action [M], mag [M,1])."""
+    visited = rollout_transitions(policy, z, batch)
+    before = torch.cat([batch.pos[:1], visited[:-1]], 0)  # transition j-1's end, same trajectory when k >= 1
+    r = batch.relabel
+    q = torch.where(r[:, None], before, batch.pos)
+    action, mag = expert_action(batch.target - q)
+    return (q, torch.where(r, action, batch.action), torch.where(r[:, None], mag, batch.mag))
+
+
+class ActorNet(torch.nn.Module):
+    """Encoder + policy as one module (what DDP wraps): states of every transition (the
+    teacher-forced ones, for the critics) and the heads on the selected (policy-subset)
+    ones — whose start points are the rollout states where the batch marks ``relabel``."""
+
+    def __init__(self, model: SutureFormer, rollout_states: bool = False) -> None:
         super().__init__()
         self.encoder, self.policy = model.encoder, model.policy
         self._model = [model]  # not a submodule: the critics are not part of this module
+        self.rollout_states = rollout_states
 
     def forward(self, batch: Batch, sel: torch.Tensor):
+        """(teacher-forced states [M], the subset's states, logits, magnitude, and the
+        subset's start points, expert actions and magnitudes)."""
         z = encode(self._model[0], batch)
-        state = self.policy.state(z[batch.row], batch.pos, batch.goal, batch.ratio)
-        logits, magnitude = self.policy.heads(state[sel])
-        return state, logits, magnitude
+        zr = z[batch.row]
+        state = self.policy.state(zr, batch.pos, batch.goal, batch.ratio)
+        pos, action, mag = batch.pos, batch.action, batch.mag
+        if self.rollout_states and bool(batch.relabel.any()):
+            pos, action, mag = rollout_relabel(self.policy, z.detach(), batch)
+            state_a = self.policy.state(zr[sel], pos[sel], batch.goal[sel], batch.ratio[sel])
+        else:
+            state_a = state[sel]
+        logits, magnitude = self.policy.heads(state_a)
+        return state, state_a, logits, magnitude, pos[sel], action[sel], mag[sel]
+
+
+def step_error(logits: torch.Tensor, magnitude: torch.Tensor, pos: torch.Tensor,
+               target: torch.Tensor, scale: torch.Tensor) -> torch.Tensor:
+    """Per transition, the squared error of the realised step in pixels (method.md §8.3):
+    |(p_k + m Σ_a π_a u_a − p*_k) · (W−1, H−1)|², summed over x and y. [M]."""
+    u = torch.from_numpy(ACTION_VECTORS).to(logits.device)
+    realised = pos + magnitude * (torch.softmax(logits, dim=-1) @ u)
+    return (((realised - target) * scale) ** 2).sum(-1)
+
+
+class EMA:
+    """Exponential moving average of a model's encoder and policy: every floating
+    parameter and buffer (BatchNorm running statistics), with decay
+    ``min(decay, (1 + t) / (10 + t))`` at update t = 0, 1, ...; integer buffers and the
+    critics (not averaged) are copied. ``model`` is the averaged copy (eval only)."""
+
+    AVERAGED = ("encoder.", "policy.")
+
+    def __init__(self, model: SutureFormer, decay: float) -> None:
+        self.model = copy.deepcopy(model).requires_grad_(False)
+        self.decay = float(decay)
+        self.updates = 0
+
+    def rate(self) -> float:
+        t = self.updates
+        return min(self.decay, (1.0 + t) / (10.0 + t))
+
+    @torch.no_grad()
+    def update(self, model: SutureFormer) -> None:
+        d = self.rate()
+        src = model.state_dict()
+        for k, v in self.model.state_dict().items():
+            if v.dtype.is_floating_point and k.startswith(self.AVERAGED):
+                v.mul_(d).add_(src[k], alpha=1.0 - d)
+            else:
+                v.copy_(src[k])
+        self.updates += 1
+
+    def state_dict(self) -> dict:
+        return {"model": self.model.state_dict(), "updates": self.updates}
+
+    def load_state_dict(self, sd: dict) -> None:
+        self.model.load_state_dict(sd["model"])
+        self.updates = int(sd["updates"])
 
 
 class CriticNet(torch.nn.Module):
@@ -152,7 +260,8 @@ class Learner:
         self.target2 = copy.deepcopy(self.model.critic2).requires_grad_(False)
         self.groups = param_groups(self.model)
         self.opt = {g: torch.optim.Adam(ps, lr=base_lr(cfg)[g]) for g, ps in self.groups.items()}
-        self.actor_net: torch.nn.Module = ActorNet(self.model)
+        self.ema = EMA(self.model, cfg.ema_decay) if cfg.ema_decay > 0 else None
+        self.actor_net: torch.nn.Module = ActorNet(self.model, cfg.rollout_share > 0)
         self.critic_net: torch.nn.Module = CriticNet(self.model)
         if dist_info.world > 1:
             from torch.nn.parallel import DistributedDataParallel as DDP
@@ -168,12 +277,20 @@ class Learner:
                 pg["lr"] = lrs[g]
         return lrs
 
+    def eval_model(self) -> SutureFormer:
+        """What validation and export use: the EMA model when `ema_decay > 0`, else the model."""
+        return self.ema.model if self.ema is not None else self.model
+
     def step(self, batch: Batch, rng: np.random.Generator) -> dict[str, float]:
-        """One batch (§8.2). Returned losses are this process's share of the global means
-        (sum them over processes, see distributed.all_reduce_sum)."""
+        """One batch (§8.2), then the EMA update. Returned losses are this process's share
+        of the global means (sum them over processes, see distributed.all_reduce_sum)."""
+        out = self.regress_step(batch) if self.cfg.objective == "regress" else self.cql_step(batch, rng)
+        if self.ema is not None:
+            self.ema.update(self.model)
+        return out
+
+    def cql_step(self, batch: Batch, rng: np.random.Generator) -> dict[str, float]:
         cfg, model = self.cfg, self.model
-        if cfg.objective == "regress":
-            return self.regress_step(batch)
         model.train()
         m_g = int(batch.m_global)
         if m_g > cfg.policy_subset:  # one global subset, drawn identically by every process
@@ -183,17 +300,24 @@ class Learner:
         else:
             sel = torch.ones(batch.row.shape[0], dtype=torch.bool, device=self.device)
             s_g = m_g
-        state, logits, magnitude = self.actor_net(batch, sel)
+        state, state_a, logits, magnitude, pos_s, action_s, mag_s = self.actor_net(batch, sel)
         s_det = state.detach()
         out: dict[str, float] = {}
-        if cfg.policy_loss:
+        if cfg.policy_loss:  # the critics: teacher-forced transitions only
             out.update(self.critic_step(s_det, batch, m_g))
-        bc = F.cross_entropy(logits, batch.action[sel], reduction="sum") / s_g
-        mag = F.mse_loss(magnitude, batch.mag[sel], reduction="sum") / s_g
-        loss = cfg.lambda_bc * bc + cfg.lambda_mag * mag
+        bc = F.cross_entropy(logits, action_s, reduction="sum") / s_g
+        mag = F.mse_loss(magnitude, mag_s, reduction="sum") / s_g
+        pixel = cfg.step_loss == "pixel"
+        with torch.set_grad_enabled(pixel):  # logged in both modes, trained under `pixel`
+            step = step_error(logits, magnitude, pos_s, batch.target[sel], batch.scale[sel]).sum() / s_g
+        if pixel:
+            loss = cfg.lambda_bc * bc + cfg.lambda_step * step
+        else:
+            loss = cfg.lambda_bc * bc + cfg.lambda_mag * mag
         if cfg.policy_loss:
             with torch.no_grad():
-                q_min = torch.minimum(model.critic1(s_det[sel]), model.critic2(s_det[sel]))
+                a_det = state_a.detach()
+                q_min = torch.minimum(model.critic1(a_det), model.critic2(a_det))
             pl = cql.actor_loss(logits, q_min, cfg.alpha, count=s_g)
             loss = loss + pl
             out["policy_loss"] = pl.item()
@@ -203,7 +327,7 @@ class Learner:
         for g in ("encoder", "actor", "magnitude"):
             torch.nn.utils.clip_grad_norm_(self.groups[g], cfg.grad_clip)
             self.opt[g].step()
-        out.update(bc_loss=bc.item(), mag_loss=mag.item(), actor_loss=loss.item())
+        out.update(bc_loss=bc.item(), mag_loss=mag.item(), step_loss=step.item(), actor_loss=loss.item())
         return out
 
     def regress_step(self, batch: Batch) -> dict[str, float]:
@@ -212,30 +336,17 @@ class Learner:
         times magnitude, clamped), with the batch's guidance, and minimise the mean
         squared error of the visited points against the true future points, summed over
         x and y and averaged over the transitions. Gradients reach the encoder, the state
-        encoders and both heads; the critics are not trained."""
+        encoders and both heads; the critics are not trained. With `regress_detach` (the
+        default, method.md §8.3) each step's state encoders see the position detached: the
+        error flows through every step's m and d and the additive chain of positions, not
+        through the coordinate encoders of later states."""
         if self.dist.world > 1:
             raise TrainError("objective `regress` runs in one process (no DDP)")
         model = self.model
         model.train()
         z = encode(model, batch)
-        b = z.shape[0]
-        rows = batch.row
-        counts = torch.bincount(rows, minlength=b)
-        starts = torch.cumsum(counts, 0) - counts
-        local = torch.arange(rows.shape[0], device=rows.device) - starts[rows]
-        p_len = int(counts.max()) if rows.numel() else 0
-        goal = z.new_zeros(b, p_len, 2).index_put((rows, local), batch.goal)
-        target = z.new_zeros(b, p_len, 2).index_put((rows, local), batch.target)
-        p = batch.pos[starts.clamp(max=max(0, rows.shape[0] - 1))] if rows.numel() else z.new_zeros(b, 2)
-        u = torch.from_numpy(ACTION_VECTORS).to(z.device)
-        n_f = counts.clamp(min=1).to(torch.float32)[:, None]
-        err = z.new_zeros(())
-        for k in range(p_len):
-            logits, m = model.policy(z, p, goal[:, k], torch.full((b, 1), float(k), device=z.device) / n_f)
-            live = (k < counts)[:, None]
-            p = torch.where(live, torch.clamp(p + m * (torch.softmax(logits, dim=-1) @ u), 0.0, 1.0), p)
-            err = err + (((p - target[:, k]) ** 2).sum(-1) * live[:, 0]).sum()
-        loss = err / max(1, rows.shape[0])
+        visited = rollout_transitions(model.policy, z, batch, detach=self.cfg.regress_detach)
+        loss = ((visited - batch.target) ** 2).sum(-1).sum() / max(1, batch.row.shape[0])
         for g in ("encoder", "actor", "magnitude"):
             self.opt[g].zero_grad(set_to_none=True)
         loss.backward()
@@ -273,9 +384,12 @@ class Learner:
                 "q_mean": ((q1.sum() + q2.sum()) / (2 * N_ACTIONS * m_g)).item()}
 
     def state_dict(self) -> dict:
-        return {"model": self.model.state_dict(), "target1": self.target1.state_dict(),
-                "target2": self.target2.state_dict(),
-                "opt": {g: o.state_dict() for g, o in self.opt.items()}}
+        sd = {"model": self.model.state_dict(), "target1": self.target1.state_dict(),
+              "target2": self.target2.state_dict(),
+              "opt": {g: o.state_dict() for g, o in self.opt.items()}}
+        if self.ema is not None:
+            sd["ema"] = self.ema.state_dict()
+        return sd
 
     def load_state_dict(self, sd: dict) -> None:
         self.model.load_state_dict(sd["model"])
@@ -283,6 +397,10 @@ class Learner:
         self.target2.load_state_dict(sd["target2"])
         for g, o in self.opt.items():
             o.load_state_dict(sd["opt"][g])
+        if self.ema is not None:
+            if "ema" not in sd:
+                raise TrainError("ema_decay > 0 but the checkpoint holds no EMA state")
+            self.ema.load_state_dict(sd["ema"])
 
 
 # ----------------------------------------------------------------------------- validation
@@ -370,10 +488,12 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
         raise TrainError(str(e)) from e
     guidance = "oracle" if cfg.guidance_kind == "oracle" else cfg.matched_extrapolator
     for split in (train_set, val_set):
-        for e in {guidance, cfg.extrapolator} - {"oracle"}:
+        for e in sorted({guidance, cfg.extrapolator} - {"oracle"}):
             if not split.data.has_guidance(e):
                 raise TrainError(f"{split.data.folder}: shards carry no {e} guidance "
                                  "(data-format.md §4 guidance_<name>)")
+    if cfg.extrapolator == "kinematic":  # the bundle will carry the weights: check them now
+        kinematic_folders(train_set, val_set)
     learner = Learner(cfg, device, di)
     best = {"ade": math.inf, "epoch": -1, "model": None, "metrics": None}
     rows: list[dict] = []
@@ -414,12 +534,12 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
         row.update({f"lr_{g}": lrs[g] for g in GROUPS})
         row.update({k: v / len(batches) for k, v in sums.items()})
         if (epoch + 1) % cfg.validate_every == 0 or epoch + 1 == cfg.epochs:
-            metrics = validate(learner.model, val_set, cfg, device)
+            metrics = validate(learner.eval_model(), val_set, cfg, device)
             row.update(val_ade=metrics["ade"], val_fde=metrics["fde"], val_fd=metrics["fd"],
                        val_n=metrics["n"])
             if metrics["ade"] < best["ade"]:  # strictly lower; NaN never wins
                 best = {"ade": metrics["ade"], "epoch": epoch + 1, "metrics": metrics,
-                        "model": copy.deepcopy(learner.model.state_dict())}
+                        "model": copy.deepcopy(learner.eval_model().state_dict())}
                 row["best"] = 1
         row["seconds"] = round(time.perf_counter() - t0, 3)
         rows.append(row)
@@ -440,10 +560,22 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
     return summary
 
 
+def kinematic_folders(train_set, val_set) -> list[Path]:
+    """The split folders whose ``kinematic.safetensors`` a kinematic-guided bundle copies:
+    each present, matching its shards' kinematic record, and the two byte-identical."""
+    try:
+        folders = [s.data.kinematic_weights().parent for s in (train_set, val_set)]
+        kinematic_source(folders)
+    except (ShardError, ValueError) as e:
+        raise TrainError(str(e)) from e
+    return folders
+
+
 def export_best(cfg, learner, best, rows, train_set, val_set, folder: Path) -> dict:
-    """Export the best model (the last one if no validation ever improved) as a bundle
-    whose model.json training record holds the resolved configuration; returns it."""
-    model = copy.deepcopy(learner.model).cpu()
+    """Export the best model (the last one if no validation ever improved; the EMA model
+    when `ema_decay > 0`) as a bundle whose model.json training record holds the resolved
+    configuration; a kinematic-guided bundle carries the splits' kinematic weights."""
+    model = copy.deepcopy(learner.eval_model()).cpu()
     if best["model"] is not None:
         model.load_state_dict({k: v.cpu() for k, v in best["model"].items()})
     if not cfg.vision:
@@ -454,7 +586,9 @@ def export_best(cfg, learner, best, rows, train_set, val_set, folder: Path) -> d
         "training_guidance": cfg.training_guidance,
         "guidance_variants": {"oracle_mix": cfg.oracle_mix, "oracle_mix_epochs": cfg.oracle_mix_epochs,
                               "noise_std": cfg.guidance_noise_std,
-                              "noise_fraction": cfg.guidance_noise_fraction},
+                              "noise_fraction": cfg.guidance_noise_fraction,
+                              # only when used, so the records of earlier runs are unchanged
+                              **({"rollout_share": cfg.rollout_share} if cfg.rollout_share > 0 else {})},
         "obs_stride": cfg.obs_stride,
         "vision": cfg.vision,
         "config": cfg.to_dict(),
@@ -465,4 +599,6 @@ def export_best(cfg, learner, best, rows, train_set, val_set, folder: Path) -> d
         "torch": torch.__version__,
         "generator": "models/train/train.py",
     }
-    return write_bundle(model, model_spec(cfg, model.arch), folder, cfg.name, training)
+    kin = kinematic_folders(train_set, val_set) if cfg.extrapolator == "kinematic" else ()
+    return write_bundle(model, model_spec(cfg, model.arch), folder, cfg.name, training,
+                        kinematic_from=kin)
