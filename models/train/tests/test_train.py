@@ -78,7 +78,7 @@ def test_presets_carry_the_method_tables():
 def test_ablations_are_one_value_changes_of_ours():
     names = sorted(p.stem for p in ABLATION_DIR.glob("*.toml"))
     assert names == ["bc", "bc-regress", "no-cql", "no-vision"]
-    for base in ("ours-kf6", "ours-kf3"):
+    for base in ("ours-kf6", "ours-kf3", "ours2-kf6", "ours2-kf3"):
         ours = load_config(base).to_dict()
         for ab in names:
             changed = {k for k, v in load_config(base, [ab]).to_dict().items() if ours[k] != v}
@@ -110,7 +110,8 @@ def test_config_errors_name_the_problem(tmp_path):
     c = tiny_config()
     assert config_from_dict(json.loads(json.dumps(c.to_dict()))).to_dict() == c.to_dict()
     assert {p.stem for p in PRESET_DIR.glob("*.toml")} == {
-        "paper", "paper-kf6", "reference-kf6", "reference-kf3", "ours-kf6", "ours-kf3"}
+        "paper", "paper-kf6", "reference-kf6", "reference-kf3", "ours-kf6", "ours-kf3",
+        "ours2-kf6", "ours2-kf3"}
     # paper-kf6: the paper's recipe at ours-kf6's sizes and budget, nothing else.
     paper, ours, ref = (load_config(n).to_dict() for n in ("paper-kf6", "ours-kf6", "paper"))
     for k in ("arch", "obs_stride", "epochs", "threads", "device", "batch_size"):
@@ -345,8 +346,14 @@ def _checkpoint(run):
     return torch.load(run / "checkpoint.pt", weights_only=False)
 
 
-def test_resume_equals_an_uninterrupted_run(tiny_tensors, tmp_path):
-    cfg = tiny_config()
+@pytest.mark.parametrize("ema", [0.0, 0.9], ids=["plain", "ema"])
+def test_resume_equals_an_uninterrupted_run(tiny_tensors, tmp_path, ema):
+    """Bit-identical resume; with `ema_decay` the EMA state (in checkpoint.pt) too, and the
+    best model is the EMA model (ours v2's pixel step loss and augmentations on the
+    ours-kf6 recipe: ours2 itself needs kinematic shards)."""
+    v2 = {"ema_decay": ema, "step_loss": "pixel", "guidance_noise_fraction": 0.0,
+          "coord_jitter": 0.0004} if ema else {}
+    cfg = tiny_config(**v2)
     quiet = lambda *_: None  # noqa: E731
     full = train(cfg, tiny_tensors, tmp_path / "full", log=quiet, export=False)
     assert full["epochs_run"] == 2
@@ -363,15 +370,26 @@ def test_resume_equals_an_uninterrupted_run(tiny_tensors, tmp_path):
     for g in a["learner"]["opt"]:
         sa, sb = a["learner"]["opt"][g]["state"], b["learner"]["opt"][g]["state"]
         assert all(torch.equal(sa[i]["exp_avg_sq"], sb[i]["exp_avg_sq"]) for i in sa)
+    if ema:
+        ea, eb = a["learner"]["ema"], b["learner"]["ema"]
+        assert ea["updates"] == eb["updates"] == sum(r["steps"] for r in a["log"])
+        for name, v in ea["model"].items():
+            assert torch.equal(v, eb["model"][name]), name
+        assert not torch.equal(ea["model"]["policy.dir_head.l0.weight"],
+                               a["learner"]["model"]["policy.dir_head.l0.weight"])
+        if a["best"]["epoch"] == 2:  # the best model is the EMA model of its epoch
+            assert all(torch.equal(v, ea["model"][k]) for k, v in a["best"]["model"].items())
+    else:
+        assert "ema" not in a["learner"]
     strip = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
     assert strip(a["log"]) == strip(b["log"])
     assert a["best"]["epoch"] == b["best"]["epoch"] and a["best"]["ade"] == b["best"]["ade"]
     rows = (tmp_path / "full" / "log.csv").read_text().splitlines()
     assert rows[0].startswith("epoch,steps,seconds,lr_encoder") and len(rows) == 3
-    assert "val_ade" in rows[0] and "cql_penalty" in rows[0]
+    assert "val_ade" in rows[0] and "cql_penalty" in rows[0] and "step_loss" in rows[0]
     # A different configuration cannot resume this run.
     with pytest.raises(Exception, match="configured differently"):
-        train(tiny_config(seed=1), tiny_tensors, part, resume=True, log=quiet, export=False)
+        train(tiny_config(seed=1, **v2), tiny_tensors, part, resume=True, log=quiet, export=False)
 
 
 def test_no_vision_bundle_records_its_config(tiny_tensors, tmp_path):
