@@ -70,16 +70,30 @@ if [[ ! -f $WORK/data/dataset.json ]]; then
   nice "$B" synth --out "$WORK/data"   # resumes: present trajectories are kept
 fi
 
+# The path-only kinematic predictor of each setting (fitted on train, λ on val): the
+# `kinematic` baseline and the guidance of the `matched:kinematic` presets (method.md §8.3).
+kinematic() { # setting
+  local w=$WORK/kinematic/$1.safetensors
+  if [[ ! -f $w ]]; then
+    log "kinematic fit $1"
+    mkdir -p "$WORK/kinematic"
+    nice "$B" baseline --data "$WORK/data" --setting "$1" --method kinematic --split val \
+      --out "$WORK/kinematic/$1-val.json" --save-weights "$w.tmp"
+    mv "$w.tmp" "$w"
+  fi
+}
+
 # Shards: stride 3 (every ours-* preset), window guidance for the training runs, causal
-# for the students (their teachers read the window shards of the same split).
+# for the students (their teachers read the window shards of the same split); every row
+# also carries `guidance_kinematic` (out of fold on train rows, prepare --kinematic).
 shards() { # setting guidance
   local dir=$WORK/tensors-s3/$1-$2
-  if [[ ! -f $dir/val/.complete ]]; then
+  if [[ ! -f $dir/val/.complete-kinematic ]]; then
     log "prepare $1 $2"
     rm -rf "$dir"
     nice "$B" prepare --data "$WORK/data" --setting "$1" --guidance "$2" --obs-stride 3 \
-      --split train,val --out "$WORK/tensors-s3"
-    touch "$dir/val/.complete"
+      --split train,val --out "$WORK/tensors-s3" --kinematic "$WORK/kinematic/$1.safetensors"
+    touch "$dir/val/.complete-kinematic"
   fi
 }
 
@@ -123,6 +137,7 @@ stage() { # stage: run the wanted models of that stage, $JOBS at a time
   [[ $failed == 0 ]] || { log "stage $1: a run failed (see $WORK/runs/<name>.log)"; exit 1; }
 }
 
+for s in kf6 kf3; do kinematic "$s"; done
 for s in kf6 kf3; do shards "$s" window; done
 for s in kf6 kf3; do shards "$s" causal; done
 if [[ $# -gt 0 ]]; then  # the names given, in their order
