@@ -292,39 +292,89 @@ fn observations(
     Ok(images)
 }
 
+/// What a bundle's model is fed for one prediction of a clip under the bundle's setting:
+/// exactly the inputs [`predict`] gives the runtime (without `--live`).
+#[derive(Debug, Clone, PartialEq)]
+pub struct ModelInputs {
+    /// `[n_obs, 4, S, S]` observations; only the [`kept`](Self::kept) frames are filled
+    /// (the rest stay zero and are skipped by the model's stride).
+    pub images: Vec<f32>,
+    /// The observed frames the model's stride keeps.
+    pub kept: Vec<usize>,
+    /// The observed points, normalised.
+    pub observed: Vec<Point>,
+    /// Their keyframe flags.
+    pub is_keyframe: Vec<bool>,
+    /// The bundle's guidance for the predicted frames, normalised.
+    pub goals: Vec<Point>,
+    /// The clip's frame size.
+    pub frame: FrameSize,
+}
+
+/// The inputs of `bundle`'s model for `source` (see [`ModelInputs`]).
+pub fn model_inputs(source: &Source, bundle: &Bundle) -> Result<ModelInputs, PredictError> {
+    let name = || bundle.manifest().name.clone();
+    let traj = &source.trajectory;
+    let setting = bundle.setting();
+    let split = traj
+        .split(setting)
+        .map_err(|reason| PredictError::Skipped {
+            trajectory: traj.id.to_string(),
+            setting,
+            reason: reason.to_string(),
+        })?;
+    let model = bundle.native().map_err(|source| PredictError::Bundle {
+        model: name(),
+        source,
+    })?;
+    let guide = bundle.guide().map_err(|source| PredictError::Bundle {
+        model: name(),
+        source,
+    })?;
+    let track = track_of(source);
+    let n_obs = split.n_obs;
+    let kept: Vec<usize> = (0..n_obs)
+        .filter(|&k| kept_frame(k, n_obs, model.obs_stride()))
+        .collect();
+    let images = observations(source, &track, n_obs, &kept, model.guidance(), model.crop())?;
+    let observed = track.normalized[..n_obs].to_vec();
+    let is_keyframe = track.is_keyframe[..n_obs].to_vec();
+    let mut goals = vec![Point::default(); split.n_pred];
+    guide
+        .goals(&observed, &is_keyframe, traj.frame, &mut goals)
+        .map_err(runtime_error(source, "the guidance"))?;
+    Ok(ModelInputs {
+        images,
+        kept,
+        observed,
+        is_keyframe,
+        goals,
+        frame: traj.frame,
+    })
+}
+
 fn to_pixels(frame: FrameSize, points: &[Point]) -> Vec<PixelPoint> {
     points.iter().map(|&p| frame.to_pixels(p)).collect()
 }
 
-/// Runs core's whole prediction (encode, extrapolate, roll out) on any backend.
-fn run_backend<B>(
-    backend: &mut B,
-    images: &[f32],
-    observed: &[Point],
-    is_keyframe: &[bool],
-    frame: FrameSize,
-    guide: &Guide<'_>,
-    n_pred: usize,
-) -> Result<Vec<Point>, String>
+/// Runs core's whole prediction on any backend: encode the observation, then roll out
+/// toward the inputs' goals (method.md §6).
+fn run_backend<B>(backend: &mut B, inputs: &ModelInputs) -> Result<Vec<Point>, String>
 where
     B: Encode<Error = <B as Policy>::Error> + Policy,
     <B as Policy>::Error: std::fmt::Display,
 {
     let mut z = vec![0.0f32; backend.z_len()];
-    let mut goals = vec![Point::default(); n_pred];
-    let mut positions = vec![Point::default(); n_pred];
-    rollout::predict(
-        backend,
-        images,
-        observed,
-        is_keyframe,
-        frame,
-        guide,
-        &mut z,
-        &mut goals,
-        &mut positions,
-    )
-    .map_err(|e| e.to_string())?;
+    let mut positions = vec![Point::default(); inputs.goals.len()];
+    let start = *inputs
+        .observed
+        .last()
+        .ok_or_else(|| "no observed point".to_string())?;
+    backend
+        .encode(&inputs.images, &inputs.observed, &mut z)
+        .map_err(|e| e.to_string())?;
+    rollout::rollout_with_goals(backend, &z, start, &inputs.goals, &mut positions)
+        .map_err(|e| e.to_string())?;
     Ok(positions)
 }
 
@@ -373,7 +423,6 @@ pub fn predict(
     let track = track_of(source);
     let (n_obs, n_pred) = (split.n_obs, split.n_pred);
     let observed_norm = &track.normalized[..n_obs];
-    let observed_kf = &track.is_keyframe[..n_obs];
     let baseline =
         extrapolate(observed_norm, frame, n_pred).map_err(runtime_error(source, "the baseline"))?;
 
@@ -399,27 +448,15 @@ pub fn predict(
                 ))
             })?
     } else {
-        let crop = model.crop();
-        let kept: Vec<usize> = (0..n_obs)
-            .filter(|&k| kept_frame(k, n_obs, model.obs_stride()))
-            .collect();
-        let images = observations(source, &track, n_obs, &kept, model.guidance(), crop)?;
+        let inputs = model_inputs(source, bundle)?;
         let start = Instant::now();
         let points = match options.backend {
             Backend::Native => {
                 let mut scratch = vec![0.0f32; model.scratch_len(n_obs)];
                 let mut rt = Runtime::new(&model, &mut scratch);
-                run_backend(
-                    &mut rt,
-                    &images,
-                    observed_norm,
-                    observed_kf,
-                    frame,
-                    &guide,
-                    n_pred,
-                )
+                run_backend(&mut rt, &inputs)
             }
-            Backend::Onnx => onnx(bundle, &images, observed_norm, observed_kf, frame, n_pred),
+            Backend::Onnx => onnx(bundle, &inputs),
         }
         .map_err(runtime_error(source, "the model"))?;
         model_seconds = start.elapsed().as_secs_f64();
@@ -440,36 +477,13 @@ pub fn predict(
 }
 
 #[cfg(feature = "onnx")]
-fn onnx(
-    bundle: &Bundle,
-    images: &[f32],
-    observed: &[Point],
-    is_keyframe: &[bool],
-    frame: FrameSize,
-    n_pred: usize,
-) -> Result<Vec<Point>, String> {
+fn onnx(bundle: &Bundle, inputs: &ModelInputs) -> Result<Vec<Point>, String> {
     let mut backend = crate::bundle::onnx_backend(bundle).map_err(|e| e.to_string())?;
-    let guide = bundle.guide().map_err(|e| e.to_string())?;
-    run_backend(
-        &mut backend,
-        images,
-        observed,
-        is_keyframe,
-        frame,
-        &guide,
-        n_pred,
-    )
+    run_backend(&mut backend, inputs)
 }
 
 #[cfg(not(feature = "onnx"))]
-fn onnx(
-    _: &Bundle,
-    _: &[f32],
-    _: &[Point],
-    _: &[bool],
-    _: FrameSize,
-    _: usize,
-) -> Result<Vec<Point>, String> {
+fn onnx(_: &Bundle, _: &ModelInputs) -> Result<Vec<Point>, String> {
     Err("this build has no tract backend (the cli's `onnx` feature is off)".to_string())
 }
 

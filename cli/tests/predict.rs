@@ -237,22 +237,10 @@ fn onnx_backend_matches_native_within_a_hundredth_of_a_pixel() {
     let (_, gaps) = worst_gap(&native["predicted"], &onnx["predicted"]);
     let worst = gaps.iter().copied().fold(0.0, f64::max);
     assert!(worst < 0.01, "native vs tract: {worst} px");
-    // The embedded trained student: the two backends agree to the last bit of an f32
-    // position for the first steps, but its closed-loop rollout amplifies a one-ulp
-    // difference (~4e-5 px) by 1.5-4x a step once the path turns (measured: 0 px for the
-    // first 10 frames, ~4 px at the end), so the open-loop part is checked to a hundredth
-    // of a pixel and the whole path only for staying close. Per-step parity on identical
-    // inputs is what the golden bundles' parity tests check (native, tract, PyTorch).
-    let c = tempfile::tempdir().unwrap();
-    let d = tempfile::tempdir().unwrap();
-    let (_, native) = predict(c.path(), &["--backend", "native"]);
-    let (_, onnx) = predict(d.path(), &["--backend", "onnx"]);
-    let (n, gaps) = worst_gap(&native["predicted"], &onnx["predicted"]);
-    assert!(n > 5);
-    let early = gaps[..5].iter().copied().fold(0.0, f64::max);
-    assert!(early < 0.01, "native vs tract, first 5 frames: {early} px");
-    let all = gaps.iter().copied().fold(0.0, f64::max);
-    assert!(all < 10.0, "native vs tract, whole path: {all} px");
+    // The embedded trained model is checked step by step against PyTorch (and so native
+    // against tract) in cli/tests/shipped.rs: both backends are fed the same p_k, g_k at
+    // every step, which a closed-loop comparison of two rollouts cannot do (a trained
+    // rollout amplifies a one-ulp difference step after step).
 }
 
 fn small() -> SceneConfig {
