@@ -331,6 +331,8 @@ try {
   report.browser_ms_per_frame_window = b.ms_per_frame_window_median;
   report.wasm_bytes = statSync(join(WEB, 'pkg', 'sutureformer_wasm_bg.wasm')).size;
   report.wasm_budget_ratio = report.wasm_bytes / 3e6;
+  // The size budget is deterministic (same sources, same bytes), so it is asserted.
+  check(report.wasm_bytes <= 3e6, `the .wasm is within its 3 MB budget (${report.wasm_bytes} B)`);
   report.first_prediction_budget_ratio = report.first_prediction_ms / 1000;
   const nativeFile = opt('--native-bench');
   if (nativeFile) {
