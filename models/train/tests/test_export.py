@@ -24,7 +24,7 @@ from sutureformer_train.golden import (
     stride_mask,
 )
 
-TOL = 1e-4
+TOL = 1e-5  # measured: 4.9e-7 (ONNX Runtime and tract vs PyTorch on the goldens)
 
 
 def shapes_inputs(arch, b, t, seed=0):
