@@ -447,9 +447,12 @@ $('bundle').addEventListener('change', async () => {
     const need = ['model.json', 'weights.safetensors', 'encoder.onnx', 'policy.onnx'];
     const missing = need.filter((n) => !files[n]);
     if (missing.length) throw new Error(`bundle: choose all four files (missing ${missing.join(', ')})`);
+    // A kinematic-guided bundle also has kinematic.safetensors (the model refuses to load
+    // without it, naming the file).
     const r = await call('loadBundle', {
       manifest: files['model.json'], weights: files['weights.safetensors'],
       encoder: files['encoder.onnx'], policy: files['policy.onnx'],
+      kinematic: files['kinematic.safetensors'],
     });
     showModel(r.model);
     if (demo.mode === 'clip') playClip().catch(fail);

@@ -61,8 +61,8 @@ const handlers = {
       },
     };
   },
-  loadBundle({ manifest, weights, encoder, policy }) {
-    const next = wasm.Predictor.fromBundle(manifest, weights, encoder, policy);
+  loadBundle({ manifest, weights, encoder, policy, kinematic }) {
+    const next = wasm.Predictor.fromBundle(manifest, weights, encoder, policy, kinematic);
     predictor.free();
     predictor = next;
     return { model: modelInfo() };

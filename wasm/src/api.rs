@@ -5,7 +5,7 @@
 //! Points cross the boundary as interleaved `Float64Array`s `[x0, y0, x1, y1, ...]` in
 //! pixels (x right, y down).
 
-use sutureformer_bundle::{Bundle, FILES};
+use sutureformer_bundle::{Bundle, FILES, KINEMATIC_FILE};
 use sutureformer_core::annotate::Keyframe;
 use sutureformer_core::geometry::FrameSize;
 use sutureformer_core::split::{self, Setting};
@@ -71,18 +71,24 @@ impl Predictor {
         )?))
     }
 
-    /// A predictor from a bundle's four files (`model.json`, `weights.safetensors`,
-    /// `encoder.onnx`, `policy.onnx`), verified as the CLI verifies a bundle folder:
-    /// format version, every file's size and SHA-256, and the weights.
+    /// A predictor from a bundle's files (`model.json`, `weights.safetensors`,
+    /// `encoder.onnx`, `policy.onnx`, and for a kinematic-guided bundle (format version
+    /// 2) `kinematic.safetensors`; omit it otherwise), verified as the CLI verifies a
+    /// bundle folder: format version, every listed file's size and SHA-256, the weights
+    /// and the kinematic predictor.
     #[wasm_bindgen(js_name = fromBundle)]
     pub fn from_bundle(
         manifest: &[u8],
         weights: &[u8],
         encoder: &[u8],
         policy: &[u8],
+        kinematic: Option<Vec<u8>>,
     ) -> Result<Predictor, JsError> {
         let files = [weights, encoder, policy];
         let bundle = Bundle::verify(manifest, |name| {
+            if name == KINEMATIC_FILE {
+                return kinematic.clone();
+            }
             FILES
                 .iter()
                 .position(|&f| f == name)

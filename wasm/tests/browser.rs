@@ -87,7 +87,7 @@ fn errors_become_js_exceptions_with_their_message() {
     let mut p = api::Predictor::embedded().map_err(JsValue::from).unwrap();
     let e = p.predict(3).map_err(JsValue::from).err().unwrap();
     assert!(message(e).contains("no frame has been pushed"));
-    let e = api::Predictor::from_bundle(b"{}", b"", b"", b"")
+    let e = api::Predictor::from_bundle(b"{}", b"", b"", b"", None)
         .map_err(JsValue::from)
         .err()
         .unwrap();
