@@ -340,10 +340,13 @@ mod tests {
             .join(name)
     }
 
+    /// `model.json` and the bundle files of a golden folder (`kinematic.safetensors` too
+    /// where the folder has one).
     fn files(dir: &Path) -> (Vec<u8>, BTreeMap<&'static str, Vec<u8>>) {
         let manifest = std::fs::read(dir.join(MANIFEST)).unwrap();
         let files = FILES
             .iter()
+            .chain(dir.join(KINEMATIC_FILE).exists().then_some(&KINEMATIC_FILE))
             .map(|&f| (f, std::fs::read(dir.join(f)).unwrap()))
             .collect();
         (manifest, files)
@@ -413,6 +416,92 @@ mod tests {
         assert!(
             matches!(result, Err(BundleError::Weights { .. })),
             "{result:?}"
+        );
+    }
+
+    #[test]
+    fn kinematic_bundles_verify_and_carry_their_predictor() {
+        let (plain_manifest, plain) = files(&golden("student-causal"));
+        let (manifest, files) = files(&golden("student-causal-kinematic"));
+        let b = Bundle::verify(&manifest, |f| files.get(f).cloned()).unwrap();
+        assert_eq!(b.manifest().format_version, 2);
+        assert_eq!((b.setting(), b.guide_name()), (Setting::Kf6, KINEMATIC));
+        assert_eq!(b.kinematic_weights(), Some(&files[KINEMATIC_FILE][..]));
+        let Guide::Kinematic(k) = b.guide().unwrap() else {
+            panic!("not kinematic guidance");
+        };
+        assert_eq!((k.layout().keyframes(), k.layout().scene()), (6, 0));
+        assert_eq!(b.native().unwrap().delta_max(), 0.05);
+        // Extrapolator bundles carry no predictor.
+        let p = Bundle::verify(&plain_manifest, |f| plain.get(f).cloned()).unwrap();
+        assert!(p.kinematic_weights().is_none());
+    }
+
+    #[test]
+    fn tampered_kinematic_bundles_are_refused() {
+        let (manifest, files) = files(&golden("student-causal-kinematic"));
+        let text = String::from_utf8(manifest.clone()).unwrap();
+        // One byte of kinematic.safetensors changed: refused, naming the file.
+        let mut tampered = files.clone();
+        let bytes = tampered.get_mut(KINEMATIC_FILE).unwrap();
+        let n = bytes.len();
+        bytes[n - 1] ^= 1;
+        let e = Bundle::verify(&manifest, |f| tampered.get(f).cloned()).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                BundleError::Integrity {
+                    file: KINEMATIC_FILE,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        assert!(
+            e.to_string().starts_with("kinematic.safetensors: SHA-256"),
+            "{e}"
+        );
+        // The file listed but absent.
+        let e = Bundle::verify(&manifest, |f| {
+            (f != KINEMATIC_FILE).then(|| files[f].clone())
+        })
+        .unwrap_err();
+        assert!(
+            e.to_string().contains("kinematic.safetensors: missing"),
+            "{e}"
+        );
+        // A version 2 manifest guided by kinematic that does not list the file.
+        let mut doc: serde_json::Value = serde_json::from_str(&text).unwrap();
+        doc["files"].as_object_mut().unwrap().remove(KINEMATIC_FILE);
+        let unlisted = serde_json::to_vec(&doc).unwrap();
+        let e = Bundle::verify(&unlisted, |f| files.get(f).cloned()).unwrap_err();
+        assert!(matches!(e, BundleError::Manifest { .. }), "{e}");
+        assert!(
+            e.to_string()
+                .contains("files lists no kinematic.safetensors"),
+            "{e}"
+        );
+        // A version 1 manifest guided by kinematic.
+        let v1 = text.replace("\"format_version\": 2", "\"format_version\": 1");
+        assert_ne!(v1, text);
+        let e = Bundle::verify(v1.as_bytes(), |f| files.get(f).cloned()).unwrap_err();
+        assert!(e.to_string().contains("needs format version 2"), "{e}");
+        // An extrapolator manifest that lists a kinematic file.
+        let quadratic = text.replace(
+            "\"extrapolator\": \"kinematic\"",
+            "\"extrapolator\": \"quadratic\"",
+        );
+        let e = Bundle::verify(quadratic.as_bytes(), |f| files.get(f).cloned()).unwrap_err();
+        assert!(
+            e.to_string().contains("but the extrapolator is quadratic"),
+            "{e}"
+        );
+        // A predictor for another setting (kf3: 3 keyframe slots) than its 6 slots.
+        let kf3 = text.replace("\"setting\": \"kf6\"", "\"setting\": \"kf3\"");
+        let e = Bundle::verify(kf3.as_bytes(), |f| files.get(f).cloned()).unwrap_err();
+        assert!(
+            matches!(e, BundleError::Kinematic { .. }) && e.to_string().contains("fitted for 6"),
+            "{e}"
         );
     }
 }

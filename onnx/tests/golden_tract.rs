@@ -1,13 +1,16 @@
-//! tract vs PyTorch on the golden bundles (tests/golden/; crop, extrapolator and
+//! tract vs PyTorch on the golden bundles (tests/golden/; crop, guidance and
 //! observation stride from each `model.json`): encoder output, policy logits and
-//! magnitude within 1e-4 relative, and a full rollout through core's loop within 0.01 px.
+//! magnitude within 1e-4 relative, and a full rollout through core's loop (goals within
+//! 1e-6, positions within 0.01 px). A bundle guided by `kinematic` is rolled out with its
+//! `kinematic.safetensors` and the golden inputs' keyframe flags (`is_keyframe`).
 
 use std::path::{Path, PathBuf};
 
 use safetensors::SafeTensors;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
-use sutureformer_core::guide::Guide;
+use sutureformer_core::guide::{Guide, KINEMATIC};
+use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::rollout::{Encode, rollout};
 use sutureformer_onnx::OnnxBackend;
 
@@ -25,23 +28,25 @@ fn bundles() -> Vec<String> {
         })
         .collect();
     names.sort();
-    assert!(names.len() >= 6, "golden bundles missing: {names:?}");
+    assert!(names.len() >= 7, "golden bundles missing: {names:?}");
     names
 }
 
 /// What the backend needs from a golden folder's `model.json`.
 struct Manifest {
     crop: usize,
-    extrapolator: Extrapolator,
+    /// `None`: kinematic guidance (`kinematic.safetensors`).
+    extrapolator: Option<Extrapolator>,
     obs_stride: usize,
 }
 
 fn manifest(dir: &Path) -> Manifest {
     let v: serde_json::Value =
         serde_json::from_slice(&std::fs::read(dir.join("model.json")).unwrap()).unwrap();
+    let name = v["extrapolator"].as_str().unwrap();
     Manifest {
         crop: v["crop_size"].as_u64().unwrap() as usize,
-        extrapolator: v["extrapolator"].as_str().unwrap().parse().unwrap(),
+        extrapolator: (name != KINEMATIC).then(|| name.parse().unwrap()),
         obs_stride: v["obs_stride"].as_u64().unwrap() as usize,
     }
 }
@@ -146,6 +151,21 @@ fn tract_matches_pytorch_on_every_golden_bundle() {
         let n_pred = i64s(&inputs, "n_pred")[0] as usize;
         let want_pos = f32s(&outputs, "rollout_positions");
         let want_goal = f32s(&outputs, "rollout_guidance");
+        let kinematic = std::fs::read(dir.join("kinematic.safetensors"));
+        let guide = match m.extrapolator {
+            Some(e) => Guide::Extrapolator(e),
+            None => {
+                Guide::Kinematic(Kinematic::from_safetensors(kinematic.as_ref().unwrap()).unwrap())
+            }
+        };
+        // Keyframe flags [B, T] (u8), in the inputs of the folders that need them.
+        let is_keyframe: Vec<bool> = match inputs.tensor("is_keyframe") {
+            Ok(v) => v.data().iter().map(|&k| k == 1).collect(),
+            Err(_) => {
+                assert!(m.extrapolator.is_some(), "{name}: no is_keyframe input");
+                vec![false; b * t]
+            }
+        };
         for s in 0..b {
             let observed: Vec<Point> = (0..n_obs[s] as usize)
                 .map(|i| Point::new(coords[(s * t + i) * 2], coords[(s * t + i) * 2 + 1]))
@@ -158,9 +178,9 @@ fn tract_matches_pytorch_on_every_golden_bundle() {
                 &mut backend,
                 &z[s * d..(s + 1) * d],
                 &observed,
-                &vec![false; observed.len()],
+                &is_keyframe[s * t..][..observed.len()],
                 frame,
-                &Guide::Extrapolator(m.extrapolator),
+                &guide,
                 &mut goals,
                 &mut path,
             )

@@ -3,6 +3,11 @@
 Each golden folder is a full model bundle with seeded random weights plus
 ``inputs.safetensors`` and ``outputs.safetensors``. Everything is a pure function of the
 constants in this module, so regenerating gives identical bytes.
+
+A folder guided by the learned ``kinematic`` predictor (method.md §7, §8.3) also carries
+``kinematic.safetensors`` (:func:`golden_kinematic`, written by :mod:`.kinematic`), its
+manifest has format version 2 and lists that file, and its inputs hold the keyframe flags
+of the observed frames (``is_keyframe``), which the predictor reads.
 """
 
 from __future__ import annotations
@@ -15,8 +20,10 @@ import torch
 from . import st
 from .bundle import compare_bundle, inference_copy, write_bundle
 from .config import CROP_SIZE, DELTA_MAX, Architecture, ModelSpec
+from .kinematic import Kinematic, Layout
 from .model import SutureFormer
 from .reference import circle_guidance, guidance_bytes, kept_frames, quadratic_guidance, rollout
+from .shards import KINEMATIC_FILE
 
 #: Reduced-width variants of the two topologies, so four bundles total about 3 MB.
 #: Teacher-shaped: the reference topology (6 convs with strides 1,2,1,2,1,2 at full
@@ -42,7 +49,9 @@ MODES = ("window", "causal")
 #: Every golden folder: (shape, guidance mode, extrapolator, observation stride). The
 #: first four are the two topologies in both modes; `student-causal-s3` streams with
 #: observation stride 3 (data-format.md §4); `student-window-circle` is guided by the
-#: circle extrapolator (its sample 1 is near-collinear, so the quadratic fallback runs too).
+#: circle extrapolator (its sample 1 is near-collinear, so the quadratic fallback runs too);
+#: `student-causal-kinematic` (setting kf6, :data:`FOLDER_SETTING`) by the kinematic
+#: predictor of :func:`golden_kinematic`.
 GOLDEN = {
     "teacher-window": ("teacher", "window", "quadratic", 1),
     "teacher-causal": ("teacher", "causal", "quadratic", 1),
@@ -50,7 +59,16 @@ GOLDEN = {
     "student-causal": ("student", "causal", "quadratic", 1),
     "student-causal-s3": ("student", "causal", "quadratic", 3),
     "student-window-circle": ("student", "window", "circle", 1),
+    "student-causal-kinematic": ("student", "causal", "kinematic", 1),
 }
+#: Folders whose setting is not their shape's (GOLDEN_SETTING): the kinematic predictor
+#: of a kf6 bundle has kf6's 6 keyframe slots.
+FOLDER_SETTING = {"student-causal-kinematic": "kf6"}
+#: Keyframe slots of each setting (core's `Setting::observed_keyframes`).
+SETTING_KEYFRAMES = {"kf6": 6, "kf3": 3}
+#: The golden kinematic predictor: anchors (as the CLI's fit) and seed.
+KINEMATIC_ANCHORS = 12
+KINEMATIC_SEED = 1003
 
 #: Frame size of the golden clip (W, H); coordinates divide by (W-1, H-1).
 FRAME_SIZE = (320, 240)
@@ -69,11 +87,17 @@ T_MAX = 5
 N_PRED = 7
 
 
-def golden_model(shape: str) -> SutureFormer:
-    """Seeded random model with non-trivial BatchNorm statistics and norm parameters."""
+def folder_setting(folder: str) -> str:
+    """The setting of a golden folder: its shape's, unless :data:`FOLDER_SETTING` says."""
+    return FOLDER_SETTING.get(folder, GOLDEN_SETTING[GOLDEN[folder][0]])
+
+
+def golden_model(shape: str, setting: str | None = None) -> SutureFormer:
+    """Seeded random model with non-trivial BatchNorm statistics and norm parameters
+    (`delta_max` of `setting`, by default the shape's; the tensors do not depend on it)."""
     arch = GOLDEN_ARCHS[shape]
     torch.manual_seed(WEIGHT_SEED[shape])
-    model = SutureFormer(arch, DELTA_MAX[GOLDEN_SETTING[shape]])
+    model = SutureFormer(arch, DELTA_MAX[setting or GOLDEN_SETTING[shape]])
     g = torch.Generator().manual_seed(WEIGHT_SEED[shape] + 1)
     with torch.no_grad():
         for m in model.modules():
@@ -89,8 +113,49 @@ def golden_model(shape: str) -> SutureFormer:
     return model.eval()
 
 
-def golden_inputs(shape: str, mode: str) -> dict[str, torch.Tensor]:
-    """The input batch: B=2 observations (5 and 3 valid frames) and a B=3 policy batch."""
+def golden_kinematic(keyframes: int = SETTING_KEYFRAMES["kf6"]) -> Kinematic:
+    """The golden kinematic predictor (layout: `keyframes` slots, 12 anchors, no scene),
+    a pure function of :data:`KINEMATIC_SEED`: plausible, not fitted. Feature means and
+    scales are drawn around each feature's typical size; the map continues the path at
+    0.6 times the velocity since keyframe slot 1 plus 0.4 times the history's mean
+    velocity (features `(c_1 - p)·P/d_1` and `(q_9 - p)·P/9`, linearly over the anchors),
+    plus N(0, 0.001²) on every standardised weight and on the biases, so every feature
+    (each keyframe slot, `P`, `n`) moves the goals."""
+    layout = Layout(keyframes, KINEMATIC_ANCHORS, 0)
+    nf, no, a = layout.n_features, layout.n_outputs, layout.anchors
+    rng = np.random.default_rng(KINEMATIC_SEED)
+    typical = np.empty(nf)
+    typical[:2] = 0.5  # p
+    typical[2:20] = 0.1  # q_i - p
+    typical[20:22] = 0.3  # (q_9 - p) P / 9
+    slot1 = 22 + 6  # first feature of keyframe slot 1
+    for j in range(keyframes):
+        b = 22 + 6 * j
+        typical[b:b + 6] = [0.2, 0.2, 20.0, 1.0, 0.3, 0.3]  # c_j - p, d_j, d_j / P, velocity
+    typical[22 + 6 * keyframes:] = [30.0, 60.0]  # P, n
+    mean = typical * rng.uniform(-0.5, 0.5, nf)
+    scale = typical * rng.uniform(0.5, 1.5, nf)
+    noise_w = rng.standard_normal((no, nf)) * 0.001
+    noise_b = rng.standard_normal(no) * 0.001
+    # Raw-feature coefficients: output o = Σ c[o, f] x_f = Σ c[o, f] scale_f z_f + Σ c[o, f] mean_f.
+    terms = []
+    for k in range(a):
+        frac = (k + 1) / a
+        for axis in range(2):
+            terms += [(2 * k + axis, slot1 + 4 + axis, -0.6 * frac), (2 * k + axis, 20 + axis, -0.4 * frac)]
+    weight = noise_w.copy()
+    bias = noise_b.copy()
+    for o, f, c in terms:  # plain float arithmetic: the same bits on every machine
+        weight[o, f] = float(weight[o, f]) + c * float(scale[f])
+        bias[o] = float(bias[o]) + c * float(mean[f])
+    return Kinematic(layout, mean.astype(np.float32), scale.astype(np.float32),
+                     weight.astype(np.float32), bias.astype(np.float32))
+
+
+def golden_inputs(shape: str, mode: str, keyframes: bool = False) -> dict[str, torch.Tensor]:
+    """The input batch: B=2 observations (5 and 3 valid frames) and a B=3 policy batch;
+    with `keyframes`, also `is_keyframe` (u8 [B,T]: 1 on the observed frames of confidence
+    1, the keyframes of method.md §3; 0 elsewhere and on padding)."""
     W, H = FRAME_SIZE
     b = len(TRAJECTORIES)
     g = torch.Generator().manual_seed(INPUT_SEED)
@@ -117,6 +182,9 @@ def golden_inputs(shape: str, mode: str) -> dict[str, torch.Tensor]:
     gp = torch.Generator().manual_seed(INPUT_SEED + 1 + d)
     pos = torch.tensor([[0.25, 0.5], [0.9, 0.1], [0.0, 0.0]])
     goal = torch.tensor([[0.25, 0.5], [0.6, 0.3], [1.0, 1.0]])
+    extra = {}
+    if keyframes:
+        extra["is_keyframe"] = ((obs_conf == 1.0) & (mask > 0)).to(torch.uint8)
     return {
         "crops": crops,
         "coords": coords,
@@ -130,6 +198,7 @@ def golden_inputs(shape: str, mode: str) -> dict[str, torch.Tensor]:
         "policy_pos": pos,
         "policy_goal": goal,
         "policy_step_ratio": torch.tensor([[0.5], [6.0 / 7.0], [0.0]]),
+        **extra,
     }
 
 
@@ -149,8 +218,11 @@ def stride_mask(mask: torch.Tensor, n_obs: torch.Tensor, stride: int) -> torch.T
 
 @torch.no_grad()
 def golden_outputs(
-    model: SutureFormer, inputs: dict[str, torch.Tensor], extrapolator: str, stride: int
+    model: SutureFormer, inputs: dict[str, torch.Tensor], extrapolator: str, stride: int,
+    kinematic: Kinematic | None = None,
 ) -> dict[str, torch.Tensor]:
+    """PyTorch's outputs on the golden inputs; `kinematic` guidance comes from
+    `kinematic` (default :func:`golden_kinematic`) and the inputs' `is_keyframe`."""
     m = inference_copy(model)
     images = images_from_crops(inputs["crops"])
     coords, mask, n_obs = inputs["coords"], inputs["mask"], inputs["n_obs"]
@@ -177,6 +249,10 @@ def golden_outputs(
             guid.append(quadratic_guidance(obs, n_pred))
         elif extrapolator == "circle":
             guid.append(circle_guidance(obs, n_pred, frame_size))
+        elif extrapolator == "kinematic":
+            k = kinematic or golden_kinematic()
+            flags = inputs["is_keyframe"][i, :n].numpy().astype(bool)
+            guid.append(k.predict(obs, flags, n_pred))
         else:
             raise ValueError(extrapolator)
         p0.append(coords[i, n - 1])
@@ -198,21 +274,30 @@ def golden_outputs(
 def write_golden(out_root: Path, folder: str, check_backends: bool = True) -> dict:
     """Write tests/golden/<folder>/ (see GOLDEN) and return the measured ONNX parity."""
     shape, mode, extrapolator, stride = GOLDEN[folder]
+    setting = folder_setting(folder)
+    kinematic = extrapolator == "kinematic"
     out = Path(out_root) / folder
-    model = golden_model(shape)
+    model = golden_model(shape, setting)
     arch = GOLDEN_ARCHS[shape]
-    spec = ModelSpec.for_setting(
-        arch, GOLDEN_SETTING[shape], mode, extrapolator=extrapolator, obs_stride=stride
-    )
+    spec = ModelSpec.for_setting(arch, setting, mode, extrapolator=extrapolator, obs_stride=stride)
     training = {
         "preset": "random-init golden",
         "data": "none: seeded random weights (reduced-width "
         f"{shape} topology), seed {WEIGHT_SEED[shape]}",
         "generator": "models/train/make_golden.py",
     }
-    write_bundle(model, spec, out, f"golden-{folder}", training, {})
-    inputs = golden_inputs(shape, mode)
-    outputs = golden_outputs(model, inputs, extrapolator, stride)
+    if kinematic:
+        training["kinematic"] = ("seeded plausible weights, not fitted "
+                                 f"(golden.golden_kinematic), seed {KINEMATIC_SEED}")
+    k = golden_kinematic(SETTING_KEYFRAMES[setting]) if kinematic else None
+    if k is not None:
+        # write_bundle copies the predictor's file from the folders it is given: this one.
+        out.mkdir(parents=True, exist_ok=True)
+        k.write(out / KINEMATIC_FILE)
+    write_bundle(model, spec, out, f"golden-{folder}", training, {},
+                 kinematic_from=[out] if kinematic else ())
+    inputs = golden_inputs(shape, mode, keyframes=kinematic)
+    outputs = golden_outputs(model, inputs, extrapolator, stride, k)
     meta = {"golden": folder, "guidance_mode": mode, "extrapolator": extrapolator,
             "obs_stride": str(stride), "images": "crops.to(f32) / 255 (all four channels)"}
     st.write(out / "inputs.safetensors", inputs, meta)

@@ -201,3 +201,29 @@ def test_invalid_files_are_refused():
     with pytest.raises(KinematicError):
         Layout(0, 1)
 
+
+def test_golden_kinematic_folder(golden_root):
+    """tests/golden/student-causal-kinematic: its predictor is golden_kinematic's bytes,
+    kf6-shaped, and its rollout_guidance is this module's prediction from the committed
+    file and the inputs' keyframe flags (which change the goals)."""
+    from safetensors.numpy import load_file
+
+    from sutureformer_train.golden import golden_kinematic
+
+    folder = golden_root / "student-causal-kinematic"
+    data = (folder / "kinematic.safetensors").read_bytes()
+    assert data == golden_kinematic().to_bytes()
+    model = Kinematic.from_bytes(data)
+    assert model.layout == Layout(6, 12, 0)
+    manifest = json.loads((folder / "model.json").read_text())
+    assert (manifest["format_version"], manifest["extrapolator"]) == (2, "kinematic")
+    assert "kinematic.safetensors" in manifest["files"]
+    inputs = load_file(str(folder / "inputs.safetensors"))
+    guidance = load_file(str(folder / "outputs.safetensors"))["rollout_guidance"]
+    n_pred = int(inputs["n_pred"][0])
+    for i, n in enumerate(inputs["n_obs"]):
+        obs, flags = inputs["coords"][i, :n], inputs["is_keyframe"][i, :n].astype(bool)
+        assert flags.any() and not flags.all()
+        np.testing.assert_array_equal(model.predict(obs, flags, n_pred), guidance[i])
+        other = model.predict(obs, np.zeros_like(flags), n_pred)
+        assert np.abs(other - guidance[i]).max() > 1e-4
