@@ -1,6 +1,8 @@
 //! Puts `memory.x` where the linker finds it. With `SUTUREFORMER_CORTEX_M_BENCH` set to a
-//! bundle folder, also copies its `weights.safetensors` and `model.json` into `OUT_DIR`
-//! and turns on `cfg(bench_bundle)`: the harness then times that bundle too.
+//! bundle folder, also copies its `weights.safetensors`, `model.json` and (when it has
+//! one: a kinematic-guided bundle) `kinematic.safetensors` into `OUT_DIR` (an empty
+//! `kinematic.safetensors` stands for none) and turns on `cfg(bench_bundle)`: the harness
+//! then times that bundle too.
 
 use std::path::{Path, PathBuf};
 use std::{env, fs};
@@ -22,6 +24,15 @@ fn main() {
                 .unwrap_or_else(|e| panic!("copy {}: {e}", from.display()));
             println!("cargo:rerun-if-changed={}", from.display());
         }
+        let kinematic = Path::new(&dir).join("kinematic.safetensors");
+        let bytes = if kinematic.exists() {
+            fs::read(&kinematic).unwrap_or_else(|e| panic!("read {}: {e}", kinematic.display()))
+        } else {
+            Vec::new()
+        };
+        fs::write(bench.join("kinematic.safetensors"), bytes)
+            .expect("write OUT_DIR/bench/kinematic.safetensors");
+        println!("cargo:rerun-if-changed={}", kinematic.display());
         println!("cargo:rustc-cfg=bench_bundle");
     }
 }

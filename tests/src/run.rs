@@ -10,6 +10,11 @@
 //! ([`JsonCursor`]): `model.json` for the manifest fields and the safetensors header of
 //! `inputs.safetensors` (whose `crops` have rank 5, beyond the weights reader's limit).
 //!
+//! The rollout's guidance is the one `model.json` names ([`guide`]): an extrapolator, or
+//! for `"extrapolator": "kinematic"` (format version 2) the kinematic predictor of the
+//! folder's `kinematic.safetensors`, fed the golden inputs' keyframe flags
+//! (`is_keyframe`).
+//!
 //! ```
 //! use sutureformer_golden::run::{BUNDLES, committed_hash};
 //! assert!(BUNDLES.iter().all(|b| committed_hash(b.name).is_some()));
@@ -19,12 +24,17 @@ use core::fmt;
 
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
-use sutureformer_core::guide::Guide;
+use sutureformer_core::guide::{Guide, KINEMATIC};
+use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::model::{JsonCursor, Model, Runtime, Stream};
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::rollout::rollout;
+use sutureformer_core::split::Setting;
 
 use crate::fnv1a;
+
+/// The kinematic predictor's weights in a kinematic-guided folder.
+pub const KINEMATIC_FILE: &str = "kinematic.safetensors";
 
 /// One golden folder, compiled in.
 pub struct Bundle {
@@ -32,6 +42,8 @@ pub struct Bundle {
     pub name: &'static str,
     pub(crate) manifest: &'static str,
     pub(crate) weights: &'static [u8],
+    /// `kinematic.safetensors`; empty for a folder without one.
+    pub(crate) kinematic: &'static [u8],
     pub(crate) inputs: &'static [u8],
     #[cfg_attr(not(feature = "std"), allow(dead_code))]
     pub(crate) outputs: &'static [u8],
@@ -51,41 +63,68 @@ impl Bundle {
             name,
             manifest,
             weights,
+            kinematic: &[],
             inputs,
             outputs,
         }
+    }
+
+    /// The folder with its `kinematic.safetensors` (empty: none), which a folder whose
+    /// `model.json` names `kinematic` guidance needs.
+    pub const fn with_kinematic(self, kinematic: &'static [u8]) -> Self {
+        Self { kinematic, ..self }
     }
 
     /// `weights.safetensors`, the bytes a deployment keeps in flash.
     pub fn weights(&self) -> &'static [u8] {
         self.weights
     }
+
+    /// `kinematic.safetensors` (empty when the folder has none).
+    pub fn kinematic(&self) -> &'static [u8] {
+        self.kinematic
+    }
 }
 
-/// Calls macro `$callback!` with the names of the golden folders of `tests/golden/`
-/// (models/train/sutureformer_train/golden.py, `GOLDEN`): the one list of them (a new folder is one more name here and one more line in
-/// `tests/golden/native-hash.txt`). [`BUNDLES`] is built from it, and so is the bare-metal
-/// harness's own table, which places the files in a memory region of its choice.
+/// Calls macro `$callback!` with the golden folders of `tests/golden/`
+/// (models/train/sutureformer_train/golden.py, `GOLDEN`): the one list of them (a new
+/// folder is one more entry here and one more line in `tests/golden/native-hash.txt`).
+/// Each entry is the folder's name and its guidance: `extrapolator`, or `kinematic` for a
+/// folder that also holds [`KINEMATIC_FILE`]. [`BUNDLES`] is built from it, and so is the
+/// bare-metal harness's own table, which places the files in a memory region of its
+/// choice.
 #[macro_export]
 macro_rules! golden_folders {
     ($callback:ident) => {
         $callback!(
-            "teacher-window",
-            "teacher-causal",
-            "student-window",
-            "student-causal",
-            "student-causal-s3",
-            "student-window-circle",
+            "teacher-window" extrapolator,
+            "teacher-causal" extrapolator,
+            "student-window" extrapolator,
+            "student-causal" extrapolator,
+            "student-causal-s3" extrapolator,
+            "student-window-circle" extrapolator,
+            "student-causal-kinematic" kinematic,
         )
     };
 }
 
+/// `kinematic.safetensors` of a folder whose [`golden_folders!`] entry says `kinematic`.
+macro_rules! kinematic_file {
+    ($name:literal extrapolator) => {
+        &[]
+    };
+    ($name:literal kinematic) => {
+        include_bytes!(concat!("../golden/", $name, "/kinematic.safetensors"))
+    };
+}
+
 macro_rules! bundles {
-    ($($name:literal),* $(,)?) => {
+    ($($name:literal $guide:ident),* $(,)?) => {
         [$(Bundle {
             name: $name,
             manifest: include_str!(concat!("../golden/", $name, "/model.json")),
             weights: include_bytes!(concat!("../golden/", $name, "/weights.safetensors")),
+            kinematic: kinematic_file!($name $guide),
             inputs: include_bytes!(concat!("../golden/", $name, "/inputs.safetensors")),
             outputs: include_bytes!(concat!("../golden/", $name, "/outputs.safetensors")),
         }),*]
@@ -93,7 +132,7 @@ macro_rules! bundles {
 }
 
 macro_rules! count {
-    ($($name:literal),* $(,)?) => {
+    ($($name:literal $guide:ident),* $(,)?) => {
         [$($name),*].len()
     };
 }
@@ -228,22 +267,52 @@ impl<T> Context<T> for sutureformer_core::Result<T> {
     }
 }
 
+/// The guidance source `model.json`'s `extrapolator` names.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum GuideName {
+    /// One of core's extrapolators.
+    Extrapolator(Extrapolator),
+    /// The kinematic predictor of the folder's [`KINEMATIC_FILE`] (format version 2).
+    Kinematic,
+}
+
+impl core::str::FromStr for GuideName {
+    type Err = sutureformer_core::Error;
+
+    fn from_str(s: &str) -> sutureformer_core::Result<Self> {
+        if s == KINEMATIC {
+            Ok(GuideName::Kinematic)
+        } else {
+            s.parse().map(GuideName::Extrapolator)
+        }
+    }
+}
+
 /// What the runtime needs from `model.json`.
 #[derive(Debug, Clone, Copy)]
 pub struct Manifest {
+    /// `format_version` (1, or 2 for kinematic guidance).
+    pub format_version: u32,
     /// `delta_max`.
     pub delta_max: f32,
     /// `guidance_mode`.
     pub mode: GuidanceMode,
-    /// `extrapolator`.
-    pub extrapolator: Extrapolator,
+    /// `setting` (a kinematic predictor has its observed keyframe count of slots).
+    pub setting: Setting,
+    /// `extrapolator`: the guidance source.
+    pub guide: GuideName,
     /// `crop_size`.
     pub crop: usize,
     /// `obs_stride`.
     pub obs_stride: usize,
 }
 
+/// The oldest and newest `format_version` the golden harness reads (as
+/// `sutureformer-bundle`: 2 adds kinematic guidance).
+pub const FORMAT_VERSIONS: core::ops::RangeInclusive<u32> = 1..=2;
+
 /// Reads the manifest fields of `b`'s `model.json` (top-level keys; each exactly once).
+/// Kinematic guidance needs format version 2.
 pub fn manifest(b: &Bundle) -> Result<Manifest> {
     let bad = |name, what| Error::Input {
         bundle: b.name,
@@ -258,6 +327,7 @@ pub fn manifest(b: &Bundle) -> Result<Manifest> {
     };
     let (mut delta_max, mut mode, mut extrapolator) = (None, None, None);
     let (mut crop, mut obs_stride) = (None, None);
+    let (mut format_version, mut setting) = (None, None);
     let mut c = JsonCursor::new(b.manifest.as_bytes(), 0);
     c.object(|c, key, at| {
         let raw = c.value()?;
@@ -271,8 +341,12 @@ pub fn manifest(b: &Bundle) -> Result<Manifest> {
                 .replace(unquoted.map(str::parse::<GuidanceMode>))
                 .is_some(),
             b"extrapolator" => extrapolator
-                .replace(unquoted.map(str::parse::<Extrapolator>))
+                .replace(unquoted.map(str::parse::<GuideName>))
                 .is_some(),
+            b"setting" => setting
+                .replace(unquoted.map(str::parse::<Setting>))
+                .is_some(),
+            b"format_version" => format_version.replace(text.parse::<u32>()).is_some(),
             b"crop_size" => crop.replace(text.parse::<usize>()).is_some(),
             b"obs_stride" => obs_stride.replace(text.parse::<usize>()).is_some(),
             _ => false,
@@ -289,7 +363,12 @@ pub fn manifest(b: &Bundle) -> Result<Manifest> {
     .map_err(json)?;
     c.end().map_err(json)?;
     let missing = "missing";
-    Ok(Manifest {
+    let m = Manifest {
+        format_version: format_version
+            .ok_or(bad("format_version", missing))?
+            .ok()
+            .filter(|v| FORMAT_VERSIONS.contains(v))
+            .ok_or(bad("format_version", "not 1 or 2"))?,
         delta_max: delta_max
             .ok_or(bad("delta_max", missing))?
             .map_err(|_| bad("delta_max", "not a number"))?,
@@ -297,7 +376,11 @@ pub fn manifest(b: &Bundle) -> Result<Manifest> {
             .ok_or(bad("guidance_mode", missing))?
             .ok_or(bad("guidance_mode", "not a string"))?
             .during(b.name, "model.json guidance_mode")?,
-        extrapolator: extrapolator
+        setting: setting
+            .ok_or(bad("setting", missing))?
+            .ok_or(bad("setting", "not a string"))?
+            .during(b.name, "model.json setting")?,
+        guide: extrapolator
             .ok_or(bad("extrapolator", missing))?
             .ok_or(bad("extrapolator", "not a string"))?
             .during(b.name, "model.json extrapolator")?,
@@ -307,7 +390,46 @@ pub fn manifest(b: &Bundle) -> Result<Manifest> {
         obs_stride: obs_stride
             .ok_or(bad("obs_stride", missing))?
             .map_err(|_| bad("obs_stride", "not a non-negative integer"))?,
-    })
+    };
+    if m.guide == GuideName::Kinematic && m.format_version < 2 {
+        return Err(bad(
+            "format_version",
+            "kinematic guidance needs format version 2",
+        ));
+    }
+    Ok(m)
+}
+
+/// The test-time guidance of `b`: the extrapolator its manifest `m` names, or the
+/// kinematic predictor of its `kinematic.safetensors` (borrowed zero-copy), which must be
+/// path-only (no scene values) with the setting's observed keyframe count of slots.
+pub fn guide(b: &Bundle, m: &Manifest) -> Result<Guide<'static>> {
+    let e = match m.guide {
+        GuideName::Extrapolator(e) => return Ok(Guide::Extrapolator(e)),
+        GuideName::Kinematic => b.kinematic,
+    };
+    let bad = |what| Error::Input {
+        bundle: b.name,
+        file: KINEMATIC_FILE,
+        name: KINEMATIC_FILE,
+        what,
+    };
+    if e.is_empty() {
+        return Err(bad("missing (model.json's extrapolator is kinematic)"));
+    }
+    let k = Kinematic::from_safetensors(e).during(b.name, "loading kinematic.safetensors")?;
+    let layout = k.layout();
+    if layout.scene() != 0 {
+        return Err(bad(
+            "the predictor reads scene values; guidance must come from the path alone",
+        ));
+    }
+    if layout.keyframes() != m.setting.observed_keyframes() {
+        return Err(bad(
+            "keyframe slots differ from the setting's observed keyframes",
+        ));
+    }
+    Ok(Guide::Kinematic(k))
 }
 
 /// One tensor of a safetensors file: raw dtype, element count and data.
@@ -321,7 +443,16 @@ struct Tensor<'a> {
 const MAX_RANK: usize = 8;
 
 /// Finds tensor `name` in the safetensors `file` (header syntax checked by core's reader).
+#[cfg(test)]
 fn find<'a>(file: &'a [u8], name: &str) -> core::result::Result<Tensor<'a>, &'static str> {
+    lookup(file, name)?.ok_or("tensor missing")
+}
+
+/// Tensor `name` of the safetensors `file`, `None` when the file has no such tensor.
+fn lookup<'a>(
+    file: &'a [u8],
+    name: &str,
+) -> core::result::Result<Option<Tensor<'a>>, &'static str> {
     let len = file
         .get(..8)
         .map(|b| u64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
@@ -362,7 +493,9 @@ fn find<'a>(file: &'a [u8], name: &str) -> core::result::Result<Tensor<'a>, &'st
     })
     .map_err(|_| "malformed safetensors header")?;
     c.end().map_err(|_| "malformed safetensors header")?;
-    let (dtype, numel, range) = found.ok_or("tensor missing")?;
+    let Some((dtype, numel, range)) = found else {
+        return Ok(None);
+    };
     let (Some(dtype), Some(numel), Some((2, begin, end))) = (dtype, numel, range) else {
         return Err("entry lacks dtype, shape or two data_offsets");
     };
@@ -370,7 +503,7 @@ fn find<'a>(file: &'a [u8], name: &str) -> core::result::Result<Tensor<'a>, &'st
     let data = data
         .get(begin..end)
         .ok_or("data offsets outside the file")?;
-    Ok(Tensor { dtype, numel, data })
+    Ok(Some(Tensor { dtype, numel, data }))
 }
 
 /// The golden inputs of one folder, borrowed from `inputs.safetensors`.
@@ -381,6 +514,10 @@ struct Inputs<'a> {
     coords: [Point; B * T],
     /// `[B]`, each `1..=T`.
     n_obs: [usize; B],
+    /// `[B, T]`, from the optional `is_keyframe` (u8 0/1); all false without it.
+    is_keyframe: [bool; B * T],
+    /// Whether the inputs hold `is_keyframe` (kinematic guidance reads it).
+    has_keyframes: bool,
     frame: FrameSize,
     n_pred: usize,
     /// `[P, D]` little-endian `f32`.
@@ -407,9 +544,11 @@ fn inputs<'a>(b: &'a Bundle, crop: usize, d: usize) -> Result<Inputs<'a>> {
         name,
         what,
     };
-    // Tensor `name`: dtype and element count checked, then its data.
-    let get = |name: &'static str, dtype: &[u8], len: usize| -> Result<&'a [u8]> {
-        let t = find(b.inputs, name).map_err(|what| bad(name, what))?;
+    // Tensor `name` if the file has it: dtype and element count checked, then its data.
+    let get_opt = |name: &'static str, dtype: &[u8], len: usize| -> Result<Option<&'a [u8]>> {
+        let Some(t) = lookup(b.inputs, name).map_err(|what| bad(name, what))? else {
+            return Ok(None);
+        };
         let size = match dtype {
             b"U8" => 1,
             b"F32" => 4,
@@ -418,7 +557,10 @@ fn inputs<'a>(b: &'a Bundle, crop: usize, d: usize) -> Result<Inputs<'a>> {
         if t.dtype != dtype || t.numel != len || t.data.len() != len * size {
             return Err(bad(name, "unexpected dtype or element count"));
         }
-        Ok(t.data)
+        Ok(Some(t.data))
+    };
+    let get = |name: &'static str, dtype: &[u8], len: usize| -> Result<&'a [u8]> {
+        get_opt(name, dtype, len)?.ok_or(bad(name, "tensor missing"))
     };
     let points = |name, out: &mut [Point]| -> Result<()> {
         let data = get(name, b"F32", 2 * out.len())?;
@@ -442,10 +584,23 @@ fn inputs<'a>(b: &'a Bundle, crop: usize, d: usize) -> Result<Inputs<'a>> {
         .ok()
         .filter(|&n| n <= MAX_PRED)
         .ok_or(bad("n_pred", "not in 0..=MAX_PRED"))?;
+    let flags = get_opt("is_keyframe", b"U8", B * T)?;
+    let mut is_keyframe = [false; B * T];
+    if let Some(flags) = flags {
+        for (k, &v) in is_keyframe.iter_mut().zip(flags) {
+            *k = match v {
+                0 => false,
+                1 => true,
+                _ => return Err(bad("is_keyframe", "not 0 or 1")),
+            };
+        }
+    }
     let mut inp = Inputs {
         crops: get("crops", b"U8", B * T * 4 * crop * crop)?,
         coords: [Point::default(); B * T],
         n_obs,
+        is_keyframe,
+        has_keyframes: flags.is_some(),
         frame,
         n_pred,
         policy_z: get("policy_z_ctx", b"F32", P * d)?,
@@ -521,7 +676,7 @@ pub struct Timings {
     pub push: [u64; B * T],
     /// [`Model::encode`] of each sample's whole observation (its valid frames).
     pub encode: [u64; B],
-    /// The rollout of each sample (`n_pred` policy steps and the extrapolator).
+    /// The rollout of each sample (`n_pred` policy steps and the guidance).
     pub rollout: [u64; B],
     /// The policy batch (`P` steps).
     pub policy_batch: u64,
@@ -608,7 +763,7 @@ fn take<'w>(buf: &mut &'w mut [f32], n: usize) -> &'w mut [f32] {
 /// Runs the native runtime on one folder: per-frame features, the per-frame outputs (the
 /// `z_ctx` of the observation ending at each frame: `encode` of that prefix, and for
 /// `causal` models the stream after that push, checked bit-equal), the policy batch and
-/// the rollout.
+/// the rollout, guided by [`guide`] (kinematic guidance with the inputs' keyframe flags).
 ///
 /// `clock` is read around the streamed pushes, each `encode`, the policy batch and each
 /// rollout (pass `|| 0` when nothing is measured).
@@ -618,9 +773,18 @@ pub fn run<'w>(
     clock: &mut dyn FnMut() -> u64,
 ) -> Result<(Outputs<'w>, Timings)> {
     let (m, model) = model(b)?;
+    let guide = guide(b, &m)?;
     let (d, f) = (model.d_model(), model.architecture().cnn_feat);
     let fl = model.frame_len();
     let inp = inputs(b, m.crop, d)?;
+    if matches!(guide, Guide::Kinematic(_)) && !inp.has_keyframes {
+        return Err(Error::Input {
+            bundle: b.name,
+            file: "inputs.safetensors",
+            name: "is_keyframe",
+            what: "missing (kinematic guidance reads the observed frames' keyframe flags)",
+        });
+    }
     let needed = sizes_of(&model, inp.n_pred).total;
     if work.len() < needed {
         return Err(Error::WorkTooSmall {
@@ -735,9 +899,9 @@ pub fn run<'w>(
             &z_ctx[s * d..][..d],
             observed,
             // Keyframe flags are read by kinematic guidance only.
-            &[false; T][..observed.len()],
+            &inp.is_keyframe[s * T..][..observed.len()],
             inp.frame,
-            &Guide::Extrapolator(m.extrapolator),
+            &guide,
             &mut goals[..np],
             &mut positions[..np],
         )
@@ -770,26 +934,91 @@ mod tests {
 
     #[test]
     fn manifest_fields_are_read_exactly_once() {
-        let good = r#"{"x": {"y": [1, null]}, "delta_max": 0.07, "guidance_mode": "causal",
-            "extrapolator": "circle", "crop_size": 64, "obs_stride": 3}"#;
+        let good = r#"{"x": {"y": [1, null]}, "format_version": 1, "delta_max": 0.07,
+            "guidance_mode": "causal", "setting": "kf3", "extrapolator": "circle",
+            "crop_size": 64, "obs_stride": 3}"#;
         let m = manifest(&with_manifest(good)).unwrap();
         assert_eq!(m.delta_max, 0.07f32);
         assert_eq!(m.mode, GuidanceMode::Causal);
-        assert_eq!(m.extrapolator, Extrapolator::Circle);
+        assert_eq!(m.guide, GuideName::Extrapolator(Extrapolator::Circle));
+        assert_eq!((m.format_version, m.setting), (1, Setting::Kf3));
         assert_eq!((m.crop, m.obs_stride), (64, 3));
+        const REST: &str = r#""format_version": 2, "setting": "kf6", "crop_size": 64"#;
+        let kinematic = std::format!(
+            r#"{{"delta_max": 0.05, "guidance_mode": "causal", "extrapolator": "kinematic", "obs_stride": 1, {REST}}}"#
+        );
+        let m = manifest(&with_manifest(kinematic.clone().leak())).unwrap();
+        assert_eq!((m.guide, m.format_version), (GuideName::Kinematic, 2));
         let bad = [
             // a key twice, a key missing, wrong types, a bad name, trailing text
-            r#"{"delta_max": 0.07, "delta_max": 0.05, "guidance_mode": "causal", "extrapolator": "circle", "crop_size": 64, "obs_stride": 3}"#,
-            r#"{"guidance_mode": "causal", "extrapolator": "circle", "crop_size": 64, "obs_stride": 3}"#,
-            r#"{"delta_max": "0.07", "guidance_mode": "causal", "extrapolator": "circle", "crop_size": 64, "obs_stride": 3}"#,
-            r#"{"delta_max": 0.07, "guidance_mode": 1, "extrapolator": "circle", "crop_size": 64, "obs_stride": 3}"#,
-            r#"{"delta_max": 0.07, "guidance_mode": "causal", "extrapolator": "spiral", "crop_size": 64, "obs_stride": 3}"#,
-            r#"{"delta_max": 0.07, "guidance_mode": "causal", "extrapolator": "circle", "crop_size": 6.5, "obs_stride": 3}"#,
-            r#"{"delta_max": 0.07, "guidance_mode": "causal", "extrapolator": "circle", "crop_size": 64, "obs_stride": 3} x"#,
+            r#"{"delta_max": 0.07, "delta_max": 0.05, "guidance_mode": "causal", "extrapolator": "circle", "obs_stride": 3, "#,
+            r#"{"guidance_mode": "causal", "extrapolator": "circle", "obs_stride": 3, "#,
+            r#"{"delta_max": "0.07", "guidance_mode": "causal", "extrapolator": "circle", "obs_stride": 3, "#,
+            r#"{"delta_max": 0.07, "guidance_mode": 1, "extrapolator": "circle", "obs_stride": 3, "#,
+            r#"{"delta_max": 0.07, "guidance_mode": "causal", "extrapolator": "spiral", "obs_stride": 3, "#,
+            r#"{"delta_max": 0.07, "guidance_mode": "causal", "extrapolator": "circle", "obs_stride": 3.5, "#,
+            // kinematic guidance in a version 1 manifest, an unknown version
+            r#"{"delta_max": 0.07, "guidance_mode": "causal", "extrapolator": "kinematic", "obs_stride": 3, "format_version": 1, "#,
+            r#"{"delta_max": 0.07, "guidance_mode": "causal", "extrapolator": "circle", "obs_stride": 3, "format_version": 3, "#,
         ];
         for text in bad {
-            assert!(manifest(&with_manifest(text)).is_err(), "{text}");
+            let text = std::format!("{text}{REST}}}");
+            assert!(
+                manifest(&with_manifest(text.clone().leak())).is_err(),
+                "{text}"
+            );
         }
+        let trailing = std::format!("{} x", &kinematic);
+        assert!(manifest(&with_manifest(trailing.leak())).is_err());
+    }
+
+    #[test]
+    fn kinematic_guidance_comes_from_the_folder_and_fits_its_setting() {
+        let b = BUNDLES
+            .iter()
+            .find(|b| b.name == "student-causal-kinematic")
+            .unwrap();
+        let m = manifest(b).unwrap();
+        assert_eq!((m.guide, m.setting), (GuideName::Kinematic, Setting::Kf6));
+        assert!(matches!(guide(b, &m), Ok(Guide::Kinematic(k)) if k.layout().keyframes() == 6));
+        // Its file missing, or a kf3 setting (3 slots) for its 6 slots.
+        let none = Bundle::new(b.name, b.manifest, b.weights, b.inputs, &[]);
+        let e = guide(&none, &m).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::Input {
+                    file: KINEMATIC_FILE,
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let kf3 = Manifest {
+            setting: Setting::Kf3,
+            ..m
+        };
+        assert!(guide(b, &kf3).is_err());
+        // Garbage weights are core's error, named.
+        let junk =
+            Bundle::new(b.name, b.manifest, b.weights, b.inputs, &[]).with_kinematic(b"junk");
+        assert!(matches!(guide(&junk, &m), Err(Error::Core { .. })));
+        // The inputs without keyframe flags are refused.
+        let other = BUNDLES.iter().find(|b| b.name == "student-causal").unwrap();
+        let no_flags = Bundle::new(b.name, b.manifest, b.weights, other.inputs, &[])
+            .with_kinematic(b.kinematic);
+        let mut work = std::vec![0.0f32; work_len(&no_flags).unwrap()];
+        let e = run(&no_flags, &mut work, &mut || 0).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                Error::Input {
+                    name: "is_keyframe",
+                    ..
+                }
+            ),
+            "{e}"
+        );
     }
 
     /// A safetensors file of one header and `data`.

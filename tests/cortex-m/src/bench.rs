@@ -1,11 +1,12 @@
 //! The bundle of `SUTUREFORMER_CORTEX_M_BENCH` (copied in at build time), run the way a
 //! device runs it: [`FRAMES`] synthetic frames streamed one at a time into a [`Stream`],
-//! then a rollout of [`N_PRED`] policy steps on the step-only scratch. Times every push and
-//! the rollout; a full prediction is the pushes plus the rollout (the stream's `z_ctx`
-//! equals a full `encode` bit for bit).
+//! then a rollout of [`N_PRED`] policy steps on the step-only scratch, guided as the
+//! bundle's `model.json` says ([`run::guide`]: its extrapolator, or the kinematic predictor
+//! of its `kinematic.safetensors`, fed the keyframe flags of [`KEYFRAMES`]). Times every
+//! push and the rollout; a full prediction is the pushes plus the rollout (the stream's
+//! `z_ctx` equals a full `encode` bit for bit).
 
 use sutureformer_core::geometry::{FrameSize, Point};
-use sutureformer_core::guide::Guide;
 use sutureformer_core::model::{Runtime, Stream};
 use sutureformer_core::rollout::rollout;
 use sutureformer_golden::run::{self, Bundle, Error};
@@ -14,21 +15,34 @@ use sutureformer_golden::run::{self, Bundle, Error};
 static WEIGHTS: [u8; include_bytes!(concat!(env!("OUT_DIR"), "/bench/weights.safetensors")).len()] =
     *include_bytes!(concat!(env!("OUT_DIR"), "/bench/weights.safetensors"));
 
+/// The bundle's `kinematic.safetensors` (empty: the bundle has none).
+#[unsafe(link_section = ".golden")]
+static KINEMATIC: [u8; include_bytes!(concat!(env!("OUT_DIR"), "/bench/kinematic.safetensors"))
+    .len()] = *include_bytes!(concat!(env!("OUT_DIR"), "/bench/kinematic.safetensors"));
+
 static BUNDLE: Bundle = Bundle::new(
     "bench",
     include_str!(concat!(env!("OUT_DIR"), "/bench/model.json")),
     &WEIGHTS,
     &[],
     &[],
-);
+)
+.with_kinematic(&KINEMATIC);
 
 /// Observed frames streamed (about a kf6 observation of a synthetic trajectory).
 pub const FRAMES: usize = 64;
 /// Rollout steps (about the frames a kf6 trajectory then predicts).
 pub const N_PRED: usize = 36;
+/// The observed keyframes (6, evenly spaced, the last frame one of them, as a kf6
+/// observation ends on its 6th keyframe).
+pub const KEYFRAMES: [usize; 6] = [0, 13, 25, 38, 50, 63];
 
 /// What the bench measured.
 pub struct Report {
+    /// The guidance source `model.json` names.
+    pub guide: &'static str,
+    /// `kinematic.safetensors` bytes (0: none).
+    pub kinematic: usize,
     /// `weights.safetensors` bytes.
     pub weights: usize,
     /// [`Model::stream_len`]`(FRAMES)`.
@@ -64,6 +78,7 @@ pub fn bench(work: &mut [f32], clock: &mut dyn FnMut() -> u64) -> Result<Report,
         }
     };
     let (m, model) = run::model(&BUNDLE)?;
+    let guide = run::guide(&BUNDLE, &m)?;
     let (stream_len, fl, step, d) = (
         model.stream_len(FRAMES),
         model.frame_len(),
@@ -84,7 +99,10 @@ pub fn bench(work: &mut [f32], clock: &mut dyn FnMut() -> u64) -> Result<Report,
     let z = &mut rest[..d];
     let coords: [Point; FRAMES] =
         core::array::from_fn(|t| Point::new(0.3 + 0.004 * t as f32, 0.6 - 0.003 * t as f32));
+    let is_keyframe: [bool; FRAMES] = core::array::from_fn(|t| KEYFRAMES.contains(&t));
     let mut report = Report {
+        guide: guide.name(),
+        kinematic: KINEMATIC.len(),
         weights: WEIGHTS.len(),
         stream: stream_len,
         frame: fl,
@@ -113,9 +131,9 @@ pub fn bench(work: &mut [f32], clock: &mut dyn FnMut() -> u64) -> Result<Report,
         &mut rt,
         z,
         &coords,
-        &[false; FRAMES],
+        &is_keyframe,
         frame_size,
-        &Guide::Extrapolator(m.extrapolator),
+        &guide,
         &mut goals,
         &mut positions,
     )

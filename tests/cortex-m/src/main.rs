@@ -27,10 +27,34 @@ use sutureformer_cortex_m::clock::{self, Clock};
 use sutureformer_cortex_m::stack;
 use sutureformer_golden::run::{self, B, Bundle, T, Timings};
 
+/// `kinematic.safetensors` of a folder whose [`sutureformer_golden::golden_folders!`]
+/// entry says `kinematic`, in the `.golden` section too; nothing for the others.
+macro_rules! harness_kinematic {
+    ($name:literal extrapolator) => {
+        &[]
+    };
+    ($name:literal kinematic) => {{
+        #[unsafe(link_section = ".golden")]
+        static KINEMATIC: [u8; include_bytes!(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../golden/",
+            $name,
+            "/kinematic.safetensors"
+        ))
+        .len()] = *include_bytes!(concat!(
+            env!("CARGO_MANIFEST_DIR"),
+            "/../golden/",
+            $name,
+            "/kinematic.safetensors"
+        ));
+        &KINEMATIC
+    }};
+}
+
 /// The golden folders with their files in the `.golden` section (PSRAM, see `memory.x`),
 /// from the shared list [`sutureformer_golden::golden_folders!`].
 macro_rules! harness_bundles {
-    ($($name:literal),* $(,)?) => {
+    ($($name:literal $guide:ident),* $(,)?) => {
         [$({
             #[unsafe(link_section = ".golden")]
             static WEIGHTS: [u8; include_bytes!(concat!(
@@ -55,6 +79,7 @@ macro_rules! harness_bundles {
                 &INPUTS,
                 &[],
             )
+            .with_kinematic(harness_kinematic!($name $guide))
         }),*]
     };
 }
@@ -135,6 +160,11 @@ fn report(b: &Bundle, sizes: &run::Sizes, t: &Timings, stack: usize) {
 #[cfg(bench_bundle)]
 fn report_bench(r: &bench::Report, stack: usize) {
     let kib = |f32s: usize| f32s as f64 * 4.0 / 1024.0;
+    hprintln!(
+        "# bench: guidance {} (model.json); kinematic.safetensors {} B",
+        r.guide,
+        r.kinematic
+    );
     hprintln!(
         "# bench: weights {} B; RAM buffers (f32): stream_len({}) {} + frame {} + step_scratch_len {} = {:.1} KiB; stack peak {} B",
         r.weights,
