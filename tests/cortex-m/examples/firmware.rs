@@ -5,7 +5,11 @@
 //! 1. [`Model::from_safetensors`] on the `weights.safetensors` bytes (borrowed, zero-copy:
 //!    keep them in flash), with `δ_max` from the bundle's `model.json`, then the rest of
 //!    `model.json`: [`Model::with_crop`], [`Model::with_guidance`] and (when not 1)
-//!    [`Model::with_obs_stride`].
+//!    [`Model::with_obs_stride`]. The guidance source is `model.json`'s `extrapolator`:
+//!    for `kinematic` (format version 2), [`Kinematic::from_safetensors`] on the bundle's
+//!    `kinematic.safetensors` bytes (zero-copy too: keep them in flash) and
+//!    [`Guide::Kinematic`]; otherwise [`Guide::Extrapolator`] of that name
+//!    (`"quadratic".parse::<Extrapolator>()`).
 //! 2. Buffers, sized from the model (check them once at start-up):
 //!    - stream memory, [`Model::stream_len`]`(MAX_T)` `f32` (keys/values and features of
 //!      up to `MAX_T` observed frames, the CNN's working space);
@@ -17,12 +21,15 @@
 //!    tip, [`observe::observation`] (adds the guidance channel from the tip track), then
 //!    [`Stream::push`] with the tip's normalised coordinates.
 //! 4. To predict: [`Stream::z_ctx`], then [`rollout`] on a [`Runtime`] over the policy
-//!    scratch; `positions` receives one normalised point per predicted frame.
+//!    scratch with the guide of step 1 and the observed frames' keyframe flags (which the
+//!    kinematic predictor reads; the extrapolators ignore them); `goals` receives the
+//!    guidance and `positions` one normalised point per predicted frame.
 //!
-//! This one runs the golden student (`tests/golden/student-causal`, random weights) on a
-//! drawn 320×240 clip of a moving tip and prints the predicted path and the stack's
-//! high-water mark: `cargo run --release --example firmware` in `tests/cortex-m` runs it
-//! under QEMU.
+//! This one runs the golden kinematic-guided student (`tests/golden/student-causal-kinematic`,
+//! kf6, random weights, a seeded kinematic predictor) on a drawn 320×240 clip of a moving
+//! tip with a keyframe every third frame (6 observed, as kf6 observes), and prints the
+//! guidance, the predicted path and the stack's high-water mark: `cargo run --release
+//! --example firmware` in `tests/cortex-m` runs it under QEMU.
 
 #![no_std]
 #![no_main]
@@ -33,18 +40,22 @@ use core::sync::atomic::{AtomicBool, Ordering};
 use cortex_m_rt::entry;
 use cortex_m_semihosting::{debug, hprintln};
 // Measuring only (the stack's high-water mark); a firmware of your own does not need it.
-use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, PixelPoint, Point};
 use sutureformer_core::guide::Guide;
+use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::model::{Model, Runtime, Stream};
 use sutureformer_core::observe::{self, GuidanceMode, Track};
 use sutureformer_core::rollout::rollout;
 use sutureformer_cortex_m::stack;
 
 /// The bundle's weights, in flash.
-static WEIGHTS: &[u8] = include_bytes!("../../golden/student-causal/weights.safetensors");
-/// `delta_max` of the bundle's `model.json`.
-const DELTA_MAX: f32 = 0.07;
+static WEIGHTS: &[u8] = include_bytes!("../../golden/student-causal-kinematic/weights.safetensors");
+/// The bundle's kinematic predictor (its `model.json` says `"extrapolator": "kinematic"`),
+/// in flash.
+static KINEMATIC: &[u8] =
+    include_bytes!("../../golden/student-causal-kinematic/kinematic.safetensors");
+/// `delta_max` of the bundle's `model.json` (setting kf6).
+const DELTA_MAX: f32 = 0.05;
 /// `guidance_mode` of `model.json` (streaming needs `causal`).
 const MODE: GuidanceMode = GuidanceMode::Causal;
 /// `crop_size` of `model.json`.
@@ -99,6 +110,12 @@ fn tip(t: usize) -> (i64, i64) {
     (90 + 7 * t, 150 - 4 * t + (t * t) / 8)
 }
 
+/// Whether camera frame `t` is a keyframe (an expert-annotated point, confidence 1; the
+/// frames between carry a densified point of lower confidence, method.md §3).
+fn is_keyframe(t: usize) -> bool {
+    t.is_multiple_of(3)
+}
+
 /// Draws camera frame `t`: a shaded background and a dark needle tip.
 fn capture(t: usize, frame: &mut [u8]) {
     let (tx, ty) = tip(t);
@@ -114,6 +131,8 @@ fn run() -> sutureformer_core::Result<()> {
     let model = Model::from_safetensors(WEIGHTS, DELTA_MAX)?
         .with_crop(CROP)?
         .with_guidance(MODE)?;
+    let guide = Guide::Kinematic(Kinematic::from_safetensors(KINEMATIC)?);
+    hprintln!("guidance: {}", guide.name());
     let b = buffers().ok_or(sutureformer_core::Error::Unsupported {
         what: "taking the buffers twice",
     })?;
@@ -135,7 +154,8 @@ fn run() -> sutureformer_core::Result<()> {
     }
     let size = FrameSize::new(WIDTH as u32, HEIGHT as u32)?;
     let mut track = [(0i64, 0i64); MAX_T];
-    let confidence = [1.0f32; MAX_T];
+    let keyframes: [bool; MAX_T] = core::array::from_fn(is_keyframe);
+    let confidence = keyframes.map(|k| if k { 1.0f32 } else { 0.75 });
     let mut observed = [Point::default(); MAX_T];
     let mut stream = Stream::new(&model, MAX_T, &mut b.memory)?;
     for t in 0..MAX_T {
@@ -165,19 +185,21 @@ fn run() -> sutureformer_core::Result<()> {
         &mut policy,
         z,
         &observed,
-        &[true; MAX_T],
+        &keyframes,
         size,
-        &Guide::Extrapolator(Extrapolator::Quadratic),
+        &guide,
         &mut goals,
         &mut positions,
     )?;
     let (sx, sy) = size.scale();
-    for (k, p) in positions.iter().enumerate() {
+    for (k, (p, g)) in positions.iter().zip(&goals).enumerate() {
         hprintln!(
-            "frame {}: predicted tip ({:.1}, {:.1}) px",
+            "frame {}: predicted tip ({:.1}, {:.1}) px, guidance ({:.1}, {:.1}) px",
             MAX_T + k,
             f64::from(p.x) * sx,
-            f64::from(p.y) * sy
+            f64::from(p.y) * sy,
+            f64::from(g.x) * sx,
+            f64::from(g.y) * sy
         );
     }
     Ok(())
