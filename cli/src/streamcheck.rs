@@ -249,7 +249,11 @@ mod tests {
     #[test]
     fn golden_causal_bundles_stream_bit_identically() {
         let dir = tempfile::tempdir().unwrap();
-        for name in ["student-causal", "student-causal-s3"] {
+        for name in [
+            "student-causal",
+            "student-causal-s3",
+            "student-causal-kinematic",
+        ] {
             let b = Bundle::open(&golden(name)).unwrap();
             let crop = b.native().unwrap().crop();
             let path = dir.path().join("inputs.safetensors");

@@ -2,7 +2,7 @@
 
 #![allow(dead_code)]
 
-use sutureformer_bundle::{Bundle, FILES};
+use sutureformer_bundle::{Bundle, FILES, KINEMATIC_FILE};
 use sutureformer_core::geometry::{FrameSize, PixelPoint, Point};
 use sutureformer_core::model::Runtime;
 use sutureformer_core::observe::{self, Track};
@@ -59,7 +59,8 @@ pub fn confidence(t: usize) -> f64 {
     if t.is_multiple_of(4) { 1.0 } else { 0.625 }
 }
 
-/// A golden bundle of `tests/golden/`, verified.
+/// A golden bundle of `tests/golden/`, verified (with its `kinematic.safetensors` where
+/// its manifest says `kinematic`).
 pub fn golden(name: &str) -> Bundle {
     macro_rules! files {
         ($($dir:literal),*) => {
@@ -76,8 +77,22 @@ pub fn golden(name: &str) -> Bundle {
             }
         };
     }
-    let (manifest, contents) = files!("student-causal", "student-causal-s3", "student-window");
+    let (manifest, contents) = files!(
+        "student-causal",
+        "student-causal-s3",
+        "student-window",
+        "student-causal-kinematic"
+    );
+    let kinematic: Option<&[u8]> = match name {
+        "student-causal-kinematic" => Some(include_bytes!(
+            "../../../tests/golden/student-causal-kinematic/kinematic.safetensors"
+        )),
+        _ => None,
+    };
     Bundle::verify(manifest, |f| {
+        if f == KINEMATIC_FILE {
+            return kinematic.map(<[u8]>::to_vec);
+        }
         FILES
             .iter()
             .position(|&n| n == f)
@@ -190,8 +205,14 @@ pub fn committed(name: &str) -> Option<u64> {
         .and_then(|(_, h)| u64::from_str_radix(h.trim(), 16).ok())
 }
 
-/// The bundles whose pipeline hash is committed.
-pub const PIPELINE_BUNDLES: [&str; 3] = ["student-causal", "student-causal-s3", "student-window"];
+/// The bundles whose pipeline hash is committed (`student-causal-kinematic`: guided by
+/// its kinematic predictor, which reads the clip's keyframes, the frames of confidence 1).
+pub const PIPELINE_BUNDLES: [&str; 4] = [
+    "student-causal",
+    "student-causal-s3",
+    "student-window",
+    "student-causal-kinematic",
+];
 
 /// Checks [`run`] against [`reference`] bit for bit and against the committed hash for
 /// every bundle of [`PIPELINE_BUNDLES`]; returns the report lines.
