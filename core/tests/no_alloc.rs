@@ -1,5 +1,6 @@
 //! The inference path never allocates: a counting global allocator (global only in this
-//! test binary) watches loading, `encode`, streaming, `step` and a whole rollout.
+//! test binary) watches loading, `encode`, streaming, `step` and whole rollouts, guided by
+//! an extrapolator and by a kinematic predictor (its weights read zero-copy).
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -8,6 +9,7 @@ use std::sync::atomic::{AtomicUsize, Ordering};
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
 use sutureformer_core::guide::Guide;
+use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::model::{Model, Runtime, Stream};
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::rollout::predict;
@@ -54,6 +56,8 @@ unsafe impl GlobalAlloc for Counting {
 static GLOBAL: Counting = Counting;
 
 const WEIGHTS: &[u8] = include_bytes!("../../tests/golden/teacher-causal/weights.safetensors");
+const KINEMATIC: &[u8] =
+    include_bytes!("../../tests/golden/student-causal-kinematic/kinematic.safetensors");
 
 #[test]
 fn inference_never_allocates() {
@@ -109,6 +113,20 @@ fn inference_never_allocates() {
         &mut path,
     )
     .unwrap();
+    let quadratic_path = path;
+    let kinematic = Guide::Kinematic(Kinematic::from_safetensors(KINEMATIC).unwrap());
+    predict(
+        &mut rt,
+        &images,
+        &coords,
+        &[true, false, true],
+        frame,
+        &kinematic,
+        &mut z,
+        &mut goals,
+        &mut path,
+    )
+    .unwrap();
     ARMED.with(|a| a.set(false));
 
     assert_eq!(
@@ -119,4 +137,9 @@ fn inference_never_allocates() {
     assert!(streamed_equal);
     assert!(out.magnitude.is_finite());
     assert!(path.iter().all(|p| p.is_finite()));
+    assert!(quadratic_path.iter().all(|p| p.is_finite()));
+    assert_ne!(
+        quadratic_path, path,
+        "the kinematic guidance steered the rollout elsewhere"
+    );
 }
