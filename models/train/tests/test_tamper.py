@@ -30,5 +30,6 @@ def test_one_flipped_byte_is_refused_naming_the_file(bundle, file, tmp_path):
         load_teacher(d)
 
 
-def test_there_are_cases():
-    assert "student-causal" in BUNDLES and len(CASES) >= 3
+def test_the_cases_cover_both_manifest_versions():
+    assert BUNDLES == ["student-causal", "student-causal-kinematic"]
+    assert sum(b == "student-causal-kinematic" and f == "kinematic.safetensors" for b, f in CASES) == 1
