@@ -38,8 +38,8 @@ MODELS=(
   "bc-kf6|1|$TRAIN --preset ours-kf6 --ablation bc"
   "no-vision-kf6|1|$TRAIN --preset ours-kf6 --ablation no-vision"
   "bc-regress-kf6|1|$TRAIN --preset ours2-kf6 --ablation bc-regress"
-  "bc-regress-kf3|1|$TRAIN --preset ours2-kf3 --ablation bc-regress"
-  "student-kf6|2|$DISTILL --preset student-kf6 --teacher $ROOT/models/bc-regress-kf6"
+  "bc-regress-kf3|1|$TRAIN --preset ours-kf3 --ablation bc-regress --set regress_detach=false"
+  "student-kf6|1|$TRAIN --preset student-regress-kf6"
   "student-kf3|2|$DISTILL --preset student-kf3 --teacher $ROOT/models/teacher-kf3"
 )
 
