@@ -2,12 +2,15 @@
 //! the binary and the default clip, a fixed synthetic trajectory rendered on demand.
 //!
 //! The embedded bundle is the one folder [`DEFAULT_MODEL_DIR`] names (relative to the
-//! repository root); switching the default model is changing that one line. It is the
-//! trained kf6 student `models/student-kf6` (`causal` guidance, streams; models/README.md).
+//! repository root); switching the default model is changing that one line (and, for a
+//! bundle without kinematic guidance, dropping the `kinematic.safetensors` line below: a
+//! bundle whose manifest lists a file that is not embedded fails verification, which the
+//! tests check). It is the trained kf6 student `models/student-kf6` (`causal` guidance,
+//! streams, kinematic guidance; models/README.md).
 //! A golden bundle given with `--model` is a random-weight stand-in; [`is_stand_in`]
 //! tells, and `predict` says so.
 
-use sutureformer_bundle::{Bundle, BundleError, FILES, MANIFEST};
+use sutureformer_bundle::{Bundle, BundleError, FILES, KINEMATIC_FILE, MANIFEST};
 use sutureformer_synth::{Clip, Generator, SceneConfig};
 
 /// The bundle folder compiled in, relative to the repository root (a macro so that
@@ -37,14 +40,17 @@ static MODEL_JSON: &[u8] = bundle_file!("model.json");
 static WEIGHTS: &[u8] = bundle_file!("weights.safetensors");
 static ENCODER: &[u8] = bundle_file!("encoder.onnx");
 static POLICY: &[u8] = bundle_file!("policy.onnx");
+static KINEMATIC: &[u8] = bundle_file!("kinematic.safetensors");
 
-/// The embedded bundle's bytes of one file (`model.json` or one of [`FILES`]).
+/// The embedded bundle's bytes of one file (`model.json`, one of [`FILES`] or
+/// [`KINEMATIC_FILE`]).
 pub fn default_model_file(name: &str) -> Option<&'static [u8]> {
     match name {
         MANIFEST => Some(MODEL_JSON),
         n if n == FILES[0] => Some(WEIGHTS),
         n if n == FILES[1] => Some(ENCODER),
         n if n == FILES[2] => Some(POLICY),
+        KINEMATIC_FILE => Some(KINEMATIC),
         _ => None,
     }
 }
@@ -88,7 +94,7 @@ mod tests {
         let dir = std::path::Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("..")
             .join(DEFAULT_MODEL_DIR);
-        for name in [MANIFEST].into_iter().chain(FILES) {
+        for name in [MANIFEST, KINEMATIC_FILE].into_iter().chain(FILES) {
             assert_eq!(
                 default_model_file(name).unwrap(),
                 std::fs::read(dir.join(name)).unwrap().as_slice(),

@@ -152,6 +152,20 @@ fn predict_on_the_embedded_default() {
     // kf6: three predicted keyframes scored; the summary repeats the document's scores.
     assert_eq!(doc["keyframes"].as_array().unwrap().len(), 3);
     assert_eq!(summary["keyframe"], doc["keyframe"]);
+    // Pinned: the embedded model on the embedded clip (models/README.md; regenerate with
+    // `sutureformer predict` when the default model or clip changes). The quadratic
+    // baseline's value is independent of the model.
+    let ade = |who: &str| doc["keyframe"][who]["ade"].as_f64().unwrap();
+    assert!(
+        (ade("model") - 44.89).abs() < 0.01,
+        "model ADE {}",
+        ade("model")
+    );
+    assert!(
+        (ade("baseline") - 394.48).abs() < 0.01,
+        "baseline ADE {}",
+        ade("baseline")
+    );
     assert_eq!(
         summary["n_obs"].as_u64().unwrap() as usize,
         points(&doc["observed"]).len()

@@ -2,10 +2,12 @@
 //! `Predictor.embedded()` without fetching anything.
 //!
 //! It is the trained kf6 student `models/student-kf6` (`causal` guidance, so it streams;
-//! see models/README.md). Switching to another bundle is the one path in
-//! [`embedded_dir!`].
+//! kinematic guidance, so it carries `kinematic.safetensors`; see models/README.md).
+//! Switching to another bundle is the one path in [`embedded_dir!`] (and, for a bundle
+//! without kinematic guidance, dropping [`KINEMATIC`]: verification refuses a manifest
+//! listing a file that is not embedded).
 
-use sutureformer_bundle::{Bundle, FILES};
+use sutureformer_bundle::{Bundle, FILES, KINEMATIC_FILE};
 
 use crate::Error;
 
@@ -36,9 +38,15 @@ pub const CONTENTS: [&[u8]; 3] = [
     include_bytes!(concat!(embedded_dir!(), "/policy.onnx")),
 ];
 
+/// `kinematic.safetensors` of the embedded bundle (its guidance source).
+pub const KINEMATIC: &[u8] = include_bytes!(concat!(embedded_dir!(), "/kinematic.safetensors"));
+
 /// The embedded bundle, verified exactly as a bundle from bytes is.
 pub fn bundle() -> Result<Bundle, Error> {
     Ok(Bundle::verify(MANIFEST, |name| {
+        if name == KINEMATIC_FILE {
+            return Some(KINEMATIC.to_vec());
+        }
         FILES
             .iter()
             .position(|&f| f == name)
