@@ -94,7 +94,7 @@ def test_budget_figures_and_the_presets():
     for name in ("student-kf6", "student-kf3"):
         cfg = load_distill_config(name)
         s = cfg.student_config()
-        assert s.guidance_mode == "causal" and cfg.teacher.startswith(("models/teacher-", "models/paper-"))
+        assert s.guidance_mode == "causal" and cfg.teacher.startswith(("models/teacher-", "models/paper-", "models/bc-regress-"))
         # Against the bundled teacher's sizes (the ours-* presets), not the reference's.
         teacher_arch = load_config(name.replace("student", "ours")).architecture()  # = paper-kf6's
         b = bud.budget(s.architecture(), s.obs_stride, teacher=teacher_arch)

@@ -13,6 +13,7 @@ from safetensors.numpy import load_file
 
 from sutureformer_train import cql
 from sutureformer_train.bundle import verify_manifest
+from sutureformer_train.distill import load_distill_config
 from sutureformer_train.reference import ACTION_VECTORS, rollout
 from sutureformer_train.shards import ShardError, SplitData, map_safetensors
 from sutureformer_train.trainconfig import (
@@ -82,8 +83,11 @@ def test_ablations_are_one_value_changes_of_ours():
         ours = load_config(base).to_dict()
         for ab in names:
             changed = {k for k, v in load_config(base, [ab]).to_dict().items() if ours[k] != v}
+            # bc-regress also turns rollout states off (it trains on its own rollouts): a
+            # change only where the base has them (ours2-*).
+            regress = {"objective"} | ({"rollout_share"} if ours["rollout_share"] > 0 else set())
             assert changed - {"name", "preset"} == {
-                "bc": {"policy_loss"}, "bc-regress": {"objective"}, "no-cql": {"alpha_cql"},
+                "bc": {"policy_loss"}, "bc-regress": regress, "no-cql": {"alpha_cql"},
                 "no-vision": {"vision"}}[ab]
     assert load_config("ours-kf6", ["no-cql"]).alpha_cql == 0.0
     assert load_config("ours-kf6", ["no-cql"]).preset == "ours-kf6+no-cql"
@@ -110,14 +114,26 @@ def test_config_errors_name_the_problem(tmp_path):
     c = tiny_config()
     assert config_from_dict(json.loads(json.dumps(c.to_dict()))).to_dict() == c.to_dict()
     assert {p.stem for p in PRESET_DIR.glob("*.toml")} == {
-        "paper", "paper-kf6", "reference-kf6", "reference-kf3", "ours-kf6", "ours-kf3",
-        "ours2-kf6", "ours2-kf3"}
+        "paper", "paper-kf6", "paper-kf3", "reference-kf6", "reference-kf3", "ours-kf6",
+        "ours-kf3", "ours2-kf6", "ours2-kf3", "student-regress-kf6"}
     # paper-kf6: the paper's recipe at ours-kf6's sizes and budget, nothing else.
     paper, ours, ref = (load_config(n).to_dict() for n in ("paper-kf6", "ours-kf6", "paper"))
     for k in ("arch", "obs_stride", "epochs", "threads", "device", "batch_size"):
         assert paper[k] == ours[k], k
     for k in ("training_guidance", "extrapolator", "alpha_cql", "lambda_bc", "lr_encoder", "gamma"):
         assert paper[k] == ref[k], k
+    # paper-kf3 likewise at ours-kf3's, on the kf3 setting (its constants come with it).
+    paper3, ours3 = (load_config(n).to_dict() for n in ("paper-kf3", "ours-kf3"))
+    for k in ("arch", "obs_stride", "epochs", "threads", "device", "batch_size", "setting",
+              "delta_max", "temporal_dropout"):
+        assert paper3[k] == ours3[k], k
+    for k in ("training_guidance", "extrapolator", "alpha_cql", "lambda_bc", "lr_encoder", "gamma"):
+        assert paper3[k] == ref[k], k
+    # The bundled kf6 student: the distillation preset's sizes and mode, ours2's guidance,
+    # the regression objective without rollout states.
+    st, dist = load_config("student-regress-kf6"), load_distill_config("student-kf6").student_config()
+    assert st.arch == dist.arch and (st.guidance_mode, st.obs_stride) == (dist.guidance_mode, dist.obs_stride)
+    assert (st.objective, st.rollout_share, st.training_guidance) == ("regress", 0.0, "matched:kinematic")
 
 
 # ----------------------------------------------------------------------------- data

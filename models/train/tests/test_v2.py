@@ -61,16 +61,16 @@ def test_ours2_presets_and_their_keys():
         assert (c.guidance_noise_fraction, c.coord_jitter) == (0.0, 0.0004)
         assert c.arch["coord_freqs"] == 8 and c.architecture().coord_in == 32
         assert "step_inputs" not in c.arch and c.architecture().step_inputs == 1
-        assert (c.ema_decay, c.rollout_share, c.regress_detach) == (0.999, 0.0, True)
+        assert (c.ema_decay, c.rollout_share, c.regress_detach) == (0.999, 0.5, True)
         changed = {k for k, v in c.to_dict().items() if ours.to_dict()[k] != v}
         assert changed == {"name", "preset", "description", "training_guidance", "extrapolator",
                            "step_loss", "guidance_noise_fraction", "coord_jitter", "arch",
-                           "ema_decay"}
-        for ab, key in (("bc", "policy_loss"), ("no-cql", "alpha_cql"), ("no-vision", "vision"),
-                        ("bc-regress", "objective")):
+                           "ema_decay", "rollout_share"}
+        for ab, keys in (("bc", {"policy_loss"}), ("no-cql", {"alpha_cql"}), ("no-vision", {"vision"}),
+                         ("bc-regress", {"objective", "rollout_share"})):
             over = load_config(name, [ab])
             diff = {k for k, v in over.to_dict().items() if c.to_dict()[k] != v}
-            assert diff == {"name", "preset", key}, ab
+            assert diff == {"name", "preset"} | keys, ab
     # The defaults keep today's recipe: the paper / reference / ours presets are unchanged.
     for name in ("paper", "reference-kf6", "reference-kf3", "ours-kf6", "ours-kf3", "paper-kf6"):
         c = load_config(name)
