@@ -19,6 +19,15 @@ macro_rules! tests {
     )*};
 }
 
+/// Under Node: `Predictor.fromBundle` refuses a tampered bundle naming the file (wasm32
+/// only: a `JsError` needs a JS host; natively the same verification is the bundle
+/// crate's, tested there and through the CLI).
+#[cfg(target_arch = "wasm32")]
+#[wasm_bindgen_test::wasm_bindgen_test]
+fn tampered_bundles_are_refused_by_from_bundle_naming_the_file() {
+    common::tamper::every_flipped_byte_is_refused_naming_the_file();
+}
+
 tests! {
     fn streamed_predictions_equal_a_full_recompute_and_the_committed_hash() {
         let report = common::check_pipeline();

@@ -74,6 +74,11 @@ fn message(e: JsValue) -> String {
 }
 
 #[wasm_bindgen_test]
+fn tampered_bundles_are_refused_by_from_bundle_naming_the_file() {
+    common::tamper::every_flipped_byte_is_refused_naming_the_file();
+}
+
+#[wasm_bindgen_test]
 fn errors_become_js_exceptions_with_their_message() {
     let ctx = canvas(10, 10);
     let e = api::draw_path(&ctx, &[1.0, 2.0, 3.0], "truth", 1.0)

@@ -2,6 +2,9 @@
 
 #![allow(dead_code)]
 
+#[cfg(target_arch = "wasm32")]
+pub mod tamper;
+
 use sutureformer_bundle::{Bundle, FILES, KINEMATIC_FILE};
 use sutureformer_core::geometry::{FrameSize, PixelPoint, Point};
 use sutureformer_core::model::Runtime;
