@@ -36,7 +36,7 @@ MODELS=(
   "paper-kf3|1|$TRAIN --preset paper-kf3"
   "no-cql-kf6|1|$TRAIN --preset ours-kf6 --ablation no-cql"
   "bc-kf6|1|$TRAIN --preset ours-kf6 --ablation bc"
-  "no-vision-kf6|1|$TRAIN --preset ours-kf6 --ablation no-vision"
+  "no-vision-kf6|1|$TRAIN --preset ours2-kf6 --ablation no-vision"
   "bc-regress-kf6|1|$TRAIN --preset ours2-kf6 --ablation bc-regress"
   "bc-regress-kf3|1|$TRAIN --preset ours-kf3 --ablation bc-regress --set regress_detach=false"
   "student-kf6|1|$TRAIN --preset student-regress-kf6"
