@@ -13,6 +13,7 @@
 use libfuzzer_sys::fuzz_target;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
+use sutureformer_core::guide::Guide;
 use sutureformer_core::model::{Architecture, Model, Runtime};
 use sutureformer_core::rollout::predict;
 use sutureformer_fuzz::Input;
@@ -76,8 +77,9 @@ fuzz_target!(|data: &[u8]| {
         &mut rt,
         &images,
         &observed,
+        &[false; 3],
         frame,
-        Extrapolator::Quadratic,
+        &Guide::Extrapolator(Extrapolator::Quadratic),
         &mut z,
         &mut goals,
         &mut positions,

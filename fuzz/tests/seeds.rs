@@ -7,6 +7,7 @@ use sutureformer::dataset::{Label, Trajectory, TrajectoryId};
 use sutureformer::prepare::{FrameSource, PngFrames};
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
+use sutureformer_core::guide::Guide;
 use sutureformer_core::model::{Model, Runtime};
 use sutureformer_core::rollout::predict;
 use sutureformer_fuzz::Input;
@@ -42,8 +43,9 @@ fn weights_seed_loads() {
         &mut Runtime::new(&model, &mut scratch),
         &images,
         &observed,
+        &[true, false, true],
         FrameSize::new(64, 48).unwrap(),
-        Extrapolator::Quadratic,
+        &Guide::Extrapolator(Extrapolator::Quadratic),
         &mut z,
         &mut goals,
         &mut positions,
