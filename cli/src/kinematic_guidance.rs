@@ -188,11 +188,6 @@ impl KinematicGuidance {
         }
     }
 
-    /// Whether a row of `patient` is guided out of fold.
-    pub fn is_out_of_fold(&self, patient: &str) -> bool {
-        self.patient_fold.contains_key(patient)
-    }
-
     /// The full-train weights file.
     pub fn full(&self) -> &[u8] {
         &self.full

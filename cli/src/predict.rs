@@ -415,10 +415,6 @@ pub fn predict(
         model: name.clone(),
         source,
     })?;
-    let guide = bundle.guide().map_err(|source| PredictError::Bundle {
-        model: name.clone(),
-        source,
-    })?;
     let frame = traj.frame;
     let track = track_of(source);
     let (n_obs, n_pred) = (split.n_obs, split.n_pred);
@@ -434,6 +430,10 @@ pub fn predict(
                 "streams with the native runtime only; drop --backend onnx".to_string(),
             ));
         }
+        let guide = bundle.guide().map_err(|source| PredictError::Bundle {
+            model: name.clone(),
+            source,
+        })?;
         let (steps, seconds) = stream(source, &track, &model, &guide)?;
         model_seconds = seconds;
         live = steps;
