@@ -31,14 +31,14 @@ DISTILL=$ROOT/models/train/distill.py
 # name | stage | command (relative to the shard folder $T and the run folder $R)
 MODELS=(
   "teacher-kf6|1|$TRAIN --preset ours2-kf6"
-  "teacher-kf3|1|$TRAIN --preset ours-kf3"
+  "teacher-kf3|1|$TRAIN --preset ours2-kf3"
   "paper-kf6|1|$TRAIN --preset paper-kf6"
   "paper-kf3|1|$TRAIN --preset paper-kf3"
   "no-cql-kf6|1|$TRAIN --preset ours-kf6 --ablation no-cql"
   "bc-kf6|1|$TRAIN --preset ours-kf6 --ablation bc"
   "no-vision-kf6|1|$TRAIN --preset ours2-kf6 --ablation no-vision"
   "bc-regress-kf6|1|$TRAIN --preset ours2-kf6 --ablation bc-regress"
-  "bc-regress-kf3|1|$TRAIN --preset ours-kf3 --ablation bc-regress --set regress_detach=false"
+  "bc-regress-kf3|1|$TRAIN --preset ours2-kf3 --ablation bc-regress"
   "student-kf6|1|$TRAIN --preset student-regress-kf6"
   "student-kf3|2|$DISTILL --preset student-kf3 --teacher $ROOT/models/teacher-kf3"
 )

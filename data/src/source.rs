@@ -14,8 +14,7 @@ use sutureformer_core::observe::{crop_rgb, window_to_chw};
 use sutureformer_synth::Clip;
 
 use crate::dataset::{Dataset, DatasetError, Trajectory, TrajectoryId, TrajectoryRef};
-use crate::embedded;
-use crate::synth;
+use crate::synthetic as synth;
 
 /// A clip that cannot be used, naming the file, trajectory or frame concerned.
 #[derive(Debug, thiserror::Error)]
@@ -137,17 +136,18 @@ fn synth_error(what: &str, e: impl std::fmt::Display) -> SourceError {
 }
 
 impl Source {
-    /// The embedded default clip ([`embedded::default_clip`]), labelled as `synth` labels
-    /// its trajectories (densified keyframes plus the rendered truth).
-    pub fn embedded() -> Result<Self, SourceError> {
+    /// A generated clip: trajectory `trajectory` of patient `patient` of the generator
+    /// seeded `seed` (the front ends' embedded default clip, `sutureformer-assets`),
+    /// labelled as `synth` labels its trajectories (densified keyframes plus the rendered
+    /// truth); its origin is [`Origin::Embedded`].
+    pub fn generated(clip: Clip, seed: u64, patient: u32, trajectory: u32) -> Result<Self, SourceError> {
         let what = "the embedded default clip";
-        let clip = embedded::default_clip().map_err(|e| synth_error(what, e))?;
         let [w, h] = clip.frame_size();
         let frame = FrameSize::new(w, h).map_err(|e| synth_error(what, e))?;
         let labels = synth::clip_labels(&clip, frame).map_err(|e| synth_error(what, e))?;
         let id = TrajectoryId {
-            patient: synth::patient_id(embedded::CLIP_PATIENT),
-            trajectory: synth::trajectory_id(embedded::CLIP_TRAJECTORY),
+            patient: synth::patient_id(patient),
+            trajectory: synth::trajectory_id(trajectory),
         };
         Ok(Self {
             trajectory: Trajectory {
@@ -157,9 +157,9 @@ impl Source {
                 labels,
             },
             origin: Origin::Embedded {
-                seed: embedded::CLIP_SEED,
-                patient: embedded::CLIP_PATIENT,
-                trajectory: embedded::CLIP_TRAJECTORY,
+                seed,
+                patient,
+                trajectory,
             },
             frames: Frames::Synth(Box::new(clip)),
         })

@@ -9,7 +9,7 @@ use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::Point;
 use sutureformer_core::split::Setting;
 
-use crate::dataset::{Dataset, DatasetError, write_json};
+use sutureformer_data::dataset::{Dataset, DatasetError, write_json};
 
 /// A baseline method: a non-learned extrapolator or the learned kinematic predictor.
 #[derive(Debug, Clone, Copy, PartialEq, Eq)]

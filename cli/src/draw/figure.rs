@@ -9,10 +9,11 @@ use rayon::prelude::*;
 use sutureformer_core::geometry::PixelPoint;
 use sutureformer_core::metrics::Protocol;
 
-use crate::atomic;
-use crate::overlay::{self, BASELINE, OBSERVED, PREDICTION, TRUTH};
-use crate::predict::{BASELINE as BASELINE_METHOD, Prediction};
-use crate::source::{Source, SourceError};
+use sutureformer_data::atomic;
+use sutureformer_data::source::{Source, SourceError};
+use sutureformer_eval::driver::{BASELINE as BASELINE_METHOD, Prediction};
+
+use crate::draw::overlay::{self, BASELINE, OBSERVED, PREDICTION, TRUTH};
 
 /// A figure or animation that cannot be made.
 #[derive(Debug, thiserror::Error)]

@@ -23,7 +23,11 @@ use sutureformer_core::model::{Model, Runtime, Stream};
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::rollout::{Encode, Policy, predict};
 
-use crate::bundle::{Bundle, BundleError};
+use std::path::PathBuf;
+
+use sutureformer_eval::bundle::{Bundle, BundleError};
+
+use crate::error::Error;
 
 /// Options of a bench run.
 #[derive(Debug, Clone, Copy)]
@@ -190,7 +194,7 @@ fn chains<const L: usize, const N: usize>() -> f64 {
 }
 
 /// Runs every measurement on `bundle`.
-pub fn run(bundle: &Bundle, options: Options) -> Result<Report, BundleError> {
+pub fn measure(bundle: &Bundle, options: Options) -> Result<Report, BundleError> {
     let model = bundle.native()?;
     let mut onnx = bundle.onnx()?;
     let (t, p, n) = (
@@ -368,4 +372,51 @@ impl Report {
         }
         out
     }
+}
+
+/// Output formats of `bench`.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+pub enum BenchFormat {
+    /// A Markdown table.
+    Table,
+    /// One JSON object.
+    Json,
+}
+
+/// The arguments of `sutureformer bench`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Model bundle folder (model.json, weights.safetensors, encoder.onnx, policy.onnx).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// Observed frames T per clip.
+    #[arg(long, default_value_t = 16)]
+    pub frames: usize,
+    /// Predicted steps P of the whole-clip prediction.
+    #[arg(long, default_value_t = 16)]
+    pub predict: usize,
+    /// Timed runs per figure.
+    #[arg(long, default_value_t = 9)]
+    pub repeats: usize,
+    /// Output format.
+    #[arg(long, value_enum, default_value_t = BenchFormat::Table)]
+    pub format: BenchFormat,
+}
+
+/// Opens the bundle, measures and prints the report.
+pub fn run(args: &Args) -> Result<(), Error> {
+    let bundle = Bundle::open(&args.model)?;
+    let report = measure(
+        &bundle,
+        Options {
+            frames: args.frames,
+            predict: args.predict,
+            repeats: args.repeats,
+        },
+    )?;
+    match args.format {
+        BenchFormat::Table => print!("{}", report.table()),
+        BenchFormat::Json => println!("{}", serde_json::to_string(&report)?),
+    }
+    Ok(())
 }

@@ -20,17 +20,15 @@ use std::path::{Path, PathBuf};
 use image::RgbImage;
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
-use sutureformer_core::annotate::Keyframe;
-use sutureformer_core::geometry::{FrameSize, PixelPoint};
+use sutureformer_core::geometry::FrameSize;
 use sutureformer_synth::{Clip, Generator, SceneConfig};
 
 use crate::atomic::write_atomic;
 use crate::dataset::{
-    DatasetError, Label, MANIFEST, Manifest, Splits, TrajectoryId, labels_file_name, write_json,
+    DatasetError, MANIFEST, Manifest, Splits, TrajectoryId, labels_file_name, write_json,
     write_labels,
 };
-use crate::densify::densify_labels;
-use crate::overlay;
+pub use crate::keyframes::clip_labels;
 
 /// The generator name recorded in `dataset.json`.
 pub const GENERATOR: &str = "sutureformer-synth";
@@ -68,12 +66,36 @@ pub enum SynthError {
 }
 
 /// Whether to write frame images.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Frames {
     /// Labels only; frames are re-rendered on demand from `dataset.json`.
     None,
     /// Real PNG frames next to the labels.
     Png,
+}
+
+impl Frames {
+    /// Every value's name, as the command line spells it.
+    pub const NAMES: &[&str] = &["none", "png"];
+
+    /// Its name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Frames::None => "none",
+            Frames::Png => "png",
+        }
+    }
+}
+
+impl std::str::FromStr for Frames {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        [Frames::None, Frames::Png]
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| format!("{s:?}: expected one of {}", Self::NAMES.join(", ")))
+    }
 }
 
 /// The `generator` entry of `dataset.json`.
@@ -213,26 +235,6 @@ pub fn generator_of(manifest: &Manifest) -> Option<Result<Generator, SynthError>
         ))));
     }
     Some(Generator::new(info.config, info.seed).map_err(|e| SynthError::Config(e.to_string())))
-}
-
-/// The labels of a clip: core's densification of its keyframes plus the rendered truth.
-pub fn clip_labels(clip: &Clip, frame: FrameSize) -> Result<Vec<Label>, sutureformer_core::Error> {
-    let keys: Vec<Keyframe> = clip
-        .keyframes()
-        .iter()
-        .map(|k| Keyframe {
-            frame_index: k.frame,
-            x: k.x,
-            y: k.y,
-        })
-        .collect();
-    let mut labels = densify_labels(frame, &keys)?;
-    for l in &mut labels {
-        let f = l.frame_index.unwrap_or(0);
-        l.truth = clip.tip(f);
-        l.tip_visible = clip.tip_visible(f);
-    }
-    Ok(labels)
 }
 
 /// The scene parameters of a clip as a flat JSON object, keys in
@@ -392,70 +394,3 @@ fn trajectory(
     Ok(true)
 }
 
-/// Writes `n` preview frames with the annotated paths drawn (dense labels green, true tip
-/// path white, keyframes yellow, current tip red) and a contact sheet of them into
-/// `<out>/preview/`; returns the contact sheet's path.
-pub fn preview(options: &Options, n: usize) -> Result<PathBuf, SynthError> {
-    let generator = Generator::new(options.config, options.seed)
-        .map_err(|e| SynthError::Config(e.to_string()))?;
-    let frame = FrameSize::new(options.config.width, options.config.height)
-        .map_err(|e| SynthError::Config(e.to_string()))?;
-    let dir = options.out.join("preview");
-    let total = (options.patients * options.trajectories_per_patient) as usize;
-    let n = n.min(total);
-    let picks: Vec<(u32, u32, usize)> = (0..n)
-        .map(|i| {
-            let k = (i * total / n.max(1)) as u32;
-            (
-                k / options.trajectories_per_patient,
-                k % options.trajectories_per_patient,
-                i,
-            )
-        })
-        .collect();
-    let images = picks
-        .par_iter()
-        .map(|&(p, t, i)| {
-            let clip = generator.clip(p, t);
-            let err = |message: String| SynthError::Generate {
-                trajectory: format!("{}/{}", patient_id(p), trajectory_id(t)),
-                message,
-            };
-            let labels = clip_labels(&clip, frame).map_err(|e| err(e.to_string()))?;
-            // Show a frame a little after the middle keyframe: the needle in the bite.
-            let keys = clip.keyframes();
-            let f = keys[3 + i % 3].frame;
-            let mut img = render_image(&clip, f).map_err(|e| err(e.to_string()))?;
-            let dense: Vec<PixelPoint> = labels
-                .iter()
-                .map(|l| PixelPoint::new(l.x as f64, l.y as f64))
-                .collect();
-            let truth: Vec<PixelPoint> = labels
-                .iter()
-                .filter_map(|l| l.truth.map(|[x, y]| PixelPoint::new(x, y)))
-                .collect();
-            overlay::path(&mut img, &truth, image::Rgb([240, 240, 240]), 1);
-            overlay::path(&mut img, &dense, overlay::TRUTH, 3);
-            for k in &keys {
-                overlay::dot(&mut img, PixelPoint::new(k.x, k.y), overlay::OBSERVED, 6);
-            }
-            if let Some([x, y]) = clip.tip(f) {
-                overlay::dot(&mut img, PixelPoint::new(x, y), overlay::PREDICTION, 4);
-            }
-            write_png(&dir.join(format!("sample-{i:02}.png")), &img)?;
-            Ok(img)
-        })
-        .collect::<Result<Vec<RgbImage>, SynthError>>()?;
-    let cols = 4.min(n.max(1)) as u32;
-    let rows = n.div_ceil(cols as usize).max(1) as u32;
-    let (tw, th) = (frame.width() / 4, frame.height() / 4);
-    let mut sheet = RgbImage::new(cols * tw, rows * th);
-    for (i, img) in images.iter().enumerate() {
-        let small = image::imageops::resize(img, tw, th, image::imageops::FilterType::Triangle);
-        let (c, r) = (i as u32 % cols, i as u32 / cols);
-        image::imageops::replace(&mut sheet, &small, i64::from(c * tw), i64::from(r * th));
-    }
-    let sheet_path = dir.join("contact-sheet.png");
-    write_png(&sheet_path, &sheet)?;
-    Ok(sheet_path)
-}

@@ -1,4 +1,5 @@
-//! `sutureformer predict`: one clip in, the predicted needle-tip path out (method.md §6),
+//! The per-trajectory prediction driver that `predict`, `render` and the streaming
+//! front ends share: one clip in, a bundle's predicted needle-tip path out (method.md §6),
 //! with the quadratic baseline and the trajectory's metrics (§10).
 //!
 //! The observation ends on the setting's K-th keyframe (§2); each observed frame's input is
@@ -11,10 +12,8 @@
 //! to that frame only, to the end of the clip. Its prediction at the K-th keyframe is the
 //! ordinary one: a stream's `z_ctx` equals a full encode bit for bit.
 
-use std::path::PathBuf;
 use std::time::Instant;
 
-use rayon::prelude::*;
 use serde::Serialize;
 use sutureformer_bundle::Bundle;
 use sutureformer_core::extrapolate::Extrapolator;
@@ -22,11 +21,13 @@ use sutureformer_core::geometry::{FrameSize, PixelPoint, Point};
 use sutureformer_core::guide::Guide;
 use sutureformer_core::metrics::{self, Protocol, Scores};
 use sutureformer_core::model::{Model, Runtime, Stream, kept_frame};
-use sutureformer_core::observe::{GuidanceMode, Track, observation};
+use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::rollout::{self, Encode, Policy};
 use sutureformer_core::split::Setting;
 
-use crate::source::{Source, SourceError};
+use sutureformer_data::source::{Source, SourceError};
+
+use crate::observations::{Labelled, observations};
 
 /// The blue path of the figure: the reference extrapolator.
 pub const BASELINE: Extrapolator = Extrapolator::Quadratic;
@@ -35,7 +36,7 @@ pub const BASELINE: Extrapolator = Extrapolator::Quadratic;
 pub const LIVE_FIRST_FRAME: usize = 2;
 
 /// Which runtime runs the model.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum, Serialize)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, Serialize)]
 #[serde(rename_all = "lowercase")]
 pub enum Backend {
     /// core's native runtime (`weights.safetensors`).
@@ -43,6 +44,30 @@ pub enum Backend {
     Native,
     /// tract on the bundle's `encoder.onnx` and `policy.onnx`.
     Onnx,
+}
+
+impl Backend {
+    /// Every value's name, as the command line spells it.
+    pub const NAMES: &[&str] = &["native", "onnx"];
+
+    /// Its name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Backend::Native => "native",
+            Backend::Onnx => "onnx",
+        }
+    }
+}
+
+impl std::str::FromStr for Backend {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        [Backend::Native, Backend::Onnx]
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| format!("{s:?}: expected one of {}", Self::NAMES.join(", ")))
+    }
 }
 
 /// A prediction that cannot be made, naming what is wrong.
@@ -127,6 +152,11 @@ pub struct ModelInfo {
 }
 
 impl ModelInfo {
+    /// The backend's name.
+    pub fn backend_name(&self) -> &'static str {
+        self.backend.name()
+    }
+
     /// The record of `bundle` run on `backend`.
     pub fn of(bundle: &Bundle, backend: Backend) -> Self {
         let m = bundle.manifest();
@@ -240,32 +270,8 @@ fn runtime_error<'a, E: std::fmt::Display>(
     }
 }
 
-/// The labelled track of a clip: integer pixels, confidences and normalised points.
-struct Labelled {
-    pixels: Vec<(i64, i64)>,
-    confidence: Vec<f32>,
-    normalized: Vec<Point>,
-    is_keyframe: Vec<bool>,
-}
-
-fn track_of(source: &Source) -> Labelled {
-    let t = &source.trajectory;
-    let pixels: Vec<(i64, i64)> = t.labels.iter().map(|l| (l.x, l.y)).collect();
-    Labelled {
-        confidence: t.labels.iter().map(|l| l.confidence as f32).collect(),
-        is_keyframe: t.labels.iter().map(|l| l.is_keyframe).collect(),
-        normalized: pixels
-            .iter()
-            .map(|&(x, y)| t.frame.to_normalized(PixelPoint::new(x as f64, y as f64)))
-            .collect(),
-        pixels,
-    }
-}
-
-/// The `[T, 4, S, S]` observation of frames `0..n_obs` (only `frames`' entries are
-/// filled; the rest stay zero): each frame's crop around its tip and its guidance channel
-/// drawn from the track's points `0..n_obs` in `mode`.
-fn observations(
+/// [`observations`] of a clip, its crops cut from [`Source::crop`].
+fn clip_observations(
     source: &Source,
     track: &Labelled,
     n_obs: usize,
@@ -273,23 +279,16 @@ fn observations(
     mode: GuidanceMode,
     crop: usize,
 ) -> Result<Vec<f32>, PredictError> {
-    let plane = 4 * crop * crop;
-    let mut images = vec![0.0f32; n_obs * plane];
-    let t = Track {
-        points: &track.pixels[..n_obs],
-        confidence: &track.confidence[..n_obs],
-    };
-    let mut chunks: Vec<(usize, &mut [f32])> = images.chunks_exact_mut(plane).enumerate().collect();
-    chunks.retain(|(k, _)| frames.contains(k));
-    chunks.into_par_iter().try_for_each_init(
-        || (vec![0u8; 3 * crop * crop], Vec::new()),
-        |(rgb, window), (k, out)| -> Result<(), PredictError> {
-            source.crop(k, track.pixels[k], crop, window, rgb)?;
-            observation(rgb, t, k, mode, crop, out)
-                .map_err(runtime_error(source, "the observation"))
-        },
-    )?;
-    Ok(images)
+    let mut window = Vec::new();
+    observations(
+        track,
+        n_obs,
+        frames,
+        mode,
+        crop,
+        |k, tip, rgb| Ok(source.crop(k, tip, crop, &mut window, rgb)?),
+        runtime_error(source, "the observation"),
+    )
 }
 
 /// What a bundle's model is fed for one prediction of a clip under the bundle's setting:
@@ -331,12 +330,12 @@ pub fn model_inputs(source: &Source, bundle: &Bundle) -> Result<ModelInputs, Pre
         model: name(),
         source,
     })?;
-    let track = track_of(source);
+    let track = Labelled::of(&source.trajectory);
     let n_obs = split.n_obs;
     let kept: Vec<usize> = (0..n_obs)
         .filter(|&k| kept_frame(k, n_obs, model.obs_stride()))
         .collect();
-    let images = observations(source, &track, n_obs, &kept, model.guidance(), model.crop())?;
+    let images = clip_observations(source, &track, n_obs, &kept, model.guidance(), model.crop())?;
     let observed = track.normalized[..n_obs].to_vec();
     let is_keyframe = track.is_keyframe[..n_obs].to_vec();
     let mut goals = vec![Point::default(); split.n_pred];
@@ -416,7 +415,7 @@ pub fn predict(
         source,
     })?;
     let frame = traj.frame;
-    let track = track_of(source);
+    let track = Labelled::of(&source.trajectory);
     let (n_obs, n_pred) = (split.n_obs, split.n_pred);
     let observed_norm = &track.normalized[..n_obs];
     let baseline =
@@ -507,7 +506,7 @@ fn stream(
     let every: Vec<usize> = (0..n).collect();
     // In causal mode frame t draws the points 0..=t whatever the observation's length,
     // so one pass over the whole clip gives every frame's input.
-    let images = observations(source, track, n, &every, GuidanceMode::Causal, crop)?;
+    let images = clip_observations(source, track, n, &every, GuidanceMode::Causal, crop)?;
     let start = Instant::now();
     let err = runtime_error(source, "the stream");
     let mut memory = vec![0.0f32; model.stream_len(n)];
@@ -551,353 +550,3 @@ fn stream(
     Ok((steps, start.elapsed().as_secs_f64()))
 }
 
-/// One point of a path in `prediction.json`.
-#[derive(Debug, Clone, Copy, PartialEq, Serialize)]
-pub struct PathPoint {
-    /// Frame index within the clip (0-based).
-    pub frame: usize,
-    /// Pixels, x to the right.
-    pub x: f64,
-    /// Pixels, y down.
-    pub y: f64,
-}
-
-fn path_points(first: usize, points: &[PixelPoint]) -> Vec<PathPoint> {
-    points
-        .iter()
-        .enumerate()
-        .map(|(i, p)| PathPoint {
-            frame: first + i,
-            x: p.x,
-            y: p.y,
-        })
-        .collect()
-}
-
-/// The clip, as recorded in `prediction.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct ClipInfo {
-    /// Where it came from, in words.
-    pub origin: String,
-    /// Its trajectory id.
-    pub id: String,
-    /// Frame width, pixels.
-    pub frame_width: u32,
-    /// Frame height, pixels.
-    pub frame_height: u32,
-    /// Frames in the clip.
-    pub frames: usize,
-}
-
-/// A live-mode prediction in `prediction.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct LiveOut {
-    /// The last observed frame.
-    pub frame: usize,
-    /// The model's prediction of the following frames.
-    pub predicted: Vec<PathPoint>,
-    /// The baseline's.
-    pub baseline: Vec<PathPoint>,
-}
-
-/// The contents of `prediction.json`.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Document {
-    /// The model.
-    pub model: ModelInfo,
-    /// Whether the model is a random-weight stand-in (a golden bundle).
-    pub stand_in: bool,
-    /// The setting.
-    pub setting: String,
-    /// The clip.
-    pub clip: ClipInfo,
-    /// Observed path, frames `0..n_obs`.
-    pub observed: Vec<PathPoint>,
-    /// The model's prediction, frames `n_obs..`.
-    pub predicted: Vec<PathPoint>,
-    /// The true path (the annotation) of the predicted frames.
-    pub truth: Vec<PathPoint>,
-    /// Frames of `truth` that are keyframes (the keyframe protocol scores these).
-    pub keyframes: Vec<usize>,
-    /// The baseline's name.
-    pub baseline_method: String,
-    /// The baseline's prediction.
-    pub baseline: Vec<PathPoint>,
-    /// Scores under the keyframe protocol (method.md §10).
-    pub keyframe: Option<Comparison>,
-    /// Scores under the dense protocol.
-    pub dense: Option<Comparison>,
-    /// Live mode: the prediction after every frame from the third on.
-    #[serde(skip_serializing_if = "Vec::is_empty")]
-    pub live: Vec<LiveOut>,
-    /// Seconds spent in the model.
-    pub model_seconds: f64,
-}
-
-impl Document {
-    /// The document of a prediction on `source`.
-    pub fn new(source: &Source, p: &Prediction, stand_in: bool) -> Self {
-        let n_obs = p.n_obs();
-        Self {
-            model: p.model.clone(),
-            stand_in,
-            setting: p.setting.to_string(),
-            clip: ClipInfo {
-                origin: source.origin.to_string(),
-                id: source.trajectory.id.to_string(),
-                frame_width: p.frame.width(),
-                frame_height: p.frame.height(),
-                frames: source.len(),
-            },
-            observed: path_points(0, &p.observed),
-            predicted: path_points(n_obs, &p.predicted),
-            truth: path_points(n_obs, &p.truth),
-            keyframes: p
-                .is_keyframe
-                .iter()
-                .enumerate()
-                .filter(|(_, k)| **k)
-                .map(|(i, _)| n_obs + i)
-                .collect(),
-            baseline_method: BASELINE.to_string(),
-            baseline: path_points(n_obs, &p.baseline),
-            keyframe: p.compare(Protocol::Keyframe),
-            dense: p.compare(Protocol::Dense),
-            live: p
-                .live
-                .iter()
-                .map(|s| LiveOut {
-                    frame: s.frame,
-                    predicted: path_points(s.frame + 1, &s.predicted),
-                    baseline: path_points(s.frame + 1, &s.baseline),
-                })
-                .collect(),
-            model_seconds: p.model_seconds,
-        }
-    }
-}
-
-/// How `predict` prints its summary.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum SummaryFormat {
-    /// Lines for a person.
-    #[default]
-    Text,
-    /// One JSON object.
-    Json,
-}
-
-fn parse_setting(s: &str) -> Result<Setting, String> {
-    s.parse()
-        .map_err(|e: sutureformer_core::Error| e.to_string())
-}
-
-/// The arguments of `sutureformer predict`.
-#[derive(Debug, Clone, clap::Args)]
-pub struct Args {
-    /// Output folder: prediction.json, overlay.png and clip.gif.
-    #[arg(long, default_value = "sutureformer-out")]
-    pub out: PathBuf,
-    /// Dataset root in the reference layout (with --trajectory); default: the embedded
-    /// synthetic clip.
-    #[arg(long, requires = "trajectory", conflicts_with_all = ["frames", "labels"])]
-    pub data: Option<PathBuf>,
-    /// The dataset's trajectory, <patient>/<trajectory>.
-    #[arg(long, requires = "data")]
-    pub trajectory: Option<String>,
-    /// Frame size WxH for a dataset that records it nowhere.
-    #[arg(long, requires = "data", value_parser = crate::dataset::parse_frame_size)]
-    pub frame_size: Option<FrameSize>,
-    /// A loose clip's folder of PNG or JPEG frames (with --labels).
-    #[arg(long, requires = "labels")]
-    pub frames: Option<PathBuf>,
-    /// The loose clip's labels file (reference format; frame_file relative to --frames).
-    #[arg(long, requires = "frames")]
-    pub labels: Option<PathBuf>,
-    /// Model bundle folder; default: the bundle compiled into this binary (the trained
-    /// kf6 student, models/student-kf6).
-    #[arg(long)]
-    pub model: Option<PathBuf>,
-    /// The runtime.
-    #[arg(long, value_enum, default_value_t = Backend::Native)]
-    pub backend: Backend,
-    /// Evaluation setting (kf6 or kf3); default: the model's. Must be the model's.
-    #[arg(long, value_parser = parse_setting)]
-    pub setting: Option<Setting>,
-    /// Predict after every frame from the third on (streaming; causal models, native
-    /// runtime), so clip.gif shows the prediction moving.
-    #[arg(long)]
-    pub live: bool,
-    /// How to print the summary.
-    #[arg(long, value_enum, default_value_t = SummaryFormat::Text)]
-    pub format: SummaryFormat,
-}
-
-/// What `predict` prints.
-#[derive(Debug, Clone, PartialEq, Serialize)]
-pub struct Summary {
-    /// The model.
-    pub model: ModelInfo,
-    /// Whether it is a random-weight stand-in.
-    pub stand_in: bool,
-    /// The setting.
-    pub setting: String,
-    /// The clip.
-    pub clip: ClipInfo,
-    /// Observed frames.
-    pub n_obs: usize,
-    /// Predicted frames.
-    pub n_pred: usize,
-    /// Keyframe-protocol scores.
-    pub keyframe: Option<Comparison>,
-    /// Dense-protocol scores.
-    pub dense: Option<Comparison>,
-    /// Files written.
-    pub files: Vec<PathBuf>,
-    /// Seconds in the model.
-    pub model_seconds: f64,
-    /// Seconds for the whole command.
-    pub total_seconds: f64,
-}
-
-/// The names of the files `predict` writes.
-pub const OUTPUTS: [&str; 3] = ["prediction.json", "overlay.png", "clip.gif"];
-
-/// Runs `sutureformer predict`: the prediction, its three files, the summary.
-pub fn run(args: &Args) -> Result<Summary, Box<dyn std::error::Error>> {
-    let start = Instant::now();
-    let source = match (&args.data, &args.trajectory, &args.frames, &args.labels) {
-        (Some(data), Some(id), _, _) => {
-            let mut dataset = crate::dataset::Dataset::open(data, None)?;
-            if let Some(f) = args.frame_size {
-                dataset = dataset.with_frame_size(f)?;
-            }
-            Source::from_dataset(&dataset, id)?
-        }
-        (_, _, Some(frames), Some(labels)) => Source::loose(frames, labels)?,
-        _ => Source::embedded()?,
-    };
-    let folder;
-    let embedded;
-    let bundle: &Bundle = match &args.model {
-        Some(dir) => {
-            folder = crate::bundle::Bundle::open(dir)?;
-            &folder
-        }
-        None => {
-            embedded = crate::embedded::default_model().map_err(|source| PredictError::Bundle {
-                model: "embedded".to_string(),
-                source,
-            })?;
-            &embedded
-        }
-    };
-    let stand_in = crate::embedded::is_stand_in(bundle);
-    let options = Options {
-        setting: args.setting,
-        backend: args.backend,
-        live: args.live,
-    };
-    let p = predict(&source, bundle, &options)?;
-    let doc = Document::new(&source, &p, stand_in);
-    let files: Vec<PathBuf> = OUTPUTS.iter().map(|f| args.out.join(f)).collect();
-    crate::dataset::write_json(&files[0], &doc)?;
-    let mut footer = vec![format!(
-        "{} | {} | {}, {} runtime | frame {} of {}",
-        source.trajectory.id,
-        p.setting,
-        p.model.name,
-        p.model.backend_name(),
-        p.n_obs(),
-        source.len()
-    )];
-    if stand_in {
-        footer.push("stand-in model: random weights, not trained".to_string());
-    }
-    let img = crate::figure::overlay_image(&source, &p, &footer)?;
-    crate::figure::write_png(&files[1], &img)?;
-    crate::figure::write_gif(&files[2], &source, &p)?;
-    Ok(Summary {
-        model: doc.model,
-        stand_in,
-        setting: doc.setting,
-        clip: doc.clip,
-        n_obs: p.n_obs(),
-        n_pred: p.predicted.len(),
-        keyframe: doc.keyframe,
-        dense: doc.dense,
-        files,
-        model_seconds: p.model_seconds,
-        total_seconds: start.elapsed().as_secs_f64(),
-    })
-}
-
-impl ModelInfo {
-    /// The backend's name.
-    pub fn backend_name(&self) -> &'static str {
-        match self.backend {
-            Backend::Native => "native",
-            Backend::Onnx => "onnx",
-        }
-    }
-}
-
-impl Summary {
-    /// The summary for a person.
-    pub fn text(&self) -> String {
-        use std::fmt::Write;
-        let mut s = String::new();
-        let _ = writeln!(
-            s,
-            "clip: {} ({}, {}x{}, {} frames)",
-            self.clip.origin,
-            self.clip.id,
-            self.clip.frame_width,
-            self.clip.frame_height,
-            self.clip.frames
-        );
-        let _ = writeln!(
-            s,
-            "model: {} ({}, {} guidance, {} extrapolator, {} runtime)",
-            self.model.name,
-            self.model.setting,
-            self.model.guidance_mode,
-            self.model.extrapolator,
-            self.model.backend_name()
-        );
-        if self.stand_in {
-            let _ = writeln!(
-                s,
-                "  note: a stand-in with random weights until the trained student is bundled; its path means nothing"
-            );
-        }
-        let _ = writeln!(
-            s,
-            "observed frames 0..={}, predicted {} frames ({})",
-            self.n_obs.saturating_sub(1),
-            self.n_pred,
-            self.setting
-        );
-        if let Some(k) = &self.keyframe {
-            let fd = |v: Option<f64>| v.map_or("-".to_string(), |x| format!("{x:.1}"));
-            let _ = writeln!(s, "keyframe protocol   ADE px   FDE px    FD px");
-            for (name, sc) in [("model", k.model), ("quadratic", k.baseline)] {
-                let _ = writeln!(
-                    s,
-                    "  {name:<17} {:>6.1}   {:>6.1}   {:>6}",
-                    sc.ade,
-                    sc.fde,
-                    fd(sc.fd)
-                );
-            }
-        }
-        let names: Vec<String> = self.files.iter().map(|f| f.display().to_string()).collect();
-        let _ = writeln!(s, "wrote {}", names.join(", "));
-        let _ = writeln!(
-            s,
-            "time: {:.2} s (model {:.3} s)",
-            self.total_seconds, self.model_seconds
-        );
-        s
-    }
-}

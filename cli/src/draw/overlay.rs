@@ -5,14 +5,16 @@ use image::{Rgb, RgbImage};
 use imageproc::drawing::{draw_filled_circle_mut, draw_hollow_circle_mut, draw_line_segment_mut};
 use sutureformer_core::geometry::PixelPoint;
 
-/// Observed path colour.
-pub const OBSERVED: Rgb<u8> = Rgb([255, 221, 0]);
+use sutureformer_assets::PathKind;
+
+/// Observed path colour (the palette of `sutureformer-assets`, which the page shares).
+pub const OBSERVED: Rgb<u8> = Rgb(PathKind::Observed.rgb());
 /// Ground-truth colour.
-pub const TRUTH: Rgb<u8> = Rgb([40, 220, 60]);
+pub const TRUTH: Rgb<u8> = Rgb(PathKind::Truth.rgb());
 /// Prediction colour.
-pub const PREDICTION: Rgb<u8> = Rgb([235, 40, 40]);
+pub const PREDICTION: Rgb<u8> = Rgb(PathKind::Prediction.rgb());
 /// Baseline colour.
-pub const BASELINE: Rgb<u8> = Rgb([40, 120, 255]);
+pub const BASELINE: Rgb<u8> = Rgb(PathKind::Baseline.rgb());
 
 /// Draws a polyline `width` pixels thick (approximately: parallel offsets).
 pub fn path(img: &mut RgbImage, points: &[PixelPoint], colour: Rgb<u8>, width: u32) {

@@ -32,8 +32,8 @@ use sutureformer_core::metrics::{self, Aggregate, Protocol};
 use sutureformer_core::split::Setting;
 
 use crate::baseline::BaselineOutput;
-use crate::dataset::{Dataset, DatasetError, TrajectoryRef};
-use crate::synth::SCENE_FILE;
+use sutureformer_data::dataset::{Dataset, DatasetError, TrajectoryRef};
+use sutureformer_data::synthetic::SCENE_FILE;
 
 /// Anchors of the fitted layout: the future at every twelfth of the horizon.
 pub const ANCHORS: usize = 12;

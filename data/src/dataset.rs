@@ -26,6 +26,8 @@ use sutureformer_core::geometry::{FrameSize, PixelPoint};
 use sutureformer_core::split::{Setting, Skip, Split, split};
 
 use crate::atomic::{WriteError, write_atomic};
+pub use crate::labels::Label;
+use crate::labels::{self, Document, LabelsError};
 
 /// The name of the optional dataset manifest in the root folder.
 pub const MANIFEST: &str = "dataset.json";
@@ -216,27 +218,6 @@ impl std::fmt::Display for TrajectoryId {
     }
 }
 
-/// One labels entry (one video frame).
-#[derive(Debug, Clone, PartialEq)]
-pub struct Label {
-    /// Frame image, relative to the trajectory folder.
-    pub frame_file: String,
-    /// Annotated tip column (integer pixel).
-    pub x: i64,
-    /// Annotated tip row (integer pixel).
-    pub y: i64,
-    /// Whether this is an expert keyframe.
-    pub is_keyframe: bool,
-    /// 1.0 on keyframes, 0.45..0.9 on interpolated frames.
-    pub confidence: f64,
-    /// Video frame number, when the file records it.
-    pub frame_index: Option<u32>,
-    /// Rendered tip position (synthetic data only).
-    pub truth: Option<[f64; 2]>,
-    /// Whether the tip is visible (synthetic data only).
-    pub tip_visible: Option<bool>,
-}
-
 /// A loaded, validated trajectory.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Trajectory {
@@ -304,32 +285,6 @@ fn conflict(first: String, a: FrameSize, second: String, b: FrameSize) -> Datase
         first_size: (a.width(), a.height()),
         second,
         second_size: (b.width(), b.height()),
-    }
-}
-
-/// A labels file's own `width`/`height`: both or neither, positive integers.
-fn labels_frame_size(doc: &Value, path: &Path) -> Result<Option<FrameSize>, DatasetError> {
-    let invalid = |message: String| DatasetError::Invalid {
-        path: path.to_path_buf(),
-        message,
-    };
-    let dim = |name: &str| -> Result<Option<u32>, DatasetError> {
-        match doc.get(name) {
-            None | Some(Value::Null) => Ok(None),
-            Some(v) => v
-                .as_u64()
-                .and_then(|n| u32::try_from(n).ok())
-                .map(Some)
-                .ok_or_else(|| invalid(format!("{name} is not a frame size in pixels (got {v})"))),
-        }
-    };
-    match (dim("width")?, dim("height")?) {
-        (Some(w), Some(h)) => FrameSize::new(w, h)
-            .map(Some)
-            .map_err(|e| invalid(e.to_string())),
-        (None, None) => Ok(None),
-        (Some(_), None) => Err(invalid("width without height".to_string())),
-        (None, Some(_)) => Err(invalid("height without width".to_string())),
     }
 }
 
@@ -526,38 +481,14 @@ impl Dataset {
     /// exist and be a PNG of the trajectory's frame size.
     pub fn load(&self, t: &TrajectoryRef, frames_needed: bool) -> Result<Trajectory, DatasetError> {
         let path = &t.labels_path;
-        let doc: Value = read_json(path)?;
-        let invalid = |message: String| DatasetError::Invalid {
+        let bytes = std::fs::read(path).map_err(|source| DatasetError::Io {
             path: path.clone(),
-            message,
-        };
-        let entries = doc
-            .get("labels")
-            .and_then(Value::as_array)
-            .ok_or_else(|| invalid("no \"labels\" array".to_string()))?;
-        let frame = self.frame_size(t, &doc, entries)?;
-        let mut labels = Vec::with_capacity(entries.len());
-        for (index, entry) in entries.iter().enumerate() {
-            let label = parse_label(entry, frame).map_err(|message| DatasetError::Entry {
-                path: path.clone(),
-                index,
-                message,
-            })?;
-            if let Some(prev) = labels.last() {
-                check_order(prev, &label).map_err(|message| DatasetError::Entry {
-                    path: path.clone(),
-                    index,
-                    message,
-                })?;
-            }
-            labels.push(label);
-        }
-        let keyframes = labels.iter().filter(|l| l.is_keyframe).count();
-        if keyframes < 2 {
-            return Err(invalid(format!(
-                "{keyframes} keyframes; a trajectory needs at least 2"
-            )));
-        }
+            source,
+        })?;
+        let at = |e: LabelsError| labels_error(path, e);
+        let doc = Document::parse(&bytes).map_err(at)?;
+        let frame = self.frame_size(t, &doc)?;
+        let labels = doc.labels(frame).map_err(at)?;
         if frames_needed {
             for (index, l) in labels.iter().enumerate() {
                 let frame_path = t.dir.join(&l.frame_file);
@@ -590,14 +521,9 @@ impl Dataset {
 
     /// A trajectory's frame size: its labels' own, else `dataset.json`'s, else the declared
     /// one, else its first PNG's; a declared size must agree with the source it meets.
-    fn frame_size(
-        &self,
-        t: &TrajectoryRef,
-        doc: &Value,
-        entries: &[Value],
-    ) -> Result<FrameSize, DatasetError> {
+    fn frame_size(&self, t: &TrajectoryRef, doc: &Document) -> Result<FrameSize, DatasetError> {
         let path = &t.labels_path;
-        if let Some(own) = labels_frame_size(doc, path)? {
+        if let Some(own) = doc.frame_size().map_err(|e| labels_error(path, e))? {
             match self.declared {
                 Some(d) if d != own => {
                     return Err(conflict(
@@ -614,10 +540,8 @@ impl Dataset {
             // `with_frame_size` checked the declared size against the manifest.
             return Ok(m);
         }
-        let first = entries
-            .first()
-            .and_then(|e| e.get("frame_file"))
-            .and_then(Value::as_str)
+        let first = doc
+            .first_frame_file()
             .map(|f| t.dir.join(f))
             .filter(|p| p.is_file());
         let png = match first {
@@ -648,6 +572,21 @@ impl Dataset {
     }
 }
 
+/// A labels file's error as a dataset error naming the file.
+fn labels_error(path: &Path, e: LabelsError) -> DatasetError {
+    let path = path.to_path_buf();
+    match e {
+        LabelsError::Json(source) => DatasetError::Json { path, source },
+        LabelsError::Entry { index, message } => DatasetError::Entry {
+            path,
+            index,
+            message,
+        },
+        LabelsError::File(message) => DatasetError::Invalid { path, message },
+        // `LabelsError` is non-exhaustive for other crates only.
+    }
+}
+
 /// The size of an image file, reading only its header.
 pub fn png_size(path: &Path) -> Result<(u32, u32), DatasetError> {
     image::ImageReader::open(path)
@@ -667,137 +606,11 @@ pub fn png_size(path: &Path) -> Result<(u32, u32), DatasetError> {
         })
 }
 
-fn integer_field(entry: &Value, name: &str) -> Result<i64, String> {
-    let v = entry
-        .get(name)
-        .ok_or_else(|| format!("{name} is missing"))?;
-    if let Some(i) = v.as_i64() {
-        return Ok(i);
-    }
-    // Integral floats (3.0, as numpy writes them) are integers too.
-    match v.as_f64() {
-        Some(f) if f.fract() == 0.0 && f.abs() < 9.0e15 => Ok(f as i64),
-        _ => Err(format!("{name} is not an integer (got {v})")),
-    }
-}
-
-fn parse_label(entry: &Value, frame: FrameSize) -> Result<Label, String> {
-    if !entry.is_object() {
-        return Err(format!("expected an object, got {entry}"));
-    }
-    let x = integer_field(entry, "pos_x")?;
-    let y = integer_field(entry, "pos_y")?;
-    if !(0..i64::from(frame.width())).contains(&x) || !(0..i64::from(frame.height())).contains(&y) {
-        return Err(format!(
-            "point ({x}, {y}) is outside the {}x{} frame",
-            frame.width(),
-            frame.height()
-        ));
-    }
-    let is_keyframe = entry
-        .get("is_keyframe")
-        .ok_or("is_keyframe is missing")?
-        .as_bool()
-        .ok_or("is_keyframe is not a boolean")?;
-    let confidence = entry
-        .get("confidence")
-        .ok_or("confidence is missing")?
-        .as_f64()
-        .ok_or("confidence is not a number")?;
-    if !(0.0..=1.0).contains(&confidence) {
-        return Err(format!("confidence {confidence} is outside [0, 1]"));
-    }
-    let frame_file = entry
-        .get("frame_file")
-        .ok_or("frame_file is missing")?
-        .as_str()
-        .ok_or("frame_file is not a string")?
-        .to_string();
-    let frame_index = match entry.get("frame_index") {
-        None | Some(Value::Null) => None,
-        Some(_) => {
-            let i = integer_field(entry, "frame_index")?;
-            Some(u32::try_from(i).map_err(|_| format!("frame_index {i} is out of range"))?)
-        }
-    };
-    let truth = match (entry.get("true_x"), entry.get("true_y")) {
-        (Some(a), Some(b)) => match (a.as_f64(), b.as_f64()) {
-            (Some(a), Some(b)) => Some([a, b]),
-            _ => return Err("true_x/true_y are not numbers".to_string()),
-        },
-        _ => None,
-    };
-    let tip_visible = entry.get("tip_visible").and_then(Value::as_bool);
-    Ok(Label {
-        frame_file,
-        x,
-        y,
-        is_keyframe,
-        confidence,
-        frame_index,
-        truth,
-        tip_visible,
-    })
-}
-
-fn check_order(prev: &Label, next: &Label) -> Result<(), String> {
-    match (prev.frame_index, next.frame_index) {
-        (Some(a), Some(b)) if b <= a => Err(format!(
-            "frame_index {b} does not increase (previous entry: {a})"
-        )),
-        (Some(_), None) | (None, Some(_)) => {
-            Err("frame_index is present in some entries but not in others".to_string())
-        }
-        _ => Ok(()),
-    }
-}
-
-/// One entry as written to a labels file.
-#[derive(Debug, Serialize)]
-struct LabelOut<'a> {
-    frame_file: &'a str,
-    pos_x: i64,
-    pos_y: i64,
-    is_keyframe: bool,
-    confidence: f64,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    frame_index: Option<u32>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    true_x: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    true_y: Option<f64>,
-    #[serde(skip_serializing_if = "Option::is_none")]
-    tip_visible: Option<bool>,
-}
-
 /// Writes a labels file (atomically) in the reference format, plus our `width` and
-/// `height` so the file carries its own frame size.
+/// `height` so the file carries its own frame size ([`labels::to_bytes`]).
 pub fn write_labels(path: &Path, frame: FrameSize, labels: &[Label]) -> Result<(), DatasetError> {
-    #[derive(Serialize)]
-    struct File<'a> {
-        width: u32,
-        height: u32,
-        labels: Vec<LabelOut<'a>>,
-    }
-    let file = File {
-        width: frame.width(),
-        height: frame.height(),
-        labels: labels
-            .iter()
-            .map(|l| LabelOut {
-                frame_file: &l.frame_file,
-                pos_x: l.x,
-                pos_y: l.y,
-                is_keyframe: l.is_keyframe,
-                confidence: l.confidence,
-                frame_index: l.frame_index,
-                true_x: l.truth.map(|t| t[0]),
-                true_y: l.truth.map(|t| t[1]),
-                tip_visible: l.tip_visible,
-            })
-            .collect(),
-    };
-    write_json(path, &file)
+    write_atomic(path, &labels::to_bytes(frame, labels))?;
+    Ok(())
 }
 
 /// Writes `value` as pretty JSON with a final newline, atomically.

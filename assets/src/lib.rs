@@ -1,5 +1,8 @@
-//! What `sutureformer predict` runs on when given nothing: the model bundle compiled into
-//! the binary and the default clip, a fixed synthetic trajectory rendered on demand.
+//! The assets every front end embeds, each defined once: the default model bundle's
+//! bytes (what `sutureformer predict` and the page's `Predictor.embedded()` run with no
+//! model given), the default clip's identity (one seed, patient and trajectory: the same
+//! pixels in the CLI and the browser), and the path palette (observed yellow, ground
+//! truth green, prediction red, a baseline blue — the paper's colours).
 //!
 //! The embedded bundle is the one folder [`DEFAULT_MODEL_DIR`] names (relative to the
 //! repository root); switching the default model is changing that one line (and, for a
@@ -68,7 +71,7 @@ pub fn is_stand_in(bundle: &Bundle) -> bool {
     bundle.manifest().name.starts_with("golden-")
 }
 
-/// Seed of the default clip's generator. No dataset a model is trained on uses it: the
+/// Seed of the default clip's generator (the CLI and the page both play it). No dataset a model is trained on uses it: the
 /// recipe's datasets use seeds below 1000 (`synth --seed`, default 0).
 pub const CLIP_SEED: u64 = 20_261_215;
 /// Patient of the default clip.
@@ -80,6 +83,54 @@ pub const CLIP_TRAJECTORY: u32 = 0;
 /// default scene distribution under [`CLIP_SEED`].
 pub fn default_clip() -> Result<Clip, sutureformer_synth::Error> {
     Ok(Generator::new(SceneConfig::default(), CLIP_SEED)?.clip(CLIP_PATIENT, CLIP_TRAJECTORY))
+}
+
+/// One path of a figure or a canvas; its colour follows.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+pub enum PathKind {
+    /// The observed tip points (yellow).
+    Observed,
+    /// The ground truth (green).
+    Truth,
+    /// The model's prediction (red).
+    Prediction,
+    /// A non-learned baseline (blue).
+    Baseline,
+}
+
+impl PathKind {
+    /// Every kind, in drawing order (later ones on top).
+    pub const ALL: [PathKind; 4] = [
+        PathKind::Truth,
+        PathKind::Baseline,
+        PathKind::Observed,
+        PathKind::Prediction,
+    ];
+
+    /// Its name: `observed`, `truth`, `prediction` or `baseline`.
+    pub const fn name(self) -> &'static str {
+        match self {
+            PathKind::Observed => "observed",
+            PathKind::Truth => "truth",
+            PathKind::Prediction => "prediction",
+            PathKind::Baseline => "baseline",
+        }
+    }
+
+    /// The kind of that [`name`](Self::name).
+    pub fn from_name(name: &str) -> Option<Self> {
+        Self::ALL.into_iter().find(|k| k.name() == name)
+    }
+
+    /// Its RGB colour.
+    pub const fn rgb(self) -> [u8; 3] {
+        match self {
+            PathKind::Observed => [255, 221, 0],
+            PathKind::Truth => [40, 220, 60],
+            PathKind::Prediction => [235, 40, 40],
+            PathKind::Baseline => [40, 120, 255],
+        }
+    }
 }
 
 #[cfg(test)]
@@ -108,11 +159,43 @@ mod tests {
         b.native().unwrap();
     }
 
+    const PINNED_FRAMES: u32 = 0;
+    const PINNED_KEYFRAMES: &[(u32, f64, f64)] = &[];
+    const PINNED_HASH: &str = "";
+
+    /// The default clip is pinned: its frame count, its keyframes and a hash of two of
+    /// its rendered frames (the first and the last) are committed values, so a change to
+    /// the generator, the seed or the clip's identity fails here, not silently in the
+    /// CLI and the page alike. Regenerate with
+    /// `cargo test -p sutureformer-assets -- --nocapture the_default_clip_is_pinned`.
     #[test]
-    fn the_default_clip_is_fixed() {
-        let a = default_clip().unwrap();
-        let b = default_clip().unwrap();
-        assert_eq!(a.keyframes(), b.keyframes());
-        assert!(a.n_frames() >= 2);
+    fn the_default_clip_is_pinned() {
+        let clip = default_clip().unwrap();
+        let keys: Vec<(u32, f64, f64)> = clip.keyframes().iter().map(|k| (k.frame, k.x, k.y)).collect();
+        let [w, h] = clip.frame_size();
+        let mut rgb = vec![0u8; w as usize * h as usize * 3];
+        let mut hash = 0xcbf2_9ce4_8422_2325_u64;
+        for f in [0, clip.n_frames() - 1] {
+            clip.render(f, &mut rgb).unwrap();
+            for &b in &rgb {
+                hash = (hash ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
+            }
+        }
+        println!("n_frames {} keyframes {keys:?} frames hash {hash:016x}", clip.n_frames());
+        assert_eq!(clip.n_frames(), PINNED_FRAMES);
+        assert_eq!(keys, PINNED_KEYFRAMES);
+        assert_eq!(format!("{hash:016x}"), PINNED_HASH);
+    }
+
+    #[test]
+    fn palette_names_round_trip() {
+        for k in PathKind::ALL {
+            assert_eq!(PathKind::from_name(k.name()), Some(k));
+        }
+        assert_eq!(PathKind::from_name("Observed"), None);
+        // The four colours differ.
+        let mut c: Vec<[u8; 3]> = PathKind::ALL.iter().map(|k| k.rgb()).collect();
+        c.dedup();
+        assert_eq!(c.len(), 4);
     }
 }

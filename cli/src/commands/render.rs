@@ -16,16 +16,19 @@ use rayon::prelude::*;
 use serde::Serialize;
 use sutureformer_bundle::Bundle;
 use sutureformer_core::extrapolate::Extrapolator;
-use sutureformer_core::geometry::{FrameSize, PixelPoint};
+use sutureformer_core::geometry::PixelPoint;
 use sutureformer_core::metrics::{self, Protocol, Scores};
 use sutureformer_core::split::Setting;
 
-use crate::dataset::{Dataset, TrajectoryRef};
-use crate::figure::{self, Layer, MORE_COLOURS};
-use crate::overlay::{self, BASELINE, OBSERVED, PREDICTION, TRUTH};
-use crate::predict::{self, Backend, PredictError};
-use crate::score::Predictions;
-use crate::source::Source;
+use sutureformer_data::dataset::TrajectoryRef;
+use sutureformer_data::source::Source;
+use sutureformer_eval::driver::{self as predict, Backend, PredictError};
+use sutureformer_eval::score::Predictions;
+
+use crate::args::{self, DatasetArgs};
+use crate::draw::figure::{self, Layer, MORE_COLOURS};
+use crate::draw::overlay::{self, BASELINE, OBSERVED, PREDICTION, TRUTH};
+use crate::error::Error;
 
 /// A method to draw.
 #[derive(Debug, Clone)]
@@ -64,30 +67,18 @@ pub fn parse_method(s: &str) -> Result<Method, String> {
         })
 }
 
-fn parse_setting(s: &str) -> Result<Setting, String> {
-    s.parse()
-        .map_err(|e: sutureformer_core::Error| e.to_string())
-}
-
 /// The arguments of `sutureformer render`.
 #[derive(Debug, Clone, clap::Args)]
 #[command(group(clap::ArgGroup::new("what").required(true).args(["trajectory", "split"])))]
 pub struct Args {
-    /// Dataset root in the reference layout.
-    #[arg(long)]
-    pub data: PathBuf,
+    #[command(flatten)]
+    pub dataset: DatasetArgs,
     /// One trajectory, <patient>/<trajectory>: its overlay.
     #[arg(long)]
     pub trajectory: Option<String>,
     /// A split (train, val or test): the contact sheet of its trajectories.
     #[arg(long)]
     pub split: Option<String>,
-    /// Split file for datasets without dataset.json (or to override its split).
-    #[arg(long)]
-    pub splits: Option<PathBuf>,
-    /// Frame size WxH for a dataset that records it nowhere.
-    #[arg(long, value_parser = crate::dataset::parse_frame_size)]
-    pub frame_size: Option<FrameSize>,
     /// Comma-separated methods, drawn in order (first red, second blue).
     #[arg(long, value_delimiter = ',', value_parser = parse_method, default_value = "model,quadratic")]
     pub methods: Vec<Method>,
@@ -95,7 +86,7 @@ pub struct Args {
     #[arg(long)]
     pub model: Option<PathBuf>,
     /// Evaluation setting; default: the model's (kf6 without `model`).
-    #[arg(long, value_parser = parse_setting)]
+    #[arg(long, value_parser = args::setting)]
     pub setting: Option<Setting>,
     /// Output folder.
     #[arg(long)]
@@ -117,8 +108,6 @@ pub struct Paths {
     pub observed: Vec<PixelPoint>,
     /// True pixels of the predicted frames.
     pub truth: Vec<PixelPoint>,
-    /// Keyframe flags of the predicted frames.
-    pub is_keyframe: Vec<bool>,
     /// Each method's prediction, in `--methods` order.
     pub methods: Vec<Vec<PixelPoint>>,
     /// Each method's keyframe-protocol scores.
@@ -214,7 +203,6 @@ fn paths(
         id,
         observed,
         truth,
-        is_keyframe,
         methods: out,
         scores,
     })
@@ -290,26 +278,24 @@ struct Row {
     fde: Vec<Option<f64>>,
 }
 
-fn open(args: &Args) -> Result<Dataset, crate::dataset::DatasetError> {
-    let d = Dataset::open(&args.data, args.splits.as_deref())?;
-    match args.frame_size {
-        Some(f) => d.with_frame_size(f),
-        None => Ok(d),
-    }
+/// Runs `sutureformer render` and prints its report.
+pub fn run(args: &Args) -> Result<(), Error> {
+    print!("{}", render(args)?);
+    Ok(())
 }
 
-/// Runs `sutureformer render`; returns what it prints.
-pub fn run(args: &Args) -> Result<String, Box<dyn std::error::Error>> {
-    let dataset = open(args)?;
+/// Renders what `args` asks for; returns what `render` prints.
+pub fn render(args: &Args) -> Result<String, Error> {
+    let dataset = args.dataset.open()?;
     let folder;
     let embedded;
     let bundle: &Bundle = match &args.model {
         Some(dir) => {
-            folder = crate::bundle::Bundle::open(dir)?;
+            folder = sutureformer_eval::bundle::Bundle::open(dir)?;
             &folder
         }
         None => {
-            embedded = crate::embedded::default_model()?;
+            embedded = sutureformer_assets::default_model()?;
             &embedded
         }
     };
@@ -333,7 +319,7 @@ pub fn run(args: &Args) -> Result<String, Box<dyn std::error::Error>> {
             Method::Model => Ready::Model,
             Method::Extrapolator(e) => Ready::Extrapolator(*e),
             Method::File { path, .. } => {
-                Ready::File(crate::score::read_predictions(path)?, path.clone())
+                Ready::File(sutureformer_eval::score::read_predictions(path)?, path.clone())
             }
         });
     }
@@ -342,7 +328,7 @@ pub fn run(args: &Args) -> Result<String, Box<dyn std::error::Error>> {
         .iter()
         .map(|m| method_name(m, bundle))
         .collect();
-    let stand_in = uses_model && crate::embedded::is_stand_in(bundle);
+    let stand_in = uses_model && sutureformer_assets::is_stand_in(bundle);
     let mut report = String::new();
     if stand_in {
         let _ = writeln!(
@@ -428,7 +414,7 @@ pub fn run(args: &Args) -> Result<String, Box<dyn std::error::Error>> {
         skipped: usize,
         trajectories: Vec<Row>,
     }
-    crate::dataset::write_json(
+    sutureformer_data::dataset::write_json(
         &table,
         &Table {
             split,
@@ -477,7 +463,7 @@ fn contact_sheet(
         i64::from(2 * s),
         &format!(
             "{} split {split}, {setting}: {} trajectories, worst {} ADE first",
-            args.data.display(),
+            args.dataset.data.display(),
             thumbs.len(),
             names.first().map_or("", String::as_str)
         ),

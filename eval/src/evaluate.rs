@@ -21,13 +21,15 @@ use sutureformer_core::guide::Guide;
 use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::metrics::{self, Aggregate, Mean, Protocol, Scores};
 use sutureformer_core::model::{Model, Runtime, kept_frame};
-use sutureformer_core::observe::{Track, observation};
 use sutureformer_core::rollout::{Encode, Policy, rollout_with_goals};
 use sutureformer_core::split::{Setting, Split};
 
+use sutureformer_data::dataset::{Dataset, DatasetError, Trajectory};
+use sutureformer_data::frames::{FrameError, FrameSource};
+
 use crate::bundle::{Bundle, BundleError};
-use crate::dataset::{Dataset, DatasetError, Trajectory};
-use crate::prepare::{FrameSource, PrepareError};
+pub use crate::driver::Backend;
+use crate::observations::{Labelled, observations};
 
 /// An evaluation that cannot run, naming what is wrong.
 #[derive(Debug, thiserror::Error)]
@@ -41,7 +43,7 @@ pub enum EvalError {
     Bundle(#[from] BundleError),
     /// A crop could not be made.
     #[error(transparent)]
-    Frames(#[from] PrepareError),
+    Frames(#[from] FrameError),
     /// A method name is neither an extrapolator nor a bundle.
     #[error(
         "unknown method `{0}`: expected hold, constant-velocity, quadratic, circle, kinematic, a bundle folder, or a bundle name under models/"
@@ -103,17 +105,6 @@ impl std::str::FromStr for Guidance {
                 .map_err(|e: sutureformer_core::Error| format!("{e} (or kinematic, oracle, own)")),
         }
     }
-}
-
-/// Which runtime runs a bundle.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
-pub enum Backend {
-    /// core's native runtime.
-    #[default]
-    Native,
-    /// tract on the bundle's ONNX graphs.
-    #[cfg(feature = "onnx")]
-    Onnx,
 }
 
 /// One method of the table.
@@ -239,6 +230,15 @@ impl<'b> Runner<'b> {
             Backend::Native => Runner::Native(Box::new(bundle.native()?)),
             #[cfg(feature = "onnx")]
             Backend::Onnx => Runner::Onnx(bundle.onnx()?),
+            #[cfg(not(feature = "onnx"))]
+            Backend::Onnx => {
+                return Err(EvalError::Run {
+                    method: bundle.manifest().name.clone(),
+                    trajectory: "(every trajectory)".to_string(),
+                    message: "this build has no tract backend (the `onnx` feature is off)"
+                        .to_string(),
+                });
+            }
         })
     }
 }
@@ -304,7 +304,7 @@ fn predict(
                         g
                     }
                 };
-            let images = observations(bundle, item, options.frames)?;
+            let images = bundle_observations(bundle, item, options.frames)?;
             let start = observed[s.n_obs - 1];
             match runner {
                 Runner::Native(model) => {
@@ -343,9 +343,9 @@ where
     rollout_with_goals(backend, &z, start, goals, path)
 }
 
-/// The `[n_obs, 4, S, S]` observation of a trajectory in the bundle's guidance mode; the
-/// frames its observation stride drops stay zero (no runtime reads them).
-fn observations(
+/// The `[n_obs, 4, S, S]` observation of a trajectory in the bundle's guidance mode
+/// ([`observations`]); the frames its observation stride drops stay zero.
+fn bundle_observations(
     bundle: &Bundle,
     item: &Item,
     frames: &dyn FrameSource,
@@ -353,29 +353,23 @@ fn observations(
     let t = &item.trajectory;
     let n = item.split.n_obs;
     let crop = bundle.manifest().crop_size;
-    let plane = 4 * crop * crop;
-    let points: Vec<(i64, i64)> = t.labels[..n].iter().map(|l| (l.x, l.y)).collect();
-    let conf: Vec<f32> = t.labels[..n].iter().map(|l| l.confidence as f32).collect();
-    let track = Track {
-        points: &points,
-        confidence: &conf,
-    };
-    let mut images = vec![0.0f32; n * plane];
-    let mut rgb = vec![0u8; 3 * crop * crop];
+    let kept: Vec<usize> = (0..n)
+        .filter(|&i| kept_frame(i, n, bundle.obs_stride()))
+        .collect();
     let mut source = frames.open(t)?;
-    for (i, out) in images.chunks_exact_mut(plane).enumerate() {
-        if !kept_frame(i, n, bundle.obs_stride()) {
-            continue;
-        }
-        let (x, y) = points[i];
-        source.rgb_crop(i, x, y, crop, &mut rgb)?;
-        observation(&rgb, track, i, bundle.guidance(), crop, out).map_err(|e| EvalError::Run {
+    observations(
+        &Labelled::of(t),
+        n,
+        &kept,
+        bundle.guidance(),
+        crop,
+        |i, (x, y), rgb| Ok(source.rgb_crop(i, x, y, crop, rgb)?),
+        |e| EvalError::Run {
             method: bundle.manifest().name.clone(),
             trajectory: t.id.to_string(),
             message: e.to_string(),
-        })?;
-    }
-    Ok(images)
+        },
+    )
 }
 
 /// Scores one prediction under a protocol (`None` when the protocol scores no frame).
@@ -464,7 +458,7 @@ pub fn evaluate(
 }
 
 /// Which protocols a table shows.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Protocols {
     /// Keyframe only (the reference's).
     #[default]
@@ -473,6 +467,31 @@ pub enum Protocols {
     Dense,
     /// Both.
     Both,
+}
+
+impl Protocols {
+    /// Every value's name, as the command line spells it.
+    pub const NAMES: &[&str] = &["keyframe", "dense", "both"];
+
+    /// Its name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Protocols::Keyframe => "keyframe",
+            Protocols::Dense => "dense",
+            Protocols::Both => "both",
+        }
+    }
+}
+
+impl std::str::FromStr for Protocols {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        [Protocols::Keyframe, Protocols::Dense, Protocols::Both]
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| format!("{s:?}: expected one of {}", Self::NAMES.join(", ")))
+    }
 }
 
 impl Protocols {
@@ -486,7 +505,7 @@ impl Protocols {
 }
 
 /// Output formats of `eval`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Format {
     /// A Markdown table, the best value of each column in bold.
     #[default]
@@ -495,6 +514,31 @@ pub enum Format {
     Json,
     /// CSV, one row per method and protocol.
     Csv,
+}
+
+impl Format {
+    /// Every value's name, as the command line spells it.
+    pub const NAMES: &[&str] = &["table", "json", "csv"];
+
+    /// Its name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Format::Table => "table",
+            Format::Json => "json",
+            Format::Csv => "csv",
+        }
+    }
+}
+
+impl std::str::FromStr for Format {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        [Format::Table, Format::Json, Format::Csv]
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| format!("{s:?}: expected one of {}", Self::NAMES.join(", ")))
+    }
 }
 
 #[derive(Serialize)]

@@ -1,4 +1,4 @@
-//! `sutureformer prepare`: the training-tensor shards of data-format.md §4.
+//! The training-tensor shards of data-format.md §4 (`sutureformer prepare`).
 //!
 //! For every selected trajectory the setting does not skip: the observed frames' `u8`
 //! crops with the guidance channel (`[F,4,S,S]`), their normalised coordinates, the
@@ -30,6 +30,7 @@
 //! what the run would write is rewritten, never kept; `index.json` is removed when a run
 //! starts and written when it ends, so its presence means the folder is complete.
 
+use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
@@ -38,14 +39,12 @@ use serde::{Deserialize, Serialize};
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::Point;
 use sutureformer_core::model::kept_frame;
-use sutureformer_core::observe::{GuidanceMode, Track, crop_rgb, observation_u8, window_to_chw};
+use sutureformer_core::observe::{GuidanceMode, Track, observation_u8};
 use sutureformer_core::reward::{Transition, expert_transitions};
 use sutureformer_core::split::Setting;
-use sutureformer_synth::{Clip, Generator};
 
 use crate::dataset::{Dataset, DatasetError, Trajectory, TrajectoryRef, write_json};
-use crate::kinematic_guidance::{KinematicGuidance, KinematicRecord, WEIGHTS_FILE};
-use crate::synth;
+use crate::frames::{FrameError, FrameSource};
 
 /// A failed `prepare` run.
 #[derive(Debug, thiserror::Error)]
@@ -64,15 +63,8 @@ pub enum PrepareError {
         source: sutureformer_core::Error,
     },
     /// A frame could not be produced.
-    #[error("trajectory {trajectory}, frame {index}: {message}")]
-    Frame {
-        /// The trajectory id.
-        trajectory: String,
-        /// Index of the frame within the trajectory.
-        index: usize,
-        /// What went wrong.
-        message: String,
-    },
+    #[error(transparent)]
+    Frame(#[from] FrameError),
     /// An option is out of range.
     #[error("invalid option {name}: {message}")]
     Option {
@@ -91,150 +83,87 @@ pub enum PrepareError {
     },
 }
 
-/// Where the RGB crops come from.
-pub trait FrameSource: Sync {
-    /// Opens the frames of one trajectory.
-    fn open<'a>(
-        &'a self,
-        t: &'a Trajectory,
-    ) -> Result<Box<dyn TrajectoryFrames + 'a>, PrepareError>;
+/// Folds of the train patients (the fold rule of `sutureformer-eval`'s kinematic
+/// guidance fit) (fewer when train has fewer patients).
+pub const FOLDS: usize = 5;
+/// The file name of the full-train weights beside the shards and in a bundle.
+pub const WEIGHTS_FILE: &str = "kinematic.safetensors";
+/// The fold rule, as recorded.
+pub const FOLD_RULE: &str = "rows of train patients: weights fitted on the train \
+    trajectories of the other folds (train patients in name order, patient i in fold i mod \
+    folds), lambda chosen on the val split; other rows: the weights file";
+
+/// What a shard records about its `guidance_kinematic` (the `kinematic` key of its
+/// metadata; data-format.md §4).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct KinematicRecord {
+    /// The full-train weights file's name beside the shards ([`WEIGHTS_FILE`]).
+    pub weights: String,
+    /// Its SHA-256.
+    pub weights_sha256: String,
+    /// Its ridge strength (from its fit record; `null` when it has none).
+    pub lambda: Option<f64>,
+    /// The number of folds.
+    pub folds: usize,
+    /// [`FOLD_RULE`].
+    pub fold_rule: String,
+    /// The train patients of each fold.
+    pub fold_patients: Vec<Vec<String>>,
+    /// Each fold's chosen ridge strength.
+    pub fold_lambdas: Vec<f64>,
+    /// Each fold's validation keyframe ADE (pixels) at that strength.
+    pub fold_val_ade: Vec<f64>,
+    /// The SHA-256 of each fold's weights.
+    pub fold_sha256: Vec<String>,
 }
 
-/// The frames of one trajectory.
-pub trait TrajectoryFrames {
-    /// Writes the `3×S×S` CHW RGB crop of frame `index`, centred on `(cx, cy)`.
-    fn rgb_crop(
-        &mut self,
-        index: usize,
-        cx: i64,
-        cy: i64,
-        crop: usize,
-        out: &mut [u8],
-    ) -> Result<(), PrepareError>;
+/// The predictors that guide the rows: the file's and one per fold.
+#[derive(Debug, Clone)]
+pub struct KinematicGuidance {
+    full: Vec<u8>,
+    folds: Vec<Vec<u8>>,
+    patient_fold: BTreeMap<String, usize>,
+    record: KinematicRecord,
 }
 
-/// Reads frames from the PNG files the labels name.
-#[derive(Debug, Clone, Copy, Default)]
-pub struct PngFrames;
-
-struct PngTrajectory<'a>(&'a Trajectory);
-
-impl FrameSource for PngFrames {
-    fn open<'a>(
-        &'a self,
-        t: &'a Trajectory,
-    ) -> Result<Box<dyn TrajectoryFrames + 'a>, PrepareError> {
-        Ok(Box::new(PngTrajectory(t)))
-    }
-}
-
-impl TrajectoryFrames for PngTrajectory<'_> {
-    fn rgb_crop(
-        &mut self,
-        index: usize,
-        cx: i64,
-        cy: i64,
-        crop: usize,
-        out: &mut [u8],
-    ) -> Result<(), PrepareError> {
-        let t = self.0;
-        let err = |message: String| PrepareError::Frame {
-            trajectory: t.id.to_string(),
-            index,
-            message,
-        };
-        let path = t.dir.join(&t.labels[index].frame_file);
-        let img = image::open(&path)
-            .map_err(|e| err(format!("{}: {e}", path.display())))?
-            .into_rgb8();
-        if img.dimensions() != (t.frame.width(), t.frame.height()) {
-            return Err(err(format!(
-                "{} is {}x{}, the trajectory declares {}x{}",
-                path.display(),
-                img.width(),
-                img.height(),
-                t.frame.width(),
-                t.frame.height()
-            )));
+impl KinematicGuidance {
+    /// The guidance made of the full-train weights `full` and one fitted predictor per
+    /// fold (`folds[f]`, for the train patients `patient_fold` maps to `f`), as `record`
+    /// describes them (`sutureformer-eval` fits them).
+    pub fn new(
+        full: Vec<u8>,
+        folds: Vec<Vec<u8>>,
+        patient_fold: BTreeMap<String, usize>,
+        record: KinematicRecord,
+    ) -> Self {
+        Self {
+            full,
+            folds,
+            patient_fold,
+            record,
         }
-        crop_rgb(img.as_raw(), t.frame, cx, cy, crop, out).map_err(|e| err(e.to_string()))
     }
-}
 
-/// Renders crops of a synthetic dataset on demand with its generator, without rendering
-/// whole frames; the bytes equal those of the PNG frames `synth --frames png` writes.
-pub struct SynthFrames {
-    generator: Generator,
-}
-
-impl SynthFrames {
-    /// A source for the dataset the generator made.
-    pub fn new(generator: Generator) -> Self {
-        Self { generator }
-    }
-}
-
-struct SynthTrajectory<'a> {
-    t: &'a Trajectory,
-    clip: Clip,
-    window: Vec<u8>,
-}
-
-impl FrameSource for SynthFrames {
-    fn open<'a>(
-        &'a self,
-        t: &'a Trajectory,
-    ) -> Result<Box<dyn TrajectoryFrames + 'a>, PrepareError> {
-        let (p, k) = synth::parse_id(&t.id).ok_or_else(|| PrepareError::Frame {
-            trajectory: t.id.to_string(),
-            index: 0,
-            message: "not a generator id (<patient>/<trajectory> numbers)".to_string(),
-        })?;
-        let clip = self.generator.clip(p, k);
-        let [w, h] = clip.frame_size();
-        if (w, h) != (t.frame.width(), t.frame.height()) {
-            return Err(PrepareError::Frame {
-                trajectory: t.id.to_string(),
-                index: 0,
-                message: format!(
-                    "the generator renders {w}x{h}, the labels declare {}x{}",
-                    t.frame.width(),
-                    t.frame.height()
-                ),
-            });
+    /// The weights that guide a row of `patient`: its fold's for a train patient, the
+    /// file's otherwise.
+    pub fn weights_for(&self, patient: &str) -> &[u8] {
+        match self.patient_fold.get(patient) {
+            Some(&f) => self.folds.get(f).map_or(&self.full, Vec::as_slice),
+            None => &self.full,
         }
-        Ok(Box::new(SynthTrajectory {
-            t,
-            clip,
-            window: Vec::new(),
-        }))
+    }
+
+    /// The full-train weights file.
+    pub fn full(&self) -> &[u8] {
+        &self.full
+    }
+
+    /// What the shards record.
+    pub fn record(&self) -> &KinematicRecord {
+        &self.record
     }
 }
 
-impl TrajectoryFrames for SynthTrajectory<'_> {
-    fn rgb_crop(
-        &mut self,
-        index: usize,
-        cx: i64,
-        cy: i64,
-        crop: usize,
-        out: &mut [u8],
-    ) -> Result<(), PrepareError> {
-        let err = |message: String| PrepareError::Frame {
-            trajectory: self.t.id.to_string(),
-            index,
-            message,
-        };
-        let frame = self.t.labels[index].frame_index.unwrap_or(index as u32);
-        let half = (crop / 2) as i64;
-        self.window.resize(crop * crop * 3, 0);
-        let side = u32::try_from(crop).map_err(|e| err(e.to_string()))?;
-        self.clip
-            .render_window(frame, cx - half, cy - half, side, side, &mut self.window)
-            .map_err(|e| err(e.to_string()))?;
-        window_to_chw(&self.window, crop, out).map_err(|e| err(e.to_string()))
-    }
-}
 
 /// Options of a `prepare` run.
 #[derive(Debug, Clone)]
@@ -250,7 +179,7 @@ pub struct Options {
     /// Observation stride `S >= 1`: keep observed frames `0, S, 2S, …` and the last.
     pub obs_stride: usize,
     /// The fitted `kinematic` predictors that make `guidance_kinematic` (out of fold for
-    /// train patients; see [`crate::kinematic_guidance`]); `None`: no such tensor.
+    /// train patients; fitted by `sutureformer-eval`); `None`: no such tensor.
     pub kinematic: Option<std::sync::Arc<KinematicGuidance>>,
 }
 
@@ -760,11 +689,11 @@ pub fn prepare_split(
         let path = dir.join(&name);
         let frame = chunk[0].frame;
         if let Some(t) = chunk.iter().find(|t| t.frame != frame) {
-            return Err(PrepareError::Frame {
+            return Err(PrepareError::Frame(FrameError {
                 trajectory: t.id.to_string(),
                 index: 0,
                 message: "a shard's trajectories must share one frame size".to_string(),
-            });
+            }));
         }
         let meta = ShardMeta {
             dataset: dataset.clone(),

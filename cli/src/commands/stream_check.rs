@@ -19,7 +19,9 @@ use serde::Serialize;
 use sutureformer_core::geometry::Point;
 use sutureformer_core::model::{Model, Stream};
 
-use crate::bundle::{Bundle, BundleError};
+use sutureformer_eval::bundle::{Bundle, BundleError};
+
+use crate::error::Error;
 
 /// Why a check could not run (a failed comparison is a [`Report`], not an error).
 #[derive(Debug, thiserror::Error)]
@@ -114,7 +116,7 @@ fn f32_tensor(
 }
 
 /// Streams the observation in `inputs` through `bundle`'s native model; see the module.
-pub fn run(
+pub fn check(
     bundle: &Bundle,
     inputs: &Path,
     budget_frames: usize,
@@ -286,4 +288,48 @@ mod tests {
             .to_string();
         assert!(e.contains("missing"), "{e}");
     }
+}
+
+/// The arguments of `sutureformer stream-check`.
+#[derive(Debug, Clone, clap::Args)]
+pub struct Args {
+    /// Model bundle folder (a `causal` model).
+    #[arg(long)]
+    pub model: PathBuf,
+    /// safetensors file: `images` f32 [T,4,S,S], `coords` f32 [T,2], optionally
+    /// `z_frames` f32 [T,D] (a reference z_ctx of every prefix).
+    #[arg(long)]
+    pub inputs: PathBuf,
+    /// Clip length the reported stream memory is sized for.
+    #[arg(long, default_value_t = 256)]
+    pub budget_frames: usize,
+    /// Largest accepted `max |native - z_frames| / max |z_frames|`.
+    #[arg(long, default_value_t = 1e-4)]
+    pub tolerance: f64,
+}
+
+/// Checks the bundle, prints the report (JSON) and fails on a mismatch.
+pub fn run(args: &Args) -> Result<(), Error> {
+    let bundle = Bundle::open(&args.model)?;
+    let report = check(&bundle, &args.inputs, args.budget_frames)?;
+    println!("{}", serde_json::to_string(&report)?);
+    if !report.bit_identical {
+        return Err(format!(
+            "{}: streamed z_ctx differs from the full recompute at frames {:?}",
+            args.model.display(),
+            report.mismatched_frames
+        )
+        .into());
+    }
+    if let Some(err) = report.reference_max_rel
+        && (err.is_nan() || err > args.tolerance)
+    {
+        return Err(format!(
+            "{}: z_ctx differs from the reference z_frames (max_rel {err:e} > {:e})",
+            args.model.display(),
+            args.tolerance
+        )
+        .into());
+    }
+    Ok(())
 }

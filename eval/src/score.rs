@@ -16,7 +16,7 @@ use sutureformer_core::geometry::PixelPoint;
 use sutureformer_core::metrics::{self, Aggregate, Mean, Protocol};
 use sutureformer_core::split::Setting;
 
-use crate::dataset::{Dataset, DatasetError, Trajectory};
+use sutureformer_data::dataset::{Dataset, DatasetError, Trajectory};
 
 /// A failed scoring run.
 #[derive(Debug, thiserror::Error)]
@@ -195,7 +195,7 @@ pub fn score(
 }
 
 /// Output formats of a report.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, clap::ValueEnum)]
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
 pub enum Format {
     /// A Markdown table for people.
     Table,
@@ -204,6 +204,31 @@ pub enum Format {
     Json,
     /// A CSV header `ade,fde,fd,fd_n,n,skipped` and one row (`fd` empty when absent).
     Csv,
+}
+
+impl Format {
+    /// Every value's name, as the command line spells it.
+    pub const NAMES: &[&str] = &["table", "json", "csv"];
+
+    /// Its name.
+    pub const fn name(self) -> &'static str {
+        match self {
+            Format::Table => "table",
+            Format::Json => "json",
+            Format::Csv => "csv",
+        }
+    }
+}
+
+impl std::str::FromStr for Format {
+    type Err = String;
+
+    fn from_str(s: &str) -> Result<Self, String> {
+        [Format::Table, Format::Json, Format::Csv]
+            .into_iter()
+            .find(|v| v.name() == s)
+            .ok_or_else(|| format!("{s:?}: expected one of {}", Self::NAMES.join(", ")))
+    }
 }
 
 impl Report {
