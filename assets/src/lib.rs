@@ -159,9 +159,20 @@ mod tests {
         b.native().unwrap();
     }
 
-    const PINNED_FRAMES: u32 = 0;
-    const PINNED_KEYFRAMES: &[(u32, f64, f64)] = &[];
-    const PINNED_HASH: &str = "";
+    const PINNED_FRAMES: u32 = 114;
+    const PINNED_KEYFRAMES: &[(u32, f64, f64)] = &[
+        (0, 694.0, 671.0),
+        (14, 642.0, 594.0),
+        (27, 573.0, 563.0),
+        (50, 604.0, 538.0),
+        (55, 619.0, 503.0),
+        (60, 624.0, 453.0),
+        (67, 603.0, 382.0),
+        (99, 619.0, 320.0),
+        (113, 657.0, 297.0),
+    ];
+    /// FNV-1a 64 over the RGB bytes of frames 0 and 113.
+    const PINNED_HASH: &str = "edbc9575c38bcbbb";
 
     /// The default clip is pinned: its frame count, its keyframes and a hash of two of
     /// its rendered frames (the first and the last) are committed values, so a change to
@@ -171,7 +182,11 @@ mod tests {
     #[test]
     fn the_default_clip_is_pinned() {
         let clip = default_clip().unwrap();
-        let keys: Vec<(u32, f64, f64)> = clip.keyframes().iter().map(|k| (k.frame, k.x, k.y)).collect();
+        let keys: Vec<(u32, f64, f64)> = clip
+            .keyframes()
+            .iter()
+            .map(|k| (k.frame, k.x, k.y))
+            .collect();
         let [w, h] = clip.frame_size();
         let mut rgb = vec![0u8; w as usize * h as usize * 3];
         let mut hash = 0xcbf2_9ce4_8422_2325_u64;
@@ -181,7 +196,10 @@ mod tests {
                 hash = (hash ^ u64::from(b)).wrapping_mul(0x0000_0100_0000_01b3);
             }
         }
-        println!("n_frames {} keyframes {keys:?} frames hash {hash:016x}", clip.n_frames());
+        println!(
+            "n_frames {} keyframes {keys:?} frames hash {hash:016x}",
+            clip.n_frames()
+        );
         assert_eq!(clip.n_frames(), PINNED_FRAMES);
         assert_eq!(keys, PINNED_KEYFRAMES);
         assert_eq!(format!("{hash:016x}"), PINNED_HASH);

@@ -56,7 +56,10 @@ mod tests {
     fn a_cause_the_message_does_not_say_is_printed_once() {
         assert_eq!(
             report(&Outer(Inner)),
-            ["error: opening the model failed", "  caused by: model bad: checksum"]
+            [
+                "error: opening the model failed",
+                "  caused by: model bad: checksum"
+            ]
         );
     }
 }

@@ -5,12 +5,12 @@ use std::path::Path;
 
 use assert_cmd::Command;
 use serde_json::{Value, json};
-use sutureformer::dataset::{
-    Dataset, DatasetError, Label, TrajectoryId, labels_file_name, write_labels,
-};
-use sutureformer::densify::densify_labels;
 use sutureformer_core::annotate::Keyframe;
 use sutureformer_core::geometry::FrameSize;
+use sutureformer_data::dataset::{
+    Dataset, DatasetError, Label, TrajectoryId, labels_file_name, write_labels,
+};
+use sutureformer_data::keyframes::densify_labels;
 
 const W: u32 = 640;
 const H: u32 = 480;

@@ -6,14 +6,14 @@ use std::path::Path;
 
 use assert_cmd::Command;
 use serde_json::Value;
-use sutureformer::dataset::Dataset;
-use sutureformer::kinematic;
-use sutureformer::score::{self, read_predictions};
-use sutureformer::synth::{self, Frames, SCENE_FILE};
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::kinematic::{Kinematic, TENSORS};
 use sutureformer_core::metrics::Protocol;
 use sutureformer_core::split::Setting;
+use sutureformer_data::dataset::Dataset;
+use sutureformer_data::synthetic::{self as synth, Frames, SCENE_FILE};
+use sutureformer_eval::kinematic;
+use sutureformer_eval::score::{self, read_predictions};
 use sutureformer_synth::{CountInterval, SceneConfig};
 
 /// 10 patients (7 train, 2 val, 1 test... as `split_patients` decides) of 8 small clips.

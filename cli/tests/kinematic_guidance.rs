@@ -9,13 +9,13 @@ use std::path::Path;
 
 use assert_cmd::Command;
 use safetensors::SafeTensors;
-use sutureformer::dataset::Dataset;
-use sutureformer::kinematic::{self, Scene};
-use sutureformer::prepare::{META_KEY, ShardMeta};
-use sutureformer::synth::{self, Frames};
 use sutureformer_core::geometry::Point;
 use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::split::Setting;
+use sutureformer_data::dataset::Dataset;
+use sutureformer_data::shards::{META_KEY, ShardMeta};
+use sutureformer_data::synthetic::{self as synth, Frames};
+use sutureformer_eval::kinematic::{self, Scene};
 use sutureformer_synth::{CountInterval, SceneConfig};
 
 /// 10 patients of 4 small clips (the synth command's split: 7 train, 2 val, 1 test).

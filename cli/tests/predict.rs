@@ -5,9 +5,9 @@ use std::path::{Path, PathBuf};
 
 use assert_cmd::Command;
 use serde_json::Value;
-use sutureformer::dataset::{Dataset, TrajectoryId, labels_file_name};
-use sutureformer::overlay::PREDICTION;
-use sutureformer::synth::{self, Frames};
+use sutureformer_assets::PathKind;
+use sutureformer_data::dataset::{Dataset, TrajectoryId, labels_file_name};
+use sutureformer_data::synthetic::{self as synth, Frames};
 use sutureformer_synth::{CountInterval, SceneConfig};
 
 fn bin() -> Command {
@@ -128,7 +128,11 @@ fn check_outputs(out: &Path, doc: &Value) {
     let overlay = image::open(out.join("overlay.png")).unwrap().into_rgb8();
     assert_eq!(overlay.dimensions(), (w, h));
     let px = overlay.get_pixel(last.1.round() as u32, last.2.round() as u32);
-    assert_eq!(*px, PREDICTION, "overlay at the last observed point");
+    assert_eq!(
+        px.0,
+        PathKind::Prediction.rgb(),
+        "overlay at the last observed point"
+    );
     // clip.gif: one frame per clip frame, at most 640 wide, the clip's aspect ratio.
     let frames = gif_frames(&out.join("clip.gif"));
     assert_eq!(frames.len(), n);

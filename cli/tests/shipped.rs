@@ -19,13 +19,13 @@ use std::collections::HashMap;
 use std::path::PathBuf;
 
 use safetensors::{Dtype, SafeTensors, tensor::TensorView};
-use sutureformer::embedded;
-use sutureformer::predict::{ModelInputs, model_inputs};
-use sutureformer::source::Source;
+use sutureformer_assets as embedded;
 use sutureformer_bundle::Bundle;
 use sutureformer_core::geometry::{self, Point};
 use sutureformer_core::model::Runtime;
 use sutureformer_core::rollout::{Encode, Policy};
+use sutureformer_data::source::Source;
+use sutureformer_eval::driver::{ModelInputs, model_inputs};
 
 /// The golden folder of the embedded default model.
 fn golden() -> PathBuf {
@@ -37,7 +37,13 @@ fn golden() -> PathBuf {
 
 fn default_inputs() -> (Bundle, ModelInputs) {
     let bundle = embedded::default_model().unwrap();
-    let source = Source::embedded().unwrap();
+    let source = Source::generated(
+        embedded::default_clip().unwrap(),
+        embedded::CLIP_SEED,
+        embedded::CLIP_PATIENT,
+        embedded::CLIP_TRAJECTORY,
+    )
+    .unwrap();
     let inputs = model_inputs(&source, &bundle).unwrap();
     (bundle, inputs)
 }
@@ -224,6 +230,6 @@ fn the_shipped_model_matches_pytorch_at_every_step() {
         &inputs,
         &reference,
     );
-    let mut onnx = sutureformer::bundle::onnx_backend(&bundle).unwrap();
+    let mut onnx = sutureformer_eval::bundle::onnx_backend(&bundle).unwrap();
     check_backend("tract", &mut onnx, &inputs, &reference);
 }

@@ -6,13 +6,14 @@ use std::path::{Path, PathBuf};
 
 use assert_cmd::Command;
 use serde_json::Value;
-use sutureformer::dataset::Dataset;
-use sutureformer::prepare::{self, Options, PngFrames, SynthFrames};
-use sutureformer::synth::{self, Frames, clip_labels, split_patients};
 use sutureformer_core::annotate::{Keyframe, densify_vec};
 use sutureformer_core::geometry::FrameSize;
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::split::Setting;
+use sutureformer_data::dataset::Dataset;
+use sutureformer_data::frames::{PngFrames, SynthFrames};
+use sutureformer_data::shards::{self as prepare, Options};
+use sutureformer_data::synthetic::{self as synth, Frames, clip_labels, split_patients};
 use sutureformer_synth::{CountInterval, Generator, SceneConfig};
 
 fn small() -> SceneConfig {

@@ -24,10 +24,7 @@ pub struct FrameError {
 /// Where the RGB crops come from.
 pub trait FrameSource: Sync {
     /// Opens the frames of one trajectory.
-    fn open<'a>(
-        &'a self,
-        t: &'a Trajectory,
-    ) -> Result<Box<dyn TrajectoryFrames + 'a>, FrameError>;
+    fn open<'a>(&'a self, t: &'a Trajectory) -> Result<Box<dyn TrajectoryFrames + 'a>, FrameError>;
 }
 
 /// The frames of one trajectory.
@@ -50,10 +47,7 @@ pub struct PngFrames;
 struct PngTrajectory<'a>(&'a Trajectory);
 
 impl FrameSource for PngFrames {
-    fn open<'a>(
-        &'a self,
-        t: &'a Trajectory,
-    ) -> Result<Box<dyn TrajectoryFrames + 'a>, FrameError> {
+    fn open<'a>(&'a self, t: &'a Trajectory) -> Result<Box<dyn TrajectoryFrames + 'a>, FrameError> {
         Ok(Box::new(PngTrajectory(t)))
     }
 }
@@ -111,10 +105,7 @@ struct SynthTrajectory<'a> {
 }
 
 impl FrameSource for SynthFrames {
-    fn open<'a>(
-        &'a self,
-        t: &'a Trajectory,
-    ) -> Result<Box<dyn TrajectoryFrames + 'a>, FrameError> {
+    fn open<'a>(&'a self, t: &'a Trajectory) -> Result<Box<dyn TrajectoryFrames + 'a>, FrameError> {
         let (p, k) = synth::parse_id(&t.id).ok_or_else(|| FrameError {
             trajectory: t.id.to_string(),
             index: 0,
@@ -212,7 +203,10 @@ pub fn frame_source(
     let generator = dataset.manifest().and_then(synth::generator_of);
     Ok(match (input, generator) {
         (FrameInput::Png, _) | (FrameInput::Auto, None) => (Box::new(PngFrames), true),
-        (_, Some(g)) => (Box::new(SynthFrames::new(g.map_err(|e| e.to_string())?)), false),
+        (_, Some(g)) => (
+            Box::new(SynthFrames::new(g.map_err(|e| e.to_string())?)),
+            false,
+        ),
         (FrameInput::Render, None) => {
             return Err(format!(
                 "{}: not a synthetic dataset (no generator in dataset.json); use --frames png",

@@ -120,7 +120,10 @@ mod tests {
         // Two keyframes: a straight line, so frame 2 is the midpoint.
         assert_eq!((labels[2].x, labels[2].y), (20, 15));
         assert!(labels[0].is_keyframe && labels[4].is_keyframe && !labels[2].is_keyframe);
-        assert!(KeyframesFile::parse(br#"{"width": 64, "height": 48, "keyframes": [], "x": 1}"#).is_err());
+        assert!(
+            KeyframesFile::parse(br#"{"width": 64, "height": 48, "keyframes": [], "x": 1}"#)
+                .is_err()
+        );
     }
 
     #[test]
@@ -137,6 +140,10 @@ mod tests {
             let l = &labels[k.frame_index as usize - keys[0].frame_index as usize];
             assert_eq!((l.x as f64, l.y as f64), (k.x, k.y));
         }
-        assert!(labels.iter().all(|l| l.truth.is_some() && l.tip_visible.is_some()));
+        assert!(
+            labels
+                .iter()
+                .all(|l| l.truth.is_some() && l.tip_visible.is_some())
+        );
     }
 }

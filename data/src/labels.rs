@@ -357,14 +357,20 @@ mod tests {
     fn hand_checked_refusals() {
         // Outside the 100x80 frame (x = 100 is one past the last column).
         let e = verdict(&file(&[entry("100", true, ""), entry("4", true, "")])).unwrap_err();
-        assert_eq!(e.to_string(), "entry 0: point (100, 5) is outside the 100x80 frame");
+        assert_eq!(
+            e.to_string(),
+            "entry 0: point (100, 5) is outside the 100x80 frame"
+        );
         let e = verdict(&file(&[entry("1", true, ""), entry("4", false, "")])).unwrap_err();
         assert_eq!(e.to_string(), "1 keyframes; a trajectory needs at least 2");
         let e = Document::parse(b"{\"labels\": 3}").unwrap_err();
         assert_eq!(e.to_string(), "no \"labels\" array");
         assert!(matches!(Document::parse(b"{"), Err(LabelsError::Json(_))));
         let d = Document::parse(br#"{"width": 4, "labels": []}"#).unwrap();
-        assert_eq!(d.frame_size().unwrap_err().to_string(), "width without height");
+        assert_eq!(
+            d.frame_size().unwrap_err().to_string(),
+            "width without height"
+        );
         let d = Document::parse(br#"{"width": 4, "height": 3.5, "labels": []}"#).unwrap();
         assert!(d.frame_size().is_err());
         let bad_conf = entry("1", true, "").replace("1.0}", "1.5}");

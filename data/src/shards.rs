@@ -164,7 +164,6 @@ impl KinematicGuidance {
     }
 }
 
-
 /// Options of a `prepare` run.
 #[derive(Debug, Clone)]
 pub struct Options {

@@ -140,7 +140,12 @@ impl Source {
     /// seeded `seed` (the front ends' embedded default clip, `sutureformer-assets`),
     /// labelled as `synth` labels its trajectories (densified keyframes plus the rendered
     /// truth); its origin is [`Origin::Embedded`].
-    pub fn generated(clip: Clip, seed: u64, patient: u32, trajectory: u32) -> Result<Self, SourceError> {
+    pub fn generated(
+        clip: Clip,
+        seed: u64,
+        patient: u32,
+        trajectory: u32,
+    ) -> Result<Self, SourceError> {
         let what = "the embedded default clip";
         let [w, h] = clip.frame_size();
         let frame = FrameSize::new(w, h).map_err(|e| synth_error(what, e))?;

@@ -393,4 +393,3 @@ fn trajectory(
     write_labels(&labels_path, frame, &labels)?;
     Ok(true)
 }
-

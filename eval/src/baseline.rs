@@ -1,6 +1,6 @@
-//! `sutureformer baseline`: the non-learned extrapolators (method.md §7) and the fitted
-//! `kinematic` predictor ([`crate::kinematic`]) as prediction methods, writing predictions
-//! in the `score` format.
+//! Baseline predictions of a whole split in the `score` format: a non-learned
+//! extrapolator (method.md §7) here; the fitted `kinematic` predictor's in
+//! [`crate::kinematic::predict`].
 
 use std::collections::BTreeMap;
 use std::path::Path;
@@ -10,43 +10,6 @@ use sutureformer_core::geometry::Point;
 use sutureformer_core::split::Setting;
 
 use sutureformer_data::dataset::{Dataset, DatasetError, write_json};
-
-/// A baseline method: a non-learned extrapolator or the learned kinematic predictor.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum Method {
-    /// One of core's extrapolators.
-    Extrapolator(Extrapolator),
-    /// The ridge regression of [`crate::kinematic`], fitted on a training split.
-    Kinematic,
-}
-
-impl Method {
-    /// The name of the kinematic method on the command line.
-    pub const KINEMATIC: &'static str = "kinematic";
-}
-
-impl std::fmt::Display for Method {
-    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
-        match self {
-            Method::Extrapolator(e) => e.fmt(f),
-            Method::Kinematic => f.write_str(Self::KINEMATIC),
-        }
-    }
-}
-
-impl std::str::FromStr for Method {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        if s == Self::KINEMATIC {
-            return Ok(Method::Kinematic);
-        }
-        s.parse().map(Method::Extrapolator).map_err(|_| {
-            "unknown method (expected quadratic, circle, hold, constant-velocity or kinematic)"
-                .to_string()
-        })
-    }
-}
 
 /// What a baseline run produced.
 #[derive(Debug, Clone, PartialEq)]

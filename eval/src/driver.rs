@@ -549,4 +549,3 @@ fn stream(
     }
     Ok((steps, start.elapsed().as_secs_f64()))
 }
-

@@ -11,7 +11,6 @@
 //! is deterministic.
 
 use std::collections::BTreeMap;
-use std::path::{Path, PathBuf};
 
 use rayon::prelude::*;
 use serde::Serialize;
@@ -29,6 +28,7 @@ use sutureformer_data::frames::{FrameError, FrameSource};
 
 use crate::bundle::{Bundle, BundleError};
 pub use crate::driver::Backend;
+pub use crate::method::{Method, fit_kinematic, resolve};
 use crate::observations::{Labelled, observations};
 
 /// An evaluation that cannot run, naming what is wrong.
@@ -105,54 +105,6 @@ impl std::str::FromStr for Guidance {
                 .map_err(|e: sutureformer_core::Error| format!("{e} (or kinematic, oracle, own)")),
         }
     }
-}
-
-/// One method of the table.
-#[derive(Debug)]
-pub enum Method {
-    /// A non-learned extrapolator.
-    Extrapolator(Extrapolator),
-    /// A model bundle.
-    Bundle(Box<Bundle>),
-    /// The learned kinematic predictor (method.md §7): its fitted weights file.
-    Kinematic(Vec<u8>),
-}
-
-/// Resolves a method name: an extrapolator, `kinematic` (fitted on `data`'s `train`
-/// split, its ridge strength chosen on `val`, as `baseline --method kinematic` does), a
-/// bundle folder, or a folder under `models`.
-pub fn resolve(
-    name: &str,
-    models: &Path,
-    data: &Dataset,
-    setting: Setting,
-) -> Result<Method, EvalError> {
-    if let Ok(e) = name.parse::<Extrapolator>() {
-        return Ok(Method::Extrapolator(e));
-    }
-    if name == "kinematic" {
-        return Ok(Method::Kinematic(fit_kinematic(data, setting)?));
-    }
-    let candidates = [PathBuf::from(name), models.join(name)];
-    for dir in candidates {
-        if dir.join("model.json").is_file() {
-            return Ok(Method::Bundle(Box::new(Bundle::open(&dir)?)));
-        }
-    }
-    Err(EvalError::UnknownMethod(name.to_string()))
-}
-
-/// The kinematic predictor (path only) fitted on `data`'s `train` split with its ridge
-/// strength chosen on `val`, as `baseline --method kinematic` fits it: the `kinematic`
-/// method and [`Guidance::Kinematic`].
-pub fn fit_kinematic(data: &Dataset, setting: Setting) -> Result<Vec<u8>, EvalError> {
-    crate::kinematic::fit(data, "train", "val", setting, false)
-        .map(|fit| fit.bytes)
-        .map_err(|e| EvalError::Run {
-            method: "kinematic".to_string(),
-            trajectory: "(fit on the train split)".to_string(),
-            message: e.to_string(),
-        })
 }
 
 /// What to evaluate.

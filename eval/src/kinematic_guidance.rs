@@ -22,7 +22,9 @@ use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::split::Setting;
 
 use sutureformer_data::dataset::Dataset;
-pub use sutureformer_data::shards::{FOLD_RULE, FOLDS, KinematicGuidance, KinematicRecord, WEIGHTS_FILE};
+pub use sutureformer_data::shards::{
+    FOLD_RULE, FOLDS, KinematicGuidance, KinematicRecord, WEIGHTS_FILE,
+};
 
 use crate::kinematic::{self, FIT_META, KinematicError, Scene};
 

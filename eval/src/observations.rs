@@ -127,10 +127,22 @@ mod tests {
         // Frame 1 and 2 are untouched; frames 0 and 3 hold RGB 255 → 1.0.
         assert!(images[plane..3 * plane].iter().all(|&v| v == 0.0));
         assert!(images[..3 * crop * crop].iter().all(|&v| v == 1.0));
-        assert!(images[3 * plane..3 * plane + 3 * crop * crop].iter().all(|&v| v == 1.0));
+        assert!(
+            images[3 * plane..3 * plane + 3 * crop * crop]
+                .iter()
+                .all(|&v| v == 1.0)
+        );
         // A crop error is the caller's.
-        let e = observations(&track, 4, &[1], GuidanceMode::Window, crop, |_, _, _| Err("no frame"), |_| "core")
-            .unwrap_err();
+        let e = observations(
+            &track,
+            4,
+            &[1],
+            GuidanceMode::Window,
+            crop,
+            |_, _, _| Err("no frame"),
+            |_| "core",
+        )
+        .unwrap_err();
         assert_eq!(e, "no frame");
     }
 }

@@ -70,7 +70,7 @@ fuzz_target!(|data: &[u8]| {
                 write_scratch(&format!("bundle/{name}"), bytes);
             }
         }
-        let opened = sutureformer::bundle::Bundle::open(&dir);
+        let opened = sutureformer_eval::bundle::Bundle::open(&dir);
         assert_eq!(opened.is_ok(), verified.is_ok(), "{opened:?}");
         if let Err(e) = opened {
             let _ = e.to_string();

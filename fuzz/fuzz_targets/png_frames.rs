@@ -9,8 +9,8 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use sutureformer::dataset::{Label, Trajectory, TrajectoryId};
-use sutureformer::prepare::{FrameSource, PngFrames};
+use sutureformer_data::dataset::{Label, Trajectory, TrajectoryId};
+use sutureformer_data::frames::{FrameSource, PngFrames};
 use sutureformer_core::geometry::FrameSize;
 use sutureformer_core::observe::MAX_CROP;
 use sutureformer_fuzz::{Input, fix_png_crcs, scratch_dir, write_scratch};

@@ -8,8 +8,8 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use libfuzzer_sys::fuzz_target;
-use sutureformer::dataset::{Dataset, Label, write_labels};
-use sutureformer::score::{self, Format};
+use sutureformer_data::dataset::{Dataset, Label, write_labels};
+use sutureformer_eval::score::{self, Format};
 use sutureformer_core::geometry::FrameSize;
 use sutureformer_core::metrics::Protocol;
 use sutureformer_core::split::Setting;

@@ -3,8 +3,8 @@
 
 use std::path::{Path, PathBuf};
 
-use sutureformer::dataset::{Label, Trajectory, TrajectoryId};
-use sutureformer::prepare::{FrameSource, PngFrames};
+use sutureformer_data::dataset::{Label, Trajectory, TrajectoryId};
+use sutureformer_data::frames::{FrameSource, PngFrames};
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
 use sutureformer_core::guide::Guide;
@@ -117,7 +117,7 @@ fn labels_seeds_load() {
         let root = tempfile::tempdir().unwrap();
         std::fs::create_dir_all(root.path().join("p/t")).unwrap();
         std::fs::write(root.path().join("p/t/p_t_labels.json"), &s[1..]).unwrap();
-        let d = sutureformer::dataset::Dataset::open(root.path(), None).unwrap();
+        let d = sutureformer_data::dataset::Dataset::open(root.path(), None).unwrap();
         let t = d
             .load(&d.trajectories()[0], false)
             .unwrap_or_else(|e| panic!("{name}: {e}"));

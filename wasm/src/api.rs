@@ -14,7 +14,7 @@ use wasm_bindgen::prelude::*;
 use web_sys::{CanvasRenderingContext2d, ImageData};
 
 use crate::analysis::{self, interleave, points};
-use crate::draw::{self, PathKind};
+use crate::draw;
 use crate::error::During;
 use crate::{Error, clip, embedded, labels, predictor};
 
@@ -418,13 +418,13 @@ pub fn draw_path(
     kind: &str,
     line_width: f64,
 ) -> Result<(), JsError> {
-    Ok(draw::path(ctx, xy, PathKind::parse(kind)?, line_width)?)
+    Ok(draw::path(ctx, xy, draw::parse_kind(kind)?, line_width)?)
 }
 
 /// The CSS colour of a path kind.
 #[wasm_bindgen(js_name = pathColour)]
 pub fn path_colour(kind: &str) -> Result<String, JsError> {
-    Ok(PathKind::parse(kind)?.css())
+    Ok(draw::css(draw::parse_kind(kind)?))
 }
 
 /// The embedded synthetic clip, rendered frame by frame.

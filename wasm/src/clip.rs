@@ -1,8 +1,10 @@
 //! The embedded synthetic clip: one stitch from `sutureformer-synth`, rendered frame by
 //! frame on demand, with the labels a dataset would carry for it (its nine expert
-//! keyframes densified by core's spline) and the rendered truth.
+//! keyframes densified by core's spline) and the rendered truth. Its identity (seed,
+//! patient, trajectory) is `sutureformer-assets`', the CLI's default clip: the page and
+//! `sutureformer predict` play the same pixels.
 
-use sutureformer_core::annotate::{self, Keyframe};
+use sutureformer_core::annotate;
 use sutureformer_core::geometry::{FrameSize, PixelPoint};
 use sutureformer_core::split::{self, Setting, Split};
 use sutureformer_synth::{Clip, Generator, SceneConfig};
@@ -10,12 +12,12 @@ use sutureformer_synth::{Clip, Generator, SceneConfig};
 use crate::Error;
 use crate::error::During;
 
-/// The generator seed of the embedded clip.
-pub const SEED: u64 = 2026;
+/// The generator seed of the embedded clip (`sutureformer-assets`' default clip).
+pub const SEED: u64 = sutureformer_assets::CLIP_SEED;
 /// Its patient and trajectory in that generator's dataset.
-pub const PATIENT: u32 = 0;
+pub const PATIENT: u32 = sutureformer_assets::CLIP_PATIENT;
 /// See [`PATIENT`].
-pub const TRAJECTORY: u32 = 0;
+pub const TRAJECTORY: u32 = sutureformer_assets::CLIP_TRAJECTORY;
 
 /// A synthetic clip with its labels.
 #[derive(Debug, Clone)]
@@ -45,15 +47,7 @@ impl SynthClip {
         let clip = generator.clip(patient, trajectory);
         let [w, h] = clip.frame_size();
         let frame = FrameSize::new(w, h).during("clip frame size")?;
-        let keyframes: Vec<Keyframe> = clip
-            .keyframes()
-            .iter()
-            .map(|k| Keyframe {
-                frame_index: k.frame,
-                x: k.x,
-                y: k.y,
-            })
-            .collect();
+        let keyframes = sutureformer_data::keyframes::clip_keyframes(&clip);
         let labels = annotate::densify_vec(&keyframes, frame).during("densifying the keyframes")?;
         let rgb = vec![0; w as usize * h as usize * 3];
         Ok(Self {

@@ -5,57 +5,23 @@ use web_sys::CanvasRenderingContext2d;
 
 use crate::Error;
 
-/// Which path a polyline is; its colour and style follow.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
-pub enum PathKind {
-    /// The observed tip points (yellow).
-    Observed,
-    /// The ground truth (green).
-    Truth,
-    /// The model's prediction (red).
-    Prediction,
-    /// A non-learned baseline (blue).
-    Baseline,
+pub use sutureformer_assets::PathKind;
+
+/// The kind named `observed`, `truth`, `prediction` or `baseline`.
+pub fn parse_kind(name: &str) -> Result<PathKind, Error> {
+    PathKind::from_name(name).ok_or_else(|| {
+        Error::argument(
+            "path kind",
+            format!("{name:?} (observed, truth, prediction or baseline)"),
+        )
+    })
 }
 
-impl PathKind {
-    /// Every kind, in drawing order (later ones on top).
-    pub const ALL: [PathKind; 4] = [
-        PathKind::Truth,
-        PathKind::Baseline,
-        PathKind::Observed,
-        PathKind::Prediction,
-    ];
-
-    /// The kind named `observed`, `truth`, `prediction` or `baseline`.
-    pub fn parse(name: &str) -> Result<Self, Error> {
-        match name {
-            "observed" => Ok(PathKind::Observed),
-            "truth" => Ok(PathKind::Truth),
-            "prediction" => Ok(PathKind::Prediction),
-            "baseline" => Ok(PathKind::Baseline),
-            _ => Err(Error::argument(
-                "path kind",
-                format!("{name:?} (observed, truth, prediction or baseline)"),
-            )),
-        }
-    }
-
-    /// Its RGB colour.
-    pub const fn rgb(self) -> [u8; 3] {
-        match self {
-            PathKind::Observed => [255, 221, 0],
-            PathKind::Truth => [40, 220, 60],
-            PathKind::Prediction => [235, 40, 40],
-            PathKind::Baseline => [40, 120, 255],
-        }
-    }
-
-    /// Its colour as CSS.
-    pub fn css(self) -> String {
-        let [r, g, b] = self.rgb();
-        format!("rgb({r}, {g}, {b})")
-    }
+/// A kind's colour (the palette of `sutureformer-assets`, the CLI's overlay colours) as
+/// CSS.
+pub fn css(kind: PathKind) -> String {
+    let [r, g, b] = kind.rgb();
+    format!("rgb({r}, {g}, {b})")
 }
 
 /// Draws the polyline through interleaved pixel points `xy` (`[x0, y0, x1, y1, ...]`)
@@ -77,7 +43,7 @@ pub fn path(
     let Some(last) = pts.last() else {
         return Ok(());
     };
-    let css = kind.css();
+    let css = css(kind);
     ctx.save();
     ctx.set_stroke_style_str(&css);
     ctx.set_fill_style_str(&css);

@@ -1,12 +1,11 @@
 //! Reading a labels file in the reference format (data-format.md §1) for a user's clip:
-//! `{"labels": [{"frame_file", "pos_x", "pos_y", "is_keyframe", "confidence"}, ...]}`,
-//! optionally with `width`/`height` and per-entry `frame_index`; unknown fields are
-//! ignored. Refused with the entry index: missing or non-integer `pos_x/pos_y`, points
-//! outside the frame, confidence outside `[0, 1]`, non-increasing `frame_index`, fewer
-//! than two keyframes.
+//! `sutureformer-data`'s reader, the one the CLI's dataset reader uses, so a file gets
+//! one verdict on both surfaces. Here the frame size is the video's: a size the file
+//! states must equal it, and every point must lie inside it. An entry without
+//! `frame_index` (on every entry or on none) takes its position in the file.
 
-use serde_json::Value;
 use sutureformer_core::geometry::FrameSize;
+use sutureformer_data::labels::{Document, LabelsError};
 
 use crate::Error;
 
@@ -35,114 +34,57 @@ pub struct Labels {
     pub entries: Vec<LabelEntry>,
 }
 
-fn entry_err(index: usize, message: impl Into<String>) -> Error {
-    Error::Labels {
-        index: Some(index),
-        message: message.into(),
-    }
-}
-
-fn file_err(message: impl Into<String>) -> Error {
-    Error::Labels {
-        index: None,
-        message: message.into(),
+fn labels_error(e: LabelsError) -> Error {
+    match e {
+        LabelsError::Entry { index, message } => Error::Labels {
+            index: Some(index),
+            message,
+        },
+        other => Error::Labels {
+            index: None,
+            message: other.to_string(),
+        },
     }
 }
 
 /// Parses a labels file; `frame` is the clip's frame size (from the video), which the
 /// file's own size, when stated, must equal. Every point must lie inside the frame.
 pub fn parse(text: &[u8], frame: FrameSize) -> Result<Labels, Error> {
-    let doc: Value = serde_json::from_slice(text).map_err(|e| file_err(e.to_string()))?;
-    let size = |key: &str| -> Result<Option<u32>, Error> {
-        match doc.get(key) {
-            None => Ok(None),
-            Some(v) => v
-                .as_u64()
-                .and_then(|n| u32::try_from(n).ok())
-                .map(Some)
-                .ok_or_else(|| file_err(format!("\"{key}\" is not a frame size"))),
-        }
-    };
-    let own = match (size("width")?, size("height")?) {
-        (Some(w), Some(h)) => {
-            Some(FrameSize::new(w, h).map_err(|e| file_err(format!("width/height: {e}")))?)
-        }
-        (None, None) => None,
-        _ => return Err(file_err("has only one of \"width\" and \"height\"")),
-    };
+    let doc = Document::parse(text).map_err(labels_error)?;
+    let own = doc.frame_size().map_err(labels_error)?;
     if let Some(own) = own.filter(|&o| o != frame) {
-        return Err(file_err(format!(
-            "says {}x{}, the video is {}x{}",
-            own.width(),
-            own.height(),
-            frame.width(),
-            frame.height()
-        )));
-    }
-    let list = doc
-        .get("labels")
-        .and_then(Value::as_array)
-        .ok_or_else(|| file_err("no \"labels\" array"))?;
-    let mut entries: Vec<LabelEntry> = Vec::with_capacity(list.len());
-    for (index, e) in list.iter().enumerate() {
-        let int = |key: &str| {
-            e.get(key)
-                .and_then(Value::as_i64)
-                .ok_or_else(|| entry_err(index, format!("\"{key}\" is missing or not an integer")))
-        };
-        let (x, y) = (int("pos_x")?, int("pos_y")?);
-        let (sx, sy) = frame.scale();
-        if !(0..=sx as i64).contains(&x) || !(0..=sy as i64).contains(&y) {
-            return Err(entry_err(
-                index,
-                format!(
-                    "({x}, {y}) is outside the {}x{} frame",
-                    frame.width(),
-                    frame.height()
-                ),
-            ));
-        }
-        let is_keyframe = e
-            .get("is_keyframe")
-            .and_then(Value::as_bool)
-            .ok_or_else(|| entry_err(index, "\"is_keyframe\" is missing or not a boolean"))?;
-        let confidence = e
-            .get("confidence")
-            .and_then(Value::as_f64)
-            .filter(|c| (0.0..=1.0).contains(c))
-            .ok_or_else(|| entry_err(index, "\"confidence\" is missing or not in [0, 1]"))?;
-        let frame_index = match e.get("frame_index") {
-            None => u32::try_from(index).map_err(|_| entry_err(index, "too many labels"))?,
-            Some(v) => v
-                .as_u64()
-                .and_then(|n| u32::try_from(n).ok())
-                .ok_or_else(|| entry_err(index, "\"frame_index\" is not a frame number"))?,
-        };
-        if let Some(prev) = entries.last()
-            && frame_index <= prev.frame_index
-        {
-            return Err(entry_err(
-                index,
-                format!(
-                    "frame_index {frame_index} does not follow {} (strictly increasing)",
-                    prev.frame_index
-                ),
-            ));
-        }
-        entries.push(LabelEntry {
-            frame_index,
-            x,
-            y,
-            is_keyframe,
-            confidence,
+        return Err(Error::Labels {
+            index: None,
+            message: format!(
+                "says {}x{}, the video is {}x{}",
+                own.width(),
+                own.height(),
+                frame.width(),
+                frame.height()
+            ),
         });
     }
-    let keyframes = entries.iter().filter(|e| e.is_keyframe).count();
-    if keyframes < 2 {
-        return Err(file_err(format!(
-            "{keyframes} keyframes; a trajectory needs at least 2"
-        )));
-    }
+    let labels = doc.labels(frame).map_err(labels_error)?;
+    let entries = labels
+        .iter()
+        .enumerate()
+        .map(|(i, l)| {
+            let frame_index = match l.frame_index {
+                Some(f) => f,
+                None => u32::try_from(i).map_err(|_| Error::Labels {
+                    index: Some(i),
+                    message: "too many labels".to_string(),
+                })?,
+            };
+            Ok(LabelEntry {
+                frame_index,
+                x: l.x,
+                y: l.y,
+                is_keyframe: l.is_keyframe,
+                confidence: l.confidence,
+            })
+        })
+        .collect::<Result<Vec<_>, Error>>()?;
     Ok(Labels {
         frame: own,
         entries,

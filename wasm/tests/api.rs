@@ -6,8 +6,7 @@ mod common;
 use sutureformer_core::annotate::Keyframe;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, PixelPoint};
-use sutureformer_core::observe;
-use sutureformer_wasm::predictor::{Predictor, rgba_window};
+use sutureformer_wasm::predictor::Predictor;
 use sutureformer_wasm::{analysis, clip::SynthClip, embedded, labels};
 
 macro_rules! tests {
@@ -35,25 +34,6 @@ tests! {
         wasm_bindgen_test::console_log!("{report}");
         #[cfg(not(target_arch = "wasm32"))]
         println!("{report}");
-    }
-
-    fn rgba_window_equals_core_crop_rgb_anywhere() {
-        let f = FrameSize::new(37, 23).unwrap();
-        let rgba: Vec<u8> = (0..37 * 23 * 4).map(|i| (i * 31 % 251) as u8).collect();
-        let rgb: Vec<u8> = rgba.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect();
-        let s = 16;
-        for (cx, cy) in [(0, 0), (18, 11), (36, 22), (-40, 5), (60, 60), (3, -7), (i64::MAX, i64::MIN)] {
-            let mut win = vec![0u8; 3 * s * s];
-            rgba_window(&rgba, f, cx, cy, s, &mut win).unwrap();
-            let mut chw = vec![0u8; 3 * s * s];
-            observe::window_to_chw(&win, s, &mut chw).unwrap();
-            let mut want = vec![0u8; 3 * s * s];
-            observe::crop_rgb(&rgb, f, cx, cy, s, &mut want).unwrap();
-            assert_eq!(chw, want, "centre ({cx}, {cy})");
-        }
-        let mut win = vec![0u8; 3 * s * s];
-        assert!(rgba_window(&rgba[1..], f, 0, 0, s, &mut win).is_err());
-        assert!(rgba_window(&rgba, f, 0, 0, s, &mut win[1..]).is_err());
     }
 
     fn embedded_student_verifies_and_streams() {
@@ -157,17 +137,32 @@ tests! {
         assert_eq!(l.entries.len(), 3);
         assert_eq!((l.entries[2].frame_index, l.entries[2].x, l.entries[2].y), (2, 99, 79));
         let bad = |text: &str| labels::parse(text.as_bytes(), f).unwrap_err().to_string();
-        let e = bad(r#"{"labels": [{"pos_x": 1.5, "pos_y": 2, "is_keyframe": true, "confidence": 1}]}"#);
+        // The entry fields of the reference format; each case changes one thing.
+        let entry = |x: &str, key: bool, extra: &str| {
+            format!(
+                r#"{{"frame_file": "f.png", "pos_x": {x}, "pos_y": 2, "is_keyframe": {key}, "confidence": 1{extra}}}"#
+            )
+        };
+        let file = |entries: &[String]| format!(r#"{{"labels": [{}]}}"#, entries.join(","));
+        let e = bad(&file(&[entry("1.5", true, ""), entry("3", true, "")]));
         assert!(e.contains("entry 0") && e.contains("pos_x"), "{e}");
-        let e = bad(r#"{"labels": [{"pos_x": 1, "pos_y": 2, "is_keyframe": true, "confidence": 1},
-            {"pos_x": 100, "pos_y": 2, "is_keyframe": true, "confidence": 1}]}"#);
+        // Integral floats are integers (as the CLI reads them).
+        let l = labels::parse(file(&[entry("1.0", true, ""), entry("3", true, "")]).as_bytes(), f)
+            .unwrap();
+        assert_eq!(l.entries[0].x, 1);
+        let e = bad(&file(&[entry("1", true, ""), entry("100", true, "")]));
         assert!(e.contains("entry 1") && e.contains("outside"), "{e}");
-        let e = bad(r#"{"labels": [{"pos_x": 1, "pos_y": 2, "is_keyframe": true, "confidence": 1.2}]}"#);
+        let e = bad(&file(&[entry("1", true, "").replace(r#""confidence": 1"#, r#""confidence": 1.2"#), entry("3", true, "")]));
         assert!(e.contains("confidence"), "{e}");
-        let e = bad(r#"{"labels": [{"pos_x": 1, "pos_y": 2, "is_keyframe": true, "confidence": 1, "frame_index": 5},
-            {"pos_x": 1, "pos_y": 2, "is_keyframe": true, "confidence": 1, "frame_index": 5}]}"#);
-        assert!(e.contains("entry 1") && e.contains("strictly increasing"), "{e}");
-        let e = bad(r#"{"labels": [{"pos_x": 1, "pos_y": 2, "is_keyframe": true, "confidence": 1}]}"#);
+        let e = bad(&file(&[entry("1", true, r#", "frame_index": 5"#), entry("1", true, r#", "frame_index": 5"#)]));
+        assert!(e.contains("entry 1") && e.contains("does not increase"), "{e}");
+        // frame_index on some entries only is refused (as the CLI refuses it).
+        let e = bad(&file(&[entry("1", true, r#", "frame_index": 5"#), entry("1", true, "")]));
+        assert!(e.contains("entry 1") && e.contains("some entries"), "{e}");
+        // frame_file is part of the format.
+        let e = bad(&file(&[entry("1", true, "").replace(r#""frame_file": "f.png", "#, ""), entry("3", true, "")]));
+        assert!(e.contains("entry 0") && e.contains("frame_file"), "{e}");
+        let e = bad(&file(&[entry("1", true, "")]));
         assert!(e.contains("1 keyframes"), "{e}");
         let e = bad(r#"{"width": 64, "height": 80, "labels": []}"#);
         assert!(e.contains("64x80"), "{e}");

@@ -3,12 +3,14 @@
 
 use std::path::PathBuf;
 
+use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::split::Setting;
 use sutureformer_data::atomic::write_atomic;
 use sutureformer_data::dataset::Dataset;
-use sutureformer_eval::baseline::{self, BaselineOutput, Method};
+use sutureformer_eval::baseline::{self, BaselineOutput};
 use sutureformer_eval::kinematic;
+use sutureformer_eval::method::KINEMATIC;
 
 use crate::args::{self, DatasetArgs};
 use crate::error::Error;
@@ -23,8 +25,8 @@ pub struct Args {
     pub setting: Setting,
     /// The method: quadratic, circle, hold, constant-velocity, or kinematic (a ridge
     /// regression from the observed path, fitted on --fit-split, λ chosen on --val-split).
-    #[arg(long)]
-    pub method: Method,
+    #[arg(long, value_parser = baseline_method)]
+    pub method: Which,
     /// kinematic: dataset to fit on (default: --data).
     #[arg(long)]
     pub fit_data: Option<PathBuf>,
@@ -53,12 +55,32 @@ pub struct Args {
     pub split: Option<String>,
 }
 
+/// What `--method` names: an extrapolator, or the kinematic predictor (fitted here, or
+/// read with `--weights`; `sutureformer-eval`'s `Method` holds it once fitted).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Which {
+    /// One of core's extrapolators.
+    Extrapolator(Extrapolator),
+    /// The kinematic predictor.
+    Kinematic,
+}
+
+fn baseline_method(s: &str) -> Result<Which, String> {
+    if s == KINEMATIC {
+        return Ok(Which::Kinematic);
+    }
+    s.parse().map(Which::Extrapolator).map_err(|_| {
+        "unknown method (expected quadratic, circle, hold, constant-velocity or kinematic)"
+            .to_string()
+    })
+}
+
 /// Predicts and writes the predictions file.
 pub fn run(args: &Args) -> Result<(), Error> {
     let dataset = args.dataset.open()?;
     let split = args.split.as_deref();
     let result = match args.method {
-        Method::Extrapolator(e) => {
+        Which::Extrapolator(e) => {
             if args.fit_data.is_some()
                 || args.scene_features
                 || args.save_weights.is_some()
@@ -71,7 +93,7 @@ pub fn run(args: &Args) -> Result<(), Error> {
             }
             baseline::predict(&dataset, split, args.setting, e)?
         }
-        Method::Kinematic => run_kinematic(&dataset, args)?,
+        Which::Kinematic => run_kinematic(&dataset, args)?,
     };
     for (id, reason) in &result.skipped {
         eprintln!("skipped {id}: {reason}");
@@ -79,7 +101,10 @@ pub fn run(args: &Args) -> Result<(), Error> {
     baseline::write_predictions(&args.out, &result.predictions)?;
     eprintln!(
         "wrote {} predictions for {} trajectories ({} skipped) to {}",
-        args.method,
+        match args.method {
+            Which::Extrapolator(e) => e.name(),
+            Which::Kinematic => KINEMATIC,
+        },
         result.predictions.len(),
         result.skipped.len(),
         args.out.display()

@@ -62,7 +62,12 @@ pub fn run(args: &Args) -> Result<(), Error> {
     let methods = args
         .methods
         .iter()
-        .map(|m| Ok((m.clone(), evaluate::resolve(m, &args.models, &dataset, setting)?)))
+        .map(|m| {
+            Ok((
+                m.clone(),
+                evaluate::resolve(m, &args.models, &dataset, setting)?,
+            ))
+        })
         .collect::<Result<Vec<_>, EvalError>>()?;
     let kinematic = match args.guidance {
         Guidance::Kinematic => Some(evaluate::fit_kinematic(&dataset, setting)?),
@@ -87,6 +92,11 @@ pub fn run(args: &Args) -> Result<(), Error> {
     if let Some(path) = &args.per_trajectory {
         write_atomic(path, report.per_trajectory_json().as_bytes())?;
     }
-    println!("{}", report.render(args.format, args.protocol, setting).trim_end());
+    println!(
+        "{}",
+        report
+            .render(args.format, args.protocol, setting)
+            .trim_end()
+    );
     Ok(())
 }

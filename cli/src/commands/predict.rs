@@ -264,10 +264,11 @@ pub fn predict_clip(args: &Args) -> Result<Summary, Error> {
             &folder
         }
         None => {
-            embedded = sutureformer_assets::default_model().map_err(|source| PredictError::Bundle {
-                model: "embedded".to_string(),
-                source,
-            })?;
+            embedded =
+                sutureformer_assets::default_model().map_err(|source| PredictError::Bundle {
+                    model: "embedded".to_string(),
+                    source,
+                })?;
             &embedded
         }
     };

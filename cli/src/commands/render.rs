@@ -318,9 +318,10 @@ pub fn render(args: &Args) -> Result<String, Error> {
         ready.push(match m {
             Method::Model => Ready::Model,
             Method::Extrapolator(e) => Ready::Extrapolator(*e),
-            Method::File { path, .. } => {
-                Ready::File(sutureformer_eval::score::read_predictions(path)?, path.clone())
-            }
+            Method::File { path, .. } => Ready::File(
+                sutureformer_eval::score::read_predictions(path)?,
+                path.clone(),
+            ),
         });
     }
     let names: Vec<String> = args

@@ -52,6 +52,9 @@ pub fn run(args: &Args) -> Result<(), Error> {
             report.unused_predictions
         );
     }
-    print!("{}", report.render(args.format, args.setting, args.protocol));
+    print!(
+        "{}",
+        report.render(args.format, args.setting, args.protocol)
+    );
     Ok(())
 }
