@@ -34,13 +34,13 @@ MODELS=(
   "teacher-kf3|1|$TRAIN --preset ours2-kf3"
   "paper-kf6|1|$TRAIN --preset paper-kf6"
   "paper-kf3|1|$TRAIN --preset paper-kf3"
-  "no-cql-kf6|1|$TRAIN --preset ours-kf6 --ablation no-cql"
-  "bc-kf6|1|$TRAIN --preset ours-kf6 --ablation bc"
+  "no-cql-kf6|1|$TRAIN --preset ours2-kf6 --ablation no-cql"
+  "bc-kf6|1|$TRAIN --preset ours2-kf6 --ablation bc"
   "no-vision-kf6|1|$TRAIN --preset ours2-kf6 --ablation no-vision"
   "bc-regress-kf6|1|$TRAIN --preset ours2-kf6 --ablation bc-regress"
   "bc-regress-kf3|1|$TRAIN --preset ours2-kf3 --ablation bc-regress"
   "student-kf6|1|$TRAIN --preset student-regress-kf6"
-  "student-kf3|2|$DISTILL --preset student-kf3 --teacher $ROOT/models/teacher-kf3"
+  "student-kf3|1|$TRAIN --preset student2-kf3"
 )
 
 field() { echo "$1" | cut -d'|' -f"$2"; }

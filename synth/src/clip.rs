@@ -1,12 +1,13 @@
 //! One trajectory (one stitch): its precomputation, annotations and rendering.
 
 use crate::Error;
+use crate::camera::Camera;
 use crate::config::SceneConfig;
-use crate::generator::{Handedness, PatientStyle};
 use crate::grasper::Grasper;
 use crate::math::{DEG, V3, add, clamp01, rot2, scale, sub};
 use crate::motion::{Motion, Needle, Tremor};
-use crate::params::{N_SCENE, SceneInputs, scene_values};
+use crate::params::{N_SCENE, SCENE_PARAMETERS, SceneInputs, scene_values};
+use crate::patient::{Handedness, PatientStyle};
 use crate::raster::{self, View};
 use crate::rng::{Rng, key};
 use crate::texture::{Texture, Tissue, Wound};
@@ -83,53 +84,6 @@ pub struct Keyframe {
     pub x: f64,
     /// Annotated y in pixels: an integer inside the frame.
     pub y: f64,
-}
-
-/// Camera: orthographic, zoom and slow drift; heights shift points up the screen by
-/// `kh` per pixel (an oblique view).
-#[derive(Clone, Copy, Debug)]
-pub(crate) struct Camera {
-    pub zoom: f64,
-    pub base: [f64; 2],
-    pub drift: [f64; 2],
-    pub wobble: [f64; 2],
-    pub wobble_cycles: f64,
-    pub wobble_phase: f64,
-    pub kh: f64,
-    pub cx: f64,
-    pub cy: f64,
-    pub t_total: f64,
-}
-
-impl Camera {
-    /// The camera's ground offset at frame time `t` relative to `base`.
-    fn drift_at(&self, t: f64) -> [f64; 2] {
-        let u = t / self.t_total;
-        let w = libm::sin(TAU * self.wobble_cycles * u + self.wobble_phase);
-        [
-            self.drift[0] * (u - 0.5) + self.wobble[0] * w,
-            self.drift[1] * (u - 0.5) + self.wobble[1] * w,
-        ]
-    }
-
-    pub(crate) fn offset(&self, t: f64) -> [f64; 2] {
-        let d = self.drift_at(t);
-        [self.base[0] + d[0], self.base[1] + d[1]]
-    }
-
-    pub(crate) fn ground(&self, p: V3) -> [f64; 2] {
-        [p[0], p[1] - self.kh * p[2]]
-    }
-
-    /// Screen position (pixels) of world point `p` at frame time `t`.
-    pub(crate) fn project(&self, p: V3, t: f64) -> [f64; 2] {
-        let g = self.ground(p);
-        let o = self.offset(t);
-        [
-            (g[0] - o[0]) * self.zoom + self.cx,
-            (g[1] - o[1]) * self.zoom + self.cy,
-        ]
-    }
 }
 
 /// The needle driver's geometry (world pixels).
@@ -736,6 +690,22 @@ impl Clip {
 
     pub(crate) fn back(&self, p: V3, d: f64) -> V3 {
         sub(p, scale(self.driver.dir, d))
+    }
+}
+
+impl Clip {
+    /// The scene parameters that shape this clip's future, named by
+    /// [`SCENE_PARAMETERS`](crate::SCENE_PARAMETERS) (same order); all finite, and a pure function of the
+    /// generator, patient and trajectory like everything else.
+    pub fn scene_parameters(&self) -> [(&'static str, f64); N_SCENE] {
+        let mut out = [("", 0.0); N_SCENE];
+        for (o, (name, v)) in out
+            .iter_mut()
+            .zip(SCENE_PARAMETERS.iter().zip(self.scene.iter()))
+        {
+            *o = (name, *v);
+        }
+        out
     }
 }
 

@@ -35,6 +35,7 @@
 #![no_std]
 extern crate alloc;
 
+mod camera;
 mod clip;
 mod config;
 mod error;
@@ -43,6 +44,7 @@ mod grasper;
 mod math;
 mod motion;
 mod params;
+mod patient;
 mod raster;
 mod rng;
 mod scene;
@@ -51,8 +53,9 @@ mod texture;
 pub use clip::{Clip, Event, Keyframe, Phase};
 pub use config::{ArcChoice, CountInterval, Interval, SceneConfig};
 pub use error::Error;
-pub use generator::{Generator, Handedness, NeedleArc, PatientStyle};
+pub use generator::Generator;
 pub use params::SCENE_PARAMETERS;
+pub use patient::{Handedness, NeedleArc, PatientStyle};
 
 /// The generator's version, recorded in datasets: the same version, configuration and seed
 /// render the same bytes.

@@ -1,5 +1,5 @@
 //! The scene parameters that shape a clip's future, as named numbers
-//! ([`Clip::scene_parameters`]): each is visible in the frames up to the entry (the
+//! ([`Clip::scene_parameters`](crate::Clip::scene_parameters)): each is visible in the frames up to the entry (the
 //! needle's size, shape and pose, the grasper beside the entry point) or follows from what
 //! is visible there (the exit point, where the needle's circle meets the tissue; the
 //! grasper's waiting place at the exit, along its axis), so a model that reads these
@@ -7,7 +7,7 @@
 //! future but shows nowhere in advance (how far the grasper pulls, speeds, pauses,
 //! tremor) is not among them.
 
-use crate::clip::{Camera, Clip};
+use crate::camera::Camera;
 use crate::grasper::Grasper;
 use crate::math::DEG;
 use crate::motion::{Motion, Needle};
@@ -15,7 +15,7 @@ use crate::motion::{Motion, Needle};
 /// Number of scene parameters.
 pub(crate) const N_SCENE: usize = 19;
 
-/// The names of [`Clip::scene_parameters`], in order. Positions are screen pixels (x
+/// The names of [`Clip::scene_parameters`](crate::Clip::scene_parameters), in order. Positions are screen pixels (x
 /// right, y down) of the frame named; directions are unit vectors on the tissue plane
 /// (x right, y down); angles in degrees.
 ///
@@ -102,20 +102,4 @@ pub(crate) fn scene_values(s: &SceneInputs<'_>) -> [f64; N_SCENE] {
         wait[0],
         wait[1],
     ]
-}
-
-impl Clip {
-    /// The scene parameters that shape this clip's future, named by
-    /// [`SCENE_PARAMETERS`] (same order); all finite, and a pure function of the
-    /// generator, patient and trajectory like everything else.
-    pub fn scene_parameters(&self) -> [(&'static str, f64); N_SCENE] {
-        let mut out = [("", 0.0); N_SCENE];
-        for (o, (name, v)) in out
-            .iter_mut()
-            .zip(SCENE_PARAMETERS.iter().zip(self.scene.iter()))
-        {
-            *o = (name, *v);
-        }
-        out
-    }
 }

@@ -260,7 +260,7 @@ mod tests {
             let crop = b.native().unwrap().crop();
             let path = dir.path().join("inputs.safetensors");
             write_inputs(&path, 7, crop);
-            let r = run(&b, &path, 256).unwrap();
+            let r = check(&b, &path, 256).unwrap();
             assert!(r.bit_identical, "{name}: {r:?}");
             assert_eq!((r.frames, r.max_abs_stream_vs_encode), (7, 0.0));
             assert_eq!(r.frame_bytes, 4 * 4 * crop * crop);
@@ -274,16 +274,16 @@ mod tests {
         let path = dir.path().join("inputs.safetensors");
         let b = Bundle::open(&golden("student-window")).unwrap();
         write_inputs(&path, 2, b.native().unwrap().crop());
-        let e = run(&b, &path, 256).unwrap_err().to_string();
+        let e = check(&b, &path, 256).unwrap_err().to_string();
         assert!(e.contains("window"), "{e}");
         let c = Bundle::open(&golden("student-causal")).unwrap();
         write_inputs(&path, 2, 64);
-        let e = run(&c, &path, 256).unwrap_err().to_string();
+        let e = check(&c, &path, 256).unwrap_err().to_string();
         assert!(
             e.contains("images") && e.contains("inputs.safetensors"),
             "{e}"
         );
-        let e = run(&c, &dir.path().join("missing"), 256)
+        let e = check(&c, &dir.path().join("missing"), 256)
             .unwrap_err()
             .to_string();
         assert!(e.contains("missing"), "{e}");

@@ -115,7 +115,7 @@ def test_config_errors_name_the_problem(tmp_path):
     assert config_from_dict(json.loads(json.dumps(c.to_dict()))).to_dict() == c.to_dict()
     assert {p.stem for p in PRESET_DIR.glob("*.toml")} == {
         "paper", "paper-kf6", "paper-kf3", "reference-kf6", "reference-kf3", "ours-kf6",
-        "ours-kf3", "ours2-kf6", "ours2-kf3", "student-regress-kf6"}
+        "ours-kf3", "ours2-kf6", "ours2-kf3", "student-regress-kf6", "student2-kf3"}
     # paper-kf6: the paper's recipe at ours-kf6's sizes and budget, nothing else.
     paper, ours, ref = (load_config(n).to_dict() for n in ("paper-kf6", "ours-kf6", "paper"))
     for k in ("arch", "obs_stride", "epochs", "threads", "device", "batch_size"):
@@ -134,6 +134,16 @@ def test_config_errors_name_the_problem(tmp_path):
     st, dist = load_config("student-regress-kf6"), load_distill_config("student-kf6").student_config()
     assert st.arch == dist.arch and (st.guidance_mode, st.obs_stride) == (dist.guidance_mode, dist.obs_stride)
     assert (st.objective, st.rollout_share, st.training_guidance) == ("regress", 0.0, "matched:kinematic")
+    # The bundled kf3 student: the kf3 distillation preset's sizes and mode (with ours2's
+    # coordinate frequencies), trained by ours2-kf3's recipe.
+    st3, dist3 = load_config("student2-kf3"), load_distill_config("student-kf3").student_config()
+    ours2 = load_config("ours2-kf3")
+    assert (st3.guidance_mode, st3.obs_stride) == (dist3.guidance_mode, dist3.obs_stride)
+    a3, d3 = st3.architecture(), dist3.architecture()
+    assert (a3.cnn_channels, a3.d_model, a3.n_layers) == (d3.cnn_channels, d3.d_model, d3.n_layers)
+    assert a3.coord_freqs == ours2.architecture().coord_freqs == 8
+    for k in ("objective", "rollout_share", "training_guidance", "step_loss", "ema_decay", "setting"):
+        assert getattr(st3, k) == getattr(ours2, k), k
 
 
 # ----------------------------------------------------------------------------- data
