@@ -16,8 +16,8 @@
 //! | [`metrics`] | ADE, FDE, discrete Fréchet distance, the two protocols, aggregation |
 //! | [`observe`] | the crop and the guidance channel of an observed frame |
 //! | [`reward`] | expert transitions, rewards and done flags for training |
-//! | [`nn`] | native kernels: convolution, linear, LayerNorm, GELU, softmax, attention, coordinate features |
-//! | [`model`] | the SutureFormer family on those kernels: zero-copy safetensors weights, encode, stream, policy step |
+//! | [`nn`] | native kernels: convolution, linear, LayerNorm, GELU, softmax, attention |
+//! | [`model`] | the SutureFormer family on those kernels: zero-copy safetensors weights, coordinate features, encode, stream, policy step |
 //! | [`rollout`] | the prediction loop, generic over a backend (encode + policy step) |
 //!
 //! ```

@@ -1,6 +1,6 @@
 //! Native kernels of the SutureFormer runtime (method.md §5, `models/train/WEIGHTS.md`):
 //! 3×3 convolution, mean pool, linear layers, LayerNorm, ReLU, exact GELU, softmax,
-//! multi-head attention over a causal prefix and the sinusoidal coordinate features.
+//! multi-head attention over a causal prefix.
 //!
 //! Determinism: every reduction has one fixed order, written out in the code, and nothing
 //! is fused into a multiply-add (Rust never contracts `a * b + c`). Dot products and sums
@@ -26,7 +26,6 @@
 //! # Ok::<(), sutureformer_core::Error>(())
 //! ```
 
-use crate::geometry::Point;
 use crate::{Error, Result};
 
 /// The LayerNorm epsilon of the family (`norm_eps`).
@@ -772,34 +771,6 @@ pub fn attend(
     Ok(())
 }
 
-/// The sinusoidal coordinate features of `p` with `Q = out.len() / 4` frequencies:
-/// `[sin(2^j x) j<Q, cos(2^j x) j<Q, sin(2^j y) j<Q, cos(2^j y) j<Q]`, no π factor; `2^j x`
-/// is the exact `f32` product, as in the PyTorch code. `out.len()` must be a multiple of
-/// 4 and `Q <= 64`.
-pub fn coord_features(p: Point, out: &mut [f32]) -> Result<()> {
-    let q = out.len() / 4;
-    if !out.len().is_multiple_of(4) || q > 64 {
-        return Err(Error::LengthMismatch {
-            what: "coordinate features (4 Q, Q <= 64)",
-            expected: q.min(64) * 4,
-            found: out.len(),
-        });
-    }
-    let (sx, rest) = out.split_at_mut(q);
-    let (cx, rest) = rest.split_at_mut(q);
-    let (sy, cy) = rest.split_at_mut(q);
-    for j in 0..q {
-        // 2^j exactly (j <= 64 keeps the exponent in range).
-        let f = f32::from_bits((127 + j as u32) << 23);
-        let (x, y) = (p.x * f, p.y * f);
-        sx[j] = libm::sinf(x);
-        cx[j] = libm::cosf(x);
-        sy[j] = libm::sinf(y);
-        cy[j] = libm::cosf(y);
-    }
-    Ok(())
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -1000,7 +971,6 @@ mod tests {
         assert!(softmax(&mut [0.0, f32::NAN]).is_err());
         assert!(attend(&[0.0; 4], &[0.0; 7], 2, &mut [0.0; 1], &mut [0.0; 4]).is_err());
         assert!(attend(&[0.0; 4], &[0.0; 16], 2, &mut [0.0; 1], &mut [0.0; 4]).is_err());
-        assert!(coord_features(Point::new(0.0, 0.0), &mut [0.0; 6]).is_err());
     }
 
     #[test]
@@ -1025,12 +995,6 @@ mod tests {
         .unwrap();
         assert!((sum(&v)).abs() < 1e-6);
         assert!((v[3] - 1.341_636).abs() < 1e-5);
-        let mut f = [0.0f32; 8];
-        coord_features(Point::new(0.25, 1.0), &mut f).unwrap();
-        assert_eq!(f[0], libm::sinf(0.25));
-        assert_eq!(f[1], libm::sinf(0.5));
-        assert_eq!(f[2], libm::cosf(0.25));
-        assert_eq!(f[7], libm::cosf(2.0));
         let mut p = [0.0f32; 3];
         mean_pool(&[1.0, 2.0, 3.0, 4.0, 5.0, 6.0], 3, 2, &mut p).unwrap();
         assert_eq!(p, [1.5, 3.5, 5.5]);

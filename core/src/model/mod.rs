@@ -38,6 +38,7 @@
 //! ```
 
 mod arch;
+mod coords;
 pub(crate) mod json;
 mod regions;
 pub(crate) mod safetensors;
@@ -626,7 +627,7 @@ impl<'a> Model<'a> {
         let [f, h] = self
             .coord_regions()
             .split(work, "coordinate encoder work")?;
-        nn::coord_features(p, f)?;
+        coords::coord_features(p, f)?;
         self.linear(base, a.coord_in(), a.coord_hidden)?
             .forward(f, h)?;
         nn::relu(h);
