@@ -8,7 +8,7 @@ use sutureformer_core::Error;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
 use sutureformer_core::guide::Guide;
-use sutureformer_core::model::{Architecture, Model, Runtime, Stream, kept_frame};
+use sutureformer_core::model::{Architecture, Model, Runtime, Stream, StreamState, kept_frame};
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::rollout::{Encode, predict};
 
@@ -603,4 +603,91 @@ fn step_needs_only_step_scratch_len() {
         model.step(&z, pos, goal, 0.25, &mut short),
         Err(Error::BufferTooSmall { .. })
     ));
+}
+
+#[test]
+fn a_layout_reopens_the_same_model_over_the_same_bytes() {
+    let a = tiny();
+    let meta = [("guidance_mode", "causal"), ("obs_stride", "2")];
+    let bytes = random_weights_with(&a, 6, Some(&meta));
+    let model = Model::from_safetensors(&bytes, 0.07)
+        .unwrap()
+        .with_crop(CROP)
+        .unwrap();
+    let layout = model.layout(&bytes).unwrap();
+    // The same contents at another address open too; everything the model knew is kept.
+    let copy = bytes.clone();
+    let again = layout.open(&copy).unwrap();
+    assert_eq!(again.architecture(), model.architecture());
+    assert_eq!(
+        (
+            again.crop(),
+            again.delta_max(),
+            again.guidance(),
+            again.obs_stride()
+        ),
+        (CROP, 0.07, GuidanceMode::Causal, 2)
+    );
+    let n = 5;
+    let (images, coords) = frames(n, 2);
+    let mut scratch = vec![0.0; model.scratch_len(n)];
+    let (mut z1, mut z2) = (vec![0.0; model.d_model()], vec![0.0; model.d_model()]);
+    model
+        .encode(&images, &coords, &mut scratch, &mut z1)
+        .unwrap();
+    again
+        .encode(&images, &coords, &mut scratch, &mut z2)
+        .unwrap();
+    assert_eq!(z1, z2);
+    let step = |m: &Model<'_>, s: &mut [f32]| m.step(&z1, coords[0], Point::new(0.5, 0.5), 0.25, s);
+    assert_eq!(step(&model, &mut scratch), step(&again, &mut scratch));
+    // Bytes of another length are refused, and so is a layout taken against bytes that
+    // do not hold the tensors.
+    assert!(matches!(
+        layout.open(&bytes[1..]),
+        Err(Error::LengthMismatch { .. })
+    ));
+    assert!(matches!(
+        model.layout(&copy),
+        Err(Error::InvalidWeights { .. })
+    ));
+}
+
+#[test]
+fn a_stream_state_borrows_nothing_and_refuses_another_model() {
+    let a = tiny();
+    let bytes = random_weights_with(&a, 4, Some(&[("guidance_mode", "causal")]));
+    let model = Model::from_safetensors(&bytes, 0.07)
+        .unwrap()
+        .with_crop(CROP)
+        .unwrap();
+    let n = 4;
+    let (images, coords) = frames(n, 5);
+    let fl = model.frame_len();
+    let mut memory = vec![0.0; model.stream_len(n)];
+    let mut state = StreamState::new(&model, n, &mut memory).unwrap();
+    let mut other = vec![0.0; model.stream_len(n)];
+    let mut stream = Stream::new(&model, n, &mut other).unwrap();
+    for t in 0..n {
+        let image = &images[t * fl..][..fl];
+        state.push(&model, &mut memory, image, coords[t]).unwrap();
+        stream.push(image, coords[t]).unwrap();
+        assert_eq!(state.z_ctx(&memory), stream.z_ctx());
+    }
+    assert_eq!(state.features(&memory, 2), stream.features(2));
+    // A model of another stride (another cache layout) is refused, not misread.
+    let strided = model.clone().with_obs_stride(2).unwrap();
+    state.rewind(1).unwrap();
+    assert!(matches!(
+        state.push(&strided, &mut memory, &images[..fl], coords[1]),
+        Err(Error::Unsupported { .. })
+    ));
+    // Memory too short for the layout is an error; so are reads past it.
+    assert!(matches!(
+        state.push(&model, &mut memory[1..], &images[..fl], coords[1]),
+        Err(Error::BufferTooSmall { .. })
+    ));
+    assert_eq!(state.z_ctx(&[]), None);
+    state.clear();
+    assert!(state.is_empty() && state.z_ctx(&memory).is_none());
 }

@@ -15,7 +15,13 @@
 //! - Streaming: [`Stream`] takes the frames of a `causal`-guidance model one at a time,
 //!   caching per-frame CNN features and per-layer keys and values; each frame costs one
 //!   CNN pass plus `O(T)` attention and gives exactly (bit for bit) the `z_ctx` of a full
-//!   recompute, because [`Model::encode`] runs the same per-frame code.
+//!   recompute, because [`Model::encode`] runs the same per-frame code. Its counters are
+//!   a [`StreamState`], which borrows nothing (the model and the memory come with each
+//!   call), for a holder that keeps the model's bytes and the memory itself.
+//! - Reopening: [`Model::layout`] records where the validated tensors lie; a
+//!   [`ModelLayout`] borrows nothing and opens the model again over the same bytes with
+//!   no parsing or validation (for a holder that owns the bytes, e.g. a prediction
+//!   session's front end).
 //! - Policy: [`Model::step`] gives the 9 direction logits and the magnitude for one
 //!   state.
 //! - [`Runtime`] pairs a model with its scratch buffer and implements the backend traits
@@ -49,7 +55,7 @@ pub use arch::{
     MAX_TENSORS, Shape, TensorSpec,
 };
 pub use json::{Cursor as JsonCursor, MAX_DEPTH as MAX_JSON_DEPTH};
-pub use stream::Stream;
+pub use stream::{Stream, StreamState};
 
 pub use crate::name::{NAME_CAP, Name};
 
@@ -356,6 +362,41 @@ impl<'a> Model<'a> {
             stated_guidance,
             stated_stride,
             tensors,
+        })
+    }
+
+    /// The model's [`ModelLayout`]: where its tensors lie in `bytes`, the bytes it was
+    /// loaded from (an error if a tensor lies outside them).
+    pub fn layout(&self, bytes: &[u8]) -> Result<ModelLayout> {
+        let base = bytes.as_ptr() as usize;
+        let mut ranges = [(0, 0); MAX_TENSORS];
+        for (k, (r, t)) in ranges.iter_mut().zip(&self.tensors).enumerate() {
+            let t = t.as_bytes();
+            if t.is_empty() {
+                continue;
+            }
+            let start = (t.as_ptr() as usize).checked_sub(base);
+            *r = match start.filter(|&s| s.checked_add(t.len()).is_some_and(|e| e <= bytes.len())) {
+                Some(start) => (start, t.len()),
+                None => {
+                    return Err(Error::InvalidWeights {
+                        what: "a tensor lies outside the bytes given for the model's layout",
+                        name: self.arch.tensor(k).map_or(Name::EMPTY, |s| s.name),
+                        offset: 0,
+                    });
+                }
+            };
+        }
+        Ok(ModelLayout {
+            arch: self.arch,
+            crop: self.crop,
+            delta_max: self.delta_max,
+            guidance: self.guidance,
+            obs_stride: self.obs_stride,
+            stated_guidance: self.stated_guidance,
+            stated_stride: self.stated_stride,
+            len: bytes.len(),
+            ranges,
         })
     }
 
@@ -780,6 +821,91 @@ impl<'a> Model<'a> {
         let src = if n % 2 == 1 { &b1[..last] } else { &b2[..last] };
         self.linear(base + 2 * n, last, out.len())?
             .forward(src, out)
+    }
+}
+
+/// Where a validated [`Model`]'s tensors lie in its weights bytes, and everything else it
+/// knows (architecture, crop, `δ_max`, guidance mode, stride), borrowing nothing: a
+/// holder of the bytes keeps it beside them and opens the model again at each use with
+/// [`open`](Self::open), which only re-slices the bytes (no parsing, no validation;
+/// loading validates the whole file and costs about half a streamed frame of the
+/// shipped student, opening costs a copy of this value).
+///
+/// ```
+/// # fn run(bytes: &[u8]) -> sutureformer_core::Result<()> {
+/// use sutureformer_core::model::Model;
+/// let model = Model::from_safetensors(bytes, 0.05)?;
+/// let layout = model.layout(bytes)?; // borrows nothing
+/// let again = layout.open(bytes)?;
+/// assert_eq!(again.architecture(), model.architecture());
+/// # Ok(()) }
+/// ```
+#[derive(Debug, Clone)]
+pub struct ModelLayout {
+    arch: Architecture,
+    crop: usize,
+    delta_max: f32,
+    guidance: GuidanceMode,
+    obs_stride: usize,
+    stated_guidance: Option<GuidanceMode>,
+    stated_stride: Option<usize>,
+    /// The length of the bytes the model was loaded from.
+    len: usize,
+    /// `(start, length)` of each tensor in those bytes.
+    ranges: [(usize, usize); MAX_TENSORS],
+}
+
+impl ModelLayout {
+    /// The architecture.
+    pub fn architecture(&self) -> &Architecture {
+        &self.arch
+    }
+
+    /// The crop size `S`.
+    pub fn crop(&self) -> usize {
+        self.crop
+    }
+
+    /// The guidance mode ([`Model::guidance`]).
+    pub fn guidance(&self) -> GuidanceMode {
+        self.guidance
+    }
+
+    /// The observation stride ([`Model::obs_stride`]).
+    pub fn obs_stride(&self) -> usize {
+        self.obs_stride
+    }
+
+    /// The model over `bytes`, which must be the bytes the layout was taken from (the
+    /// same contents; any address): only their length is checked, every tensor is sliced
+    /// where loading found it.
+    pub fn open<'a>(&self, bytes: &'a [u8]) -> Result<Model<'a>> {
+        if bytes.len() != self.len {
+            return Err(Error::LengthMismatch {
+                what: "weights bytes vs the model layout's",
+                expected: self.len,
+                found: bytes.len(),
+            });
+        }
+        let mut tensors = [Tensor::default(); MAX_TENSORS];
+        for (t, &(start, len)) in tensors.iter_mut().zip(&self.ranges) {
+            let range = bytes.get(start..start + len).ok_or(Error::LengthMismatch {
+                what: "weights bytes vs the model layout's",
+                expected: self.len,
+                found: bytes.len(),
+            })?;
+            *t = Tensor::from_le_bytes(range)?;
+        }
+        Ok(Model {
+            arch: self.arch,
+            crop: self.crop,
+            delta_max: self.delta_max,
+            guidance: self.guidance,
+            obs_stride: self.obs_stride,
+            stated_guidance: self.stated_guidance,
+            stated_stride: self.stated_stride,
+            tensors,
+        })
     }
 }
 

@@ -16,11 +16,6 @@ impl<const N: usize> Regions<N> {
         Self { lens }
     }
 
-    /// The length of region `i`.
-    pub(crate) const fn len(&self, i: usize) -> usize {
-        self.lens[i]
-    }
-
     /// The values all regions need together (saturating at `usize::MAX` for impossible
     /// sizes, which no buffer can then satisfy).
     pub(crate) fn total(&self) -> usize {

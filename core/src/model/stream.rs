@@ -7,12 +7,19 @@ use crate::nn;
 use crate::observe::GuidanceMode;
 use crate::{Error, Result};
 
-/// Streaming encoder of a `causal`-guidance model: frames arrive one at a time and each
-/// costs one CNN pass plus attention over the cached frames.
+/// The counters of a stream: how many frames it holds and where. It borrows nothing —
+/// the model and the memory come with each call — so a front end can keep it beside the
+/// model's bytes and the memory it owns (a `session::Session` does) and open the
+/// [`Model`] only when a call needs it. [`Stream`] is the same with the model and the
+/// memory borrowed once.
 ///
 /// Memory comes from the caller ([`Model::stream_len`]`(capacity)` values) and holds, per
 /// cached frame, the CNN feature, every layer's key and value, and the output after the
-/// final LayerNorm (the `z_ctx` of that prefix).
+/// final LayerNorm (the `z_ctx` of that prefix); [`new`](Self::new) also repacks the
+/// model's convolution weights into it. Every later call must pass that memory and the
+/// model the state was opened with: a model of another shape (crop, stride, widths,
+/// memory size) is refused, and one with other weights would read the first one's
+/// packed convolutions.
 ///
 /// Observation stride `S` ([`Model::obs_stride`], data-format.md §4): frames `0, S, 2S, …`
 /// enter the cache. A newest frame off the stride is still encoded — it attends to the
@@ -25,18 +32,26 @@ use crate::{Error, Result};
 ///
 /// ```no_run
 /// use sutureformer_core::geometry::Point;
-/// use sutureformer_core::model::{Model, Stream};
+/// use sutureformer_core::model::{Model, StreamState};
 /// # fn run(model: &Model<'_>, frame: &[f32]) -> sutureformer_core::Result<()> {
 /// let mut memory = vec![0.0; model.stream_len(64)];
-/// let mut stream = Stream::new(model, 64, &mut memory)?; // the model must be `causal`
-/// stream.push(frame, Point::new(0.4, 0.6))?;
-/// let z_ctx = stream.z_ctx();
+/// let mut state = StreamState::new(model, 64, &mut memory)?; // the model must be `causal`
+/// state.push(model, &mut memory, frame, Point::new(0.4, 0.6))?;
+/// let z_ctx = state.z_ctx(&memory);
 /// # let _ = z_ctx; Ok(()) }
 /// ```
-#[derive(Debug)]
-pub struct Stream<'m, 'a, 's> {
-    model: &'m Model<'a>,
-    memory: &'s mut [f32],
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct StreamState {
+    /// The shape of the model the memory was laid out and packed for: crop, stride and
+    /// [`Model::stream_len`]`(capacity)`.
+    crop: usize,
+    stride: usize,
+    memory_len: usize,
+    /// Where the features and the outputs start in the memory, and their widths.
+    feats: usize,
+    outs: usize,
+    feat_len: usize,
+    d_model: usize,
     capacity: usize,
     /// Frames pushed (video frames, on and off the stride).
     len: usize,
@@ -62,12 +77,18 @@ mod region {
     pub const OUTS: usize = 2;
 }
 
-impl<'m, 'a, 's> Stream<'m, 'a, 's> {
+/// The error of a model that does not fit a stream state's memory.
+const OTHER_MODEL: Error = Error::Unsupported {
+    what: "a stream state with a model of another shape than the one it was opened with",
+};
+
+impl StreamState {
     /// An empty stream for up to `capacity` frames (at most the position table) over
-    /// `memory`. The model's guidance mode ([`Model::guidance`], from its manifest or
-    /// metadata) must be `causal`: under `window` every frame's guidance channel changes
-    /// as points arrive, so cached features go stale.
-    pub fn new(model: &'m Model<'a>, capacity: usize, memory: &'s mut [f32]) -> Result<Self> {
+    /// `memory` (at least [`Model::stream_len`]`(capacity)` values). The model's guidance
+    /// mode ([`Model::guidance`], from its manifest or metadata) must be `causal`: under
+    /// `window` every frame's guidance channel changes as points arrive, so cached
+    /// features go stale.
+    pub fn new(model: &Model<'_>, capacity: usize, memory: &mut [f32]) -> Result<Self> {
         if model.guidance() != GuidanceMode::Causal {
             return Err(Error::Unsupported {
                 what: "streaming a window-guidance model (only causal models stream; encode every time)",
@@ -77,11 +98,7 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
     }
 
     /// A stream without the mode check (for full encodes).
-    pub(crate) fn open(
-        model: &'m Model<'a>,
-        capacity: usize,
-        memory: &'s mut [f32],
-    ) -> Result<Self> {
+    pub(crate) fn open(model: &Model<'_>, capacity: usize, memory: &mut [f32]) -> Result<Self> {
         if capacity > model.arch.max_len {
             return Err(Error::CapacityExceeded {
                 what: "observed frames (position table rows)",
@@ -93,8 +110,13 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
         let [_, _, _, packed, _] = regions.split(memory, "stream memory")?;
         model.pack_convs(packed)?;
         Ok(Self {
-            model,
-            memory,
+            crop: model.crop,
+            stride: model.obs_stride,
+            memory_len: regions.total(),
+            feats: regions.start(region::FEATS),
+            outs: regions.start(region::OUTS),
+            feat_len: model.arch.cnn_feat,
+            d_model: model.arch.d_model,
             capacity,
             len: 0,
             cached: 0,
@@ -131,7 +153,7 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
         if len == self.len {
             return Ok(());
         }
-        let s = self.model.obs_stride();
+        let s = self.stride.max(1);
         if len > 0 && !(len - 1).is_multiple_of(s) {
             return Err(Error::OutOfRange {
                 what: "stream rewind length (frame len - 1 is off the stride and was not kept)",
@@ -145,9 +167,16 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
         Ok(())
     }
 
+    /// Forgets every frame (what [`rewind`](Self::rewind)`(0)` does, which cannot fail).
+    pub fn clear(&mut self) {
+        self.len = 0;
+        self.cached = 0;
+        self.pending = false;
+    }
+
     /// The cache slot that holds frame `t`'s data, if it is still held.
     fn slot_of(&self, t: usize) -> Option<usize> {
-        let s = self.model.obs_stride();
+        let s = self.stride.max(1);
         if t >= self.len {
             None
         } else if self.pending && t + 1 == self.len {
@@ -159,45 +188,56 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
         }
     }
 
-    fn region(&self, which: usize) -> (usize, usize) {
-        let r = self.model.stream_regions(self.capacity);
-        (r.start(which), r.len(which))
+    /// The CNN feature (`F` values) of frame `t` in the stream's `memory` (`None` unless
+    /// it is held: on the stride, or the newest frame; or when `memory` is too short).
+    pub fn features<'s>(&self, memory: &'s [f32], t: usize) -> Option<&'s [f32]> {
+        let (f, k) = (self.feat_len, self.slot_of(t)?);
+        memory.get(self.feats + k * f..self.feats + (k + 1) * f)
     }
 
-    /// The CNN feature (`F` values) of frame `t` (`None` unless it is held: on the
-    /// stride, or the newest frame).
-    pub fn features(&self, t: usize) -> Option<&[f32]> {
-        let f = self.model.arch.cnn_feat;
-        let k = self.slot_of(t)?;
-        let (start, _) = self.region(region::FEATS);
-        self.memory.get(start + k * f..start + (k + 1) * f)
-    }
-
-    /// The output of frame `t` after the final LayerNorm: the `z_ctx` of the observation
-    /// that ends at frame `t` (`None` unless it is held, as for
+    /// The output of frame `t` after the final LayerNorm, in the stream's `memory`: the
+    /// `z_ctx` of the observation that ends at frame `t` (`None` unless it is held, as for
     /// [`features`](Self::features)).
-    pub fn output(&self, t: usize) -> Option<&[f32]> {
-        let d = self.model.arch.d_model;
-        let k = self.slot_of(t)?;
-        let (start, _) = self.region(region::OUTS);
-        self.memory.get(start + k * d..start + (k + 1) * d)
+    pub fn output<'s>(&self, memory: &'s [f32], t: usize) -> Option<&'s [f32]> {
+        let (d, k) = (self.d_model, self.slot_of(t)?);
+        memory.get(self.outs + k * d..self.outs + (k + 1) * d)
     }
 
-    /// `z_ctx` of all frames so far (`None` before the first).
-    pub fn z_ctx(&self) -> Option<&[f32]> {
-        self.len.checked_sub(1).and_then(|t| self.output(t))
+    /// `z_ctx` of all frames so far, in the stream's `memory` (`None` before the first).
+    pub fn z_ctx<'s>(&self, memory: &'s [f32]) -> Option<&'s [f32]> {
+        self.len.checked_sub(1).and_then(|t| self.output(memory, t))
     }
 
-    /// Appends frame `image` (`4 S²` values, CHW) observed at normalised `coord`.
-    pub fn push(&mut self, image: &[f32], coord: Point) -> Result<()> {
-        self.push_at(self.len, image, coord)
+    /// Appends frame `image` (`4 S²` values, CHW) observed at normalised `coord`: one CNN
+    /// pass of `model` and attention over the cached frames, in the stream's `memory`.
+    pub fn push(
+        &mut self,
+        model: &Model<'_>,
+        memory: &mut [f32],
+        image: &[f32],
+        coord: Point,
+    ) -> Result<()> {
+        self.push_at(model, memory, self.len, image, coord)
     }
 
     /// Appends frame `t` (at least [`len`](Self::len)); frames skipped on the way must lie
     /// off the stride (a full encode skips them; they would not enter the cache).
-    pub(crate) fn push_at(&mut self, t: usize, image: &[f32], coord: Point) -> Result<()> {
-        let m = self.model;
+    pub(crate) fn push_at(
+        &mut self,
+        m: &Model<'_>,
+        memory: &mut [f32],
+        t: usize,
+        image: &[f32],
+        coord: Point,
+    ) -> Result<()> {
         let a = &m.arch;
+        let same = m.crop == self.crop
+            && m.obs_stride == self.stride
+            && (a.d_model, a.cnn_feat) == (self.d_model, self.feat_len)
+            && m.stream_len(self.capacity) == self.memory_len;
+        if !same {
+            return Err(OTHER_MODEL);
+        }
         let stride = m.obs_stride();
         if t >= self.capacity {
             return Err(Error::CapacityExceeded {
@@ -233,7 +273,7 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
         let k = self.cached; // the slot this frame uses (replacing an off-stride newest)
         let [kv, feats, outs, packed, work] = m
             .stream_regions(self.capacity)
-            .split(self.memory, "stream memory")?;
+            .split(memory, "stream memory")?;
         let feat = &mut feats[k * f..][..f];
         m.cnn(image, packed, work, feat)?;
 
@@ -288,6 +328,103 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
             self.cached += 1;
         }
         Ok(())
+    }
+}
+
+/// A [`StreamState`] with its model and memory borrowed: streaming encoder of a
+/// `causal`-guidance model whose frames arrive one at a time, each costing one CNN pass
+/// plus attention over the cached frames (see [`StreamState`] for the memory, the stride
+/// and why the result equals a full [`Model::encode`] bit for bit).
+///
+/// ```no_run
+/// use sutureformer_core::geometry::Point;
+/// use sutureformer_core::model::{Model, Stream};
+/// # fn run(model: &Model<'_>, frame: &[f32]) -> sutureformer_core::Result<()> {
+/// let mut memory = vec![0.0; model.stream_len(64)];
+/// let mut stream = Stream::new(model, 64, &mut memory)?; // the model must be `causal`
+/// stream.push(frame, Point::new(0.4, 0.6))?;
+/// let z_ctx = stream.z_ctx();
+/// # let _ = z_ctx; Ok(()) }
+/// ```
+#[derive(Debug)]
+pub struct Stream<'m, 'a, 's> {
+    model: &'m Model<'a>,
+    memory: &'s mut [f32],
+    state: StreamState,
+}
+
+impl<'m, 'a, 's> Stream<'m, 'a, 's> {
+    /// An empty stream for up to `capacity` frames over `memory`
+    /// ([`StreamState::new`]).
+    pub fn new(model: &'m Model<'a>, capacity: usize, memory: &'s mut [f32]) -> Result<Self> {
+        let state = StreamState::new(model, capacity, memory)?;
+        Ok(Self {
+            model,
+            memory,
+            state,
+        })
+    }
+
+    /// A stream without the mode check (for full encodes).
+    pub(crate) fn open(
+        model: &'m Model<'a>,
+        capacity: usize,
+        memory: &'s mut [f32],
+    ) -> Result<Self> {
+        let state = StreamState::open(model, capacity, memory)?;
+        Ok(Self {
+            model,
+            memory,
+            state,
+        })
+    }
+
+    /// Frames pushed so far.
+    pub fn len(&self) -> usize {
+        self.state.len()
+    }
+
+    /// Whether no frame has been pushed.
+    pub fn is_empty(&self) -> bool {
+        self.state.is_empty()
+    }
+
+    /// The most frames the stream holds.
+    pub fn capacity(&self) -> usize {
+        self.state.capacity()
+    }
+
+    /// Forgets the frames from `len` on ([`StreamState::rewind`]).
+    pub fn rewind(&mut self, len: usize) -> Result<()> {
+        self.state.rewind(len)
+    }
+
+    /// The CNN feature (`F` values) of frame `t` (`None` unless it is held: on the
+    /// stride, or the newest frame).
+    pub fn features(&self, t: usize) -> Option<&[f32]> {
+        self.state.features(self.memory, t)
+    }
+
+    /// The output of frame `t` after the final LayerNorm: the `z_ctx` of the observation
+    /// that ends at frame `t` (`None` unless it is held, as for
+    /// [`features`](Self::features)).
+    pub fn output(&self, t: usize) -> Option<&[f32]> {
+        self.state.output(self.memory, t)
+    }
+
+    /// `z_ctx` of all frames so far (`None` before the first).
+    pub fn z_ctx(&self) -> Option<&[f32]> {
+        self.state.z_ctx(self.memory)
+    }
+
+    /// Appends frame `image` (`4 S²` values, CHW) observed at normalised `coord`.
+    pub fn push(&mut self, image: &[f32], coord: Point) -> Result<()> {
+        self.state.push(self.model, self.memory, image, coord)
+    }
+
+    /// Appends frame `t` ([`StreamState::push_at`]).
+    pub(crate) fn push_at(&mut self, t: usize, image: &[f32], coord: Point) -> Result<()> {
+        self.state.push_at(self.model, self.memory, t, image, coord)
     }
 }
 
