@@ -187,25 +187,174 @@ pub fn crop_rgb(
     Ok(())
 }
 
+/// The most pixels of one row that [`crop_rgba_rows`] reads at a time (a crop of the
+/// paper's size reads each of its rows at once).
+pub const RGBA_RUN: usize = CROP;
+
+/// Copies the crop centred on `(cx, cy)` out of an RGBA frame (`H×W×4` bytes, row-major,
+/// as a canvas's `ImageData` holds it) into `out` as CHW RGB bytes (`3×S×S`): the same
+/// bytes [`crop_rgb`] cuts from the frame's RGB. Alpha is dropped; pixels outside the
+/// frame are 0.
+pub fn crop_rgba(
+    frame: &[u8],
+    size: FrameSize,
+    cx: i64,
+    cy: i64,
+    crop: usize,
+    out: &mut [u8],
+) -> Result<()> {
+    crop_rgba_rows(frame.len(), size, cx, cy, crop, out, |at, bytes| {
+        // `crop_rgba_rows` checked `frame.len()` against the frame size and reads inside.
+        if let Some(src) = frame.get(at..at + bytes.len()) {
+            bytes.copy_from_slice(src);
+        }
+    })
+}
+
+/// [`crop_rgba`] of a frame of `len` bytes that is not in this memory (a JS typed
+/// array): `read(at, bytes)` must fill `bytes` with the frame's bytes
+/// `at .. at + bytes.len()`. Only the crop's pixels are read, in runs of at most
+/// [`RGBA_RUN`] pixels of one row (64 KB for a 128-pixel crop, not a 4.5 MB frame).
+pub fn crop_rgba_rows(
+    len: usize,
+    size: FrameSize,
+    cx: i64,
+    cy: i64,
+    crop: usize,
+    out: &mut [u8],
+    mut read: impl FnMut(usize, &mut [u8]),
+) -> Result<()> {
+    check_crop(crop)?;
+    let (w, h) = (size.width() as usize, size.height() as usize);
+    let expected = w.checked_mul(h).and_then(|n| n.checked_mul(4));
+    if expected != Some(len) {
+        return Err(Error::LengthMismatch {
+            what: "RGBA frame bytes vs W*H*4",
+            expected: expected.unwrap_or(usize::MAX),
+            found: len,
+        });
+    }
+    let plane = crop * crop;
+    check_len("RGB crop", out.len(), 3 * plane)?;
+    let half = (crop / 2) as i64;
+    let out = &mut out[..3 * plane];
+    out.fill(0);
+    // As in `crop_rgb`: saturating arithmetic, the columns inside the frame.
+    let (x0, y0) = (cx.saturating_sub(half), cy.saturating_sub(half));
+    let c_lo = x0.saturating_neg().clamp(0, crop as i64) as usize;
+    let c_hi = (w as i64).saturating_sub(x0).clamp(0, crop as i64) as usize;
+    let mut run = [0u8; 4 * RGBA_RUN];
+    for r in 0..crop {
+        let y = y0.saturating_add(r as i64);
+        if y < 0 || y >= h as i64 {
+            continue;
+        }
+        let mut c = c_lo;
+        while c < c_hi {
+            let n = (c_hi - c).min(RGBA_RUN);
+            let bytes = &mut run[..4 * n];
+            read((y as usize * w + (x0 + c as i64) as usize) * 4, bytes);
+            for (i, px) in bytes.chunks_exact(4).enumerate() {
+                for ch in 0..3 {
+                    out[ch * plane + r * crop + c + i] = px[ch];
+                }
+            }
+            c += n;
+        }
+    }
+    Ok(())
+}
+
 /// Rearranges an already-cropped `S×S×3` (HWC) window, e.g. from a renderer that draws
 /// only the crop, into CHW bytes.
 pub fn window_to_chw(window: &[u8], crop: usize, out: &mut [u8]) -> Result<()> {
+    hwc_to_chw(window, 3, "window bytes vs S*S*3", crop, out)
+}
+
+/// [`window_to_chw`] of an `S×S×4` RGBA window (e.g. a canvas's `getImageData` of the
+/// crop, whose pixels outside the canvas are transparent black, as a crop's are 0);
+/// alpha is dropped.
+pub fn rgba_window_to_chw(window: &[u8], crop: usize, out: &mut [u8]) -> Result<()> {
+    hwc_to_chw(window, 4, "RGBA window bytes vs S*S*4", crop, out)
+}
+
+/// The RGB of an `S×S×channels` HWC window as CHW bytes.
+fn hwc_to_chw(
+    window: &[u8],
+    channels: usize,
+    what: &'static str,
+    crop: usize,
+    out: &mut [u8],
+) -> Result<()> {
     check_crop(crop)?;
     let plane = crop * crop;
-    if window.len() != 3 * plane {
+    if window.len() != channels * plane {
         return Err(Error::LengthMismatch {
-            what: "window bytes vs S*S*3",
-            expected: 3 * plane,
+            what,
+            expected: channels * plane,
             found: window.len(),
         });
     }
     check_len("RGB crop", out.len(), 3 * plane)?;
-    for (i, px) in window.chunks_exact(3).enumerate() {
+    for (i, px) in window.chunks_exact(channels).enumerate() {
         for ch in 0..3 {
             out[ch * plane + i] = px[ch];
         }
     }
     Ok(())
+}
+
+/// The pixels of one frame, in a form some source gives them; [`crop`](Self::crop)
+/// turns any of them into the CHW RGB crop that [`observation`] takes.
+#[derive(Debug, Clone, Copy)]
+pub enum Pixels<'p> {
+    /// The crop itself: `3×S×S` CHW bytes (from [`crop_rgb`], or a reader that crops).
+    Crop(&'p [u8]),
+    /// The `S×S` RGB window centred on the tip, HWC (`S×S×3`; a renderer that draws only
+    /// the window).
+    RgbWindow(&'p [u8]),
+    /// The `S×S` RGBA window centred on the tip, HWC (`S×S×4`; a canvas's
+    /// `getImageData(x - S/2, y - S/2, S, S)`).
+    RgbaWindow(&'p [u8]),
+    /// The whole RGB frame, HWC (`H×W×3`).
+    Rgb(&'p [u8]),
+    /// The whole RGBA frame, HWC (`H×W×4`, as `ImageData` holds it).
+    Rgba(&'p [u8]),
+}
+
+impl Pixels<'_> {
+    /// Writes the CHW RGB crop (`3×S×S` bytes) centred on tip pixel `(cx, cy)` of a frame
+    /// of `size` into `out`. The windows and the crop are taken as centred on the tip
+    /// already (only their lengths are checked); the whole frames are cropped.
+    pub fn crop(
+        self,
+        size: FrameSize,
+        cx: i64,
+        cy: i64,
+        crop: usize,
+        out: &mut [u8],
+    ) -> Result<()> {
+        match self {
+            Pixels::Crop(chw) => {
+                check_crop(crop)?;
+                let n = 3 * crop * crop;
+                if chw.len() != n {
+                    return Err(Error::LengthMismatch {
+                        what: "crop bytes vs 3*S*S",
+                        expected: n,
+                        found: chw.len(),
+                    });
+                }
+                check_len("RGB crop", out.len(), n)?;
+                out[..n].copy_from_slice(chw);
+                Ok(())
+            }
+            Pixels::RgbWindow(w) => window_to_chw(w, crop, out),
+            Pixels::RgbaWindow(w) => rgba_window_to_chw(w, crop, out),
+            Pixels::Rgb(f) => crop_rgb(f, size, cx, cy, crop, out),
+            Pixels::Rgba(f) => crop_rgba(f, size, cx, cy, crop, out),
+        }
+    }
 }
 
 /// Draws the guidance channel of observed frame `t` into `out` (`S×S`), each point as
@@ -392,6 +541,99 @@ mod tests {
         // Entirely outside the frame.
         crop_rgb(&f, size, 100, -100, s, &mut out).unwrap();
         assert!(out.iter().all(|&b| b == 0));
+    }
+
+    #[test]
+    fn rgba_crops_equal_rgb_crops_anywhere() {
+        // Wider than a run of `RGBA_RUN` pixels, so rows are read in several runs.
+        let (w, h) = (2 * RGBA_RUN as u32 + 37, 23);
+        let size = FrameSize::new(w, h).unwrap();
+        let n = (w * h) as usize;
+        let rgba: Vec<u8> = (0..n * 4).map(|i| (i * 31 % 251) as u8).collect();
+        let rgb: Vec<u8> = rgba
+            .chunks_exact(4)
+            .flat_map(|p| [p[0], p[1], p[2]])
+            .collect();
+        for s in [16, 2 * RGBA_RUN + 2] {
+            let centres = [
+                (0, 0),
+                (18, 11),
+                (w as i64 - 1, 22),
+                (-40, 5),
+                (600, 60),
+                (3, -7),
+                (i64::MAX, i64::MIN),
+            ];
+            for (cx, cy) in centres {
+                let mut want = vec![0u8; 3 * s * s];
+                crop_rgb(&rgb, size, cx, cy, s, &mut want).unwrap();
+                let mut got = vec![7u8; 3 * s * s];
+                crop_rgba(&rgba, size, cx, cy, s, &mut got).unwrap();
+                assert_eq!(got, want, "crop {s}, centre ({cx}, {cy})");
+                let mut reads = 0;
+                crop_rgba_rows(rgba.len(), size, cx, cy, s, &mut got, |at, b| {
+                    reads += 1;
+                    assert!(b.len() <= 4 * RGBA_RUN);
+                    b.copy_from_slice(&rgba[at..at + b.len()]);
+                })
+                .unwrap();
+                assert_eq!(got, want, "crop {s}, centre ({cx}, {cy}), by rows");
+                assert!(reads <= s * s.div_ceil(RGBA_RUN));
+            }
+        }
+        let mut out = vec![0u8; 3 * 16 * 16];
+        assert!(crop_rgba(&rgba[1..], size, 0, 0, 16, &mut out).is_err());
+        assert!(crop_rgba(&rgba, size, 0, 0, 16, &mut out[1..]).is_err());
+        assert!(crop_rgba(&rgba, size, 0, 0, 15, &mut out).is_err());
+    }
+
+    #[test]
+    fn every_form_of_pixels_gives_the_same_crop() {
+        let (f, size) = frame();
+        let s = 4;
+        let rgba: Vec<u8> = f
+            .chunks_exact(3)
+            .flat_map(|p| [p[0], p[1], p[2], 255])
+            .collect();
+        for (cx, cy) in [(1i64, 1i64), (9, 5), (5, 3)] {
+            let mut want = vec![0u8; 3 * s * s];
+            crop_rgb(&f, size, cx, cy, s, &mut want).unwrap();
+            // The HWC windows of that crop, as a renderer or a canvas gives them.
+            let mut rgb_win = vec![0u8; 3 * s * s];
+            let mut rgba_win = vec![0u8; 4 * s * s];
+            for i in 0..s * s {
+                for ch in 0..3 {
+                    rgb_win[3 * i + ch] = want[ch * s * s + i];
+                    rgba_win[4 * i + ch] = want[ch * s * s + i];
+                }
+                rgba_win[4 * i + 3] = 255;
+            }
+            let forms = [
+                Pixels::Crop(&want),
+                Pixels::RgbWindow(&rgb_win),
+                Pixels::RgbaWindow(&rgba_win),
+                Pixels::Rgb(&f),
+                Pixels::Rgba(&rgba),
+            ];
+            for p in forms {
+                let mut got = vec![9u8; 3 * s * s];
+                p.crop(size, cx, cy, s, &mut got).unwrap();
+                assert_eq!(got, want, "{p:?}");
+                assert!(p.crop(size, cx, cy, s, &mut got[1..]).is_err());
+                assert!(p.crop(size, cx, cy, s + 2, &mut got).is_err());
+            }
+        }
+        let mut out = vec![0u8; 3 * s * s];
+        assert!(
+            Pixels::Crop(&[0; 47])
+                .crop(size, 0, 0, s, &mut out)
+                .is_err()
+        );
+        assert!(
+            Pixels::RgbaWindow(&[0; 48])
+                .crop(size, 0, 0, s, &mut out)
+                .is_err()
+        );
     }
 
     #[test]
