@@ -19,6 +19,7 @@
 //! | [`nn`] | native kernels: convolution, linear, LayerNorm, GELU, softmax, attention |
 //! | [`model`] | the SutureFormer family on those kernels: zero-copy safetensors weights, coordinate features, encode, stream, policy step |
 //! | [`rollout`] | the prediction loop, generic over a backend (encode + policy step) |
+//! | `session` | (feature `alloc`) one streaming prediction: the track, crops and stream of a clip pushed frame by frame |
 //!
 //! ```
 //! use sutureformer_core::geometry::{FrameSize, PixelPoint};
@@ -48,6 +49,8 @@ pub mod nn;
 pub mod observe;
 pub mod reward;
 pub mod rollout;
+#[cfg(feature = "alloc")]
+pub mod session;
 pub mod split;
 
 pub use error::{Error, Result};

@@ -1,6 +1,7 @@
 //! The inference path never allocates: a counting global allocator (global only in this
 //! test binary) watches loading, `encode`, streaming, `step` and whole rollouts, guided by
-//! an extrapolator and by a kinematic predictor (its weights read zero-copy).
+//! an extrapolator and by a kinematic predictor (its weights read zero-copy), and a
+//! session's pushes and predictions once it is made.
 
 use std::alloc::{GlobalAlloc, Layout, System};
 use std::cell::Cell;
@@ -11,8 +12,9 @@ use sutureformer_core::geometry::{FrameSize, Point};
 use sutureformer_core::guide::Guide;
 use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::model::{Model, Runtime, Stream};
-use sutureformer_core::observe::GuidanceMode;
+use sutureformer_core::observe::{GuidanceMode, Pixels};
 use sutureformer_core::rollout::predict;
+use sutureformer_core::session::{Session, Tip};
 
 struct Counting;
 
@@ -77,6 +79,14 @@ fn inference_never_allocates() {
     let mut goals = [Point::default(); 7];
     let mut path = [Point::default(); 7];
     let frame = FrameSize::new(320, 240).unwrap();
+    let rgb: Vec<u8> = (0..320 * 240 * 3).map(|i| (i % 241) as u8).collect();
+    let mut session = Session::new(
+        &probe.clone().with_guidance(GuidanceMode::Causal).unwrap(),
+        t,
+    )
+    .unwrap();
+    let tips = [(128, 120), (134, 122), (144, 127)];
+    let (mut session_goals, mut session_path) = ([Point::default(); 7], [Point::default(); 7]);
 
     // The counter works: one allocation while armed is seen.
     ARMED.with(|a| a.set(true));
@@ -127,6 +137,18 @@ fn inference_never_allocates() {
         &mut path,
     )
     .unwrap();
+    for (k, &(x, y)) in tips.iter().enumerate() {
+        let tip = Tip {
+            x,
+            y,
+            confidence: if k == 1 { 0.6 } else { 1.0 },
+            is_keyframe: k != 1,
+        };
+        session.push(&model, frame, tip, Pixels::Rgb(&rgb)).unwrap();
+    }
+    session
+        .predict(&model, &kinematic, &mut session_goals, &mut session_path)
+        .unwrap();
     ARMED.with(|a| a.set(false));
 
     assert_eq!(
@@ -138,6 +160,7 @@ fn inference_never_allocates() {
     assert!(out.magnitude.is_finite());
     assert!(path.iter().all(|p| p.is_finite()));
     assert!(quadratic_path.iter().all(|p| p.is_finite()));
+    assert!(session_path.iter().all(|p| p.is_finite()));
     assert_ne!(
         quadratic_path, path,
         "the kinematic guidance steered the rollout elsewhere"
