@@ -623,3 +623,465 @@ pub fn write_json<T: Serialize + ?Sized>(path: &Path, value: &T) -> Result<(), D
     write_atomic(path, &bytes)?;
     Ok(())
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A labels file of `n` frames `NNN.png` (keyframes at every third frame), the tip at
+    /// `(10 + i, 5)`, with the file's own size when `size` is given.
+    fn labels_text(size: Option<(u32, u32)>, n: usize) -> String {
+        let entries: Vec<String> = (0..n)
+            .map(|i| {
+                format!(
+                    r#"{{"frame_file": "{i:03}.png", "pos_x": {}, "pos_y": 5, "is_keyframe": {}, "confidence": {}}}"#,
+                    10 + i,
+                    i % 3 == 0,
+                    if i % 3 == 0 { "1.0" } else { "0.5" }
+                )
+            })
+            .collect();
+        let size = size.map_or(String::new(), |(w, h)| {
+            format!(r#""width": {w}, "height": {h}, "#)
+        });
+        format!(r#"{{{size}"labels": [{}]}}"#, entries.join(", "))
+    }
+
+    /// Writes trajectory `patient/trajectory` under `root` with the given labels text.
+    fn put(root: &Path, patient: &str, trajectory: &str, text: &str) -> PathBuf {
+        let id = TrajectoryId {
+            patient: patient.into(),
+            trajectory: trajectory.into(),
+        };
+        let dir = root.join(patient).join(trajectory);
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(labels_file_name(&id));
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    fn manifest_json(root: &Path, w: u32, h: u32, split: &str) {
+        std::fs::write(
+            root.join(MANIFEST),
+            format!(
+                r#"{{"format_version": 1, "name": "tiny", "width": {w}, "height": {h}, "split": {split}, "generator": {{"name": "elsewhere"}}}}"#
+            ),
+        )
+        .unwrap();
+    }
+
+    fn png(path: &Path, w: u32, h: u32) {
+        image::RgbImage::new(w, h).save(path).unwrap();
+    }
+
+    fn size(w: u32, h: u32) -> FrameSize {
+        FrameSize::new(w, h).unwrap()
+    }
+
+    fn only(data: &Dataset) -> &TrajectoryRef {
+        assert_eq!(data.trajectories().len(), 1);
+        &data.trajectories()[0]
+    }
+
+    #[test]
+    fn frame_sizes_parse_as_w_x_h() {
+        assert_eq!(parse_frame_size("1264x902"), Ok(size(1264, 902)));
+        assert_eq!(parse_frame_size("64X48"), Ok(size(64, 48)));
+        for bad in [
+            "", "64", "64x", "x48", "64x48x2", "-4x4", "4.5x4", "64 x 48",
+        ] {
+            let e = parse_frame_size(bad).unwrap_err();
+            assert!(e.contains("expected a frame size WxH"), "{bad:?}: {e}");
+        }
+        // Parsed, but not a frame size (W-1 divides).
+        assert!(parse_frame_size("1x48").is_err());
+    }
+
+    #[test]
+    fn names_ids_and_splits() {
+        let id = TrajectoryId {
+            patient: "007".into(),
+            trajectory: "002".into(),
+        };
+        assert_eq!(id.to_string(), "007/002");
+        assert_eq!(labels_file_name(&id), "007_002_labels.json");
+        let s = Splits {
+            train: vec!["a".into()],
+            val: vec!["b".into()],
+            test: vec![],
+        };
+        assert_eq!(s.get("train"), Some(&["a".to_string()][..]));
+        assert_eq!(s.get("val"), Some(&["b".to_string()][..]));
+        assert_eq!(s.get("test"), Some(&[][..]));
+        assert_eq!(s.get("Train"), None);
+    }
+
+    #[test]
+    fn open_lists_trajectories_sorted_and_skips_hidden_folders_and_files() {
+        let d = tempfile::tempdir().unwrap();
+        let text = labels_text(Some((100, 80)), 7);
+        put(d.path(), "p2", "t1", &text);
+        put(d.path(), "p1", "t2", &text);
+        put(d.path(), "p1", "t1", &text);
+        std::fs::create_dir_all(d.path().join(".cache/x")).unwrap();
+        std::fs::write(d.path().join("README.txt"), "not a patient").unwrap();
+        let data = Dataset::open(d.path(), None).unwrap();
+        let ids: Vec<String> = data
+            .trajectories()
+            .iter()
+            .map(|t| t.id.to_string())
+            .collect();
+        assert_eq!(ids, ["p1/t1", "p1/t2", "p2/t1"]);
+        assert_eq!(data.trajectories()[1].dir, d.path().join("p1/t2"));
+        assert!(data.manifest().is_none());
+        assert!(!data.has_splits());
+        assert_eq!(data.root(), d.path());
+        assert_eq!(data.select(None).unwrap().len(), 3);
+        // A split without a split definition.
+        let e = data.select(Some("train")).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::NoSplit { root } if root == d.path()),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_trajectory_folder_without_its_labels_file_is_refused_naming_it() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::create_dir_all(d.path().join("p/t")).unwrap();
+        std::fs::write(d.path().join("p/t/labels.json"), "{}").unwrap();
+        let e = Dataset::open(d.path(), None).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::Invalid { path, message }
+                if path == &d.path().join("p/t") && message.contains("p_t_labels.json")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn splits_select_patients_and_refuse_unknown_names_and_missing_patients() {
+        let d = tempfile::tempdir().unwrap();
+        let text = labels_text(Some((100, 80)), 7);
+        for (p, t) in [("a", "0"), ("a", "1"), ("b", "0"), ("c", "0")] {
+            put(d.path(), p, t, &text);
+        }
+        manifest_json(
+            d.path(),
+            100,
+            80,
+            r#"{"train": ["a", "c"], "val": ["b"], "test": []}"#,
+        );
+        let data = Dataset::open(d.path(), None).unwrap();
+        assert!(data.has_splits());
+        assert_eq!(data.manifest().unwrap().name, "tiny");
+        // Unknown manifest fields are kept.
+        assert!(data.manifest().unwrap().extra.contains_key("generator"));
+        let ids = |split| -> Vec<String> {
+            data.select(Some(split))
+                .unwrap()
+                .iter()
+                .map(|t| t.id.to_string())
+                .collect()
+        };
+        assert_eq!(ids("train"), ["a/0", "a/1", "c/0"]);
+        assert_eq!(ids("val"), ["b/0"]);
+        assert!(ids("test").is_empty());
+        let e = data.select(Some("holdout")).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::UnknownSplit { name, .. } if name == "holdout"),
+            "{e}"
+        );
+        assert!(e.to_string().contains("train, val and test"), "{e}");
+
+        // A split file overrides the manifest's split; a patient without a folder is
+        // refused naming the split and the patient.
+        let split_file = d.path().join("other-split.json");
+        std::fs::write(&split_file, r#"{"train": ["b"], "test": ["a", "zz"]}"#).unwrap();
+        let data = Dataset::open(d.path(), Some(&split_file)).unwrap();
+        let train: Vec<_> = data.select(Some("train")).unwrap();
+        assert_eq!(train.len(), 1);
+        assert_eq!(train[0].id.patient, "b");
+        assert!(data.select(Some("val")).unwrap().is_empty());
+        let e = data.select(Some("test")).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::MissingPatient { split, patient, .. }
+                if split == "test" && patient == "zz"),
+            "{e}"
+        );
+        // An unreadable split file names itself.
+        let e = Dataset::open(d.path(), Some(&d.path().join("nope.json"))).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::Io { path, .. } if path.ends_with("nope.json")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn invalid_manifests_are_refused_naming_the_file() {
+        let d = tempfile::tempdir().unwrap();
+        std::fs::write(d.path().join(MANIFEST), "{ not json").unwrap();
+        let e = Dataset::open(d.path(), None).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::Json { path, .. } if path == &d.path().join(MANIFEST)),
+            "{e}"
+        );
+        manifest_json(d.path(), 1, 80, "{}");
+        let e = Dataset::open(d.path(), None).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::Invalid { path, .. } if path == &d.path().join(MANIFEST)),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn the_labels_own_size_comes_first() {
+        let d = tempfile::tempdir().unwrap();
+        let path = put(d.path(), "p", "t", &labels_text(Some((100, 80)), 7));
+        png(&d.path().join("p/t/000.png"), 60, 40);
+        manifest_json(d.path(), 200, 150, "{}");
+        let data = Dataset::open(d.path(), None).unwrap();
+        let t = data.load(only(&data), false).unwrap();
+        assert_eq!(t.frame, size(100, 80));
+        // A declared size that agrees with dataset.json but not with the labels.
+        let data = data.with_frame_size(size(200, 150)).unwrap();
+        assert_eq!(data.declared_frame_size(), Some(size(200, 150)));
+        let e = data.load(only(&data), false).unwrap_err();
+        match &e {
+            DatasetError::FrameSizeConflict {
+                first,
+                first_size,
+                second,
+                second_size,
+            } => {
+                assert_eq!(first, DECLARED);
+                assert_eq!(*first_size, (200, 150));
+                assert_eq!(second, &path.display().to_string());
+                assert_eq!(*second_size, (100, 80));
+            }
+            other => panic!("{other}"),
+        }
+    }
+
+    #[test]
+    fn dataset_json_comes_before_a_declared_size_and_the_png() {
+        let d = tempfile::tempdir().unwrap();
+        put(d.path(), "p", "t", &labels_text(None, 7));
+        png(&d.path().join("p/t/000.png"), 60, 40);
+        manifest_json(d.path(), 200, 150, "{}");
+        let data = Dataset::open(d.path(), None).unwrap();
+        assert_eq!(data.load(only(&data), false).unwrap().frame, size(200, 150));
+        let same = data.clone().with_frame_size(size(200, 150)).unwrap();
+        assert_eq!(same.load(only(&same), false).unwrap().frame, size(200, 150));
+        let e = data.with_frame_size(size(64, 48)).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::FrameSizeConflict { first, second, first_size: (64, 48), second_size: (200, 150) }
+                if first == DECLARED && second.ends_with(MANIFEST)),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_declared_size_comes_before_the_first_png_and_must_agree_with_it() {
+        let d = tempfile::tempdir().unwrap();
+        put(d.path(), "p", "t", &labels_text(None, 7));
+        let first = d.path().join("p/t/000.png");
+        png(&first, 60, 40);
+        let data = Dataset::open(d.path(), None).unwrap();
+        // Nothing else: the first PNG's size.
+        assert_eq!(data.load(only(&data), false).unwrap().frame, size(60, 40));
+        let agree = data.clone().with_frame_size(size(60, 40)).unwrap();
+        assert_eq!(agree.load(only(&agree), false).unwrap().frame, size(60, 40));
+        let disagree = data.with_frame_size(size(50, 40)).unwrap();
+        let e = disagree.load(only(&disagree), false).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::FrameSizeConflict { first: a, second, first_size: (50, 40), second_size: (60, 40) }
+                if a == DECLARED && second == &first.display().to_string()),
+            "{e}"
+        );
+        // No PNG: only the declared size, or nothing.
+        std::fs::remove_file(&first).unwrap();
+        let data = Dataset::open(d.path(), None).unwrap();
+        let e = data.load(only(&data), false).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::NoFrameSize { root, path }
+                if root == d.path() && path == &only(&data).labels_path),
+            "{e}"
+        );
+        assert!(e.to_string().contains("--frame-size"), "{e}");
+        let data = data.with_frame_size(size(50, 40)).unwrap();
+        assert_eq!(data.load(only(&data), false).unwrap().frame, size(50, 40));
+        // ... but frames are needed: the first frame file is missing.
+        let e = data.load(only(&data), true).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::MissingFrame { index: 0, frame, .. }
+                if frame == &first),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn frames_needed_checks_every_file_and_its_size() {
+        let d = tempfile::tempdir().unwrap();
+        let path = put(d.path(), "p", "t", &labels_text(Some((60, 40)), 7));
+        let dir = d.path().join("p/t");
+        for i in 0..7 {
+            if i != 4 {
+                png(&dir.join(format!("{i:03}.png")), 60, 40);
+            }
+        }
+        let data = Dataset::open(d.path(), None).unwrap();
+        // Labels only: the missing frame does not matter.
+        let t = data.load(only(&data), false).unwrap();
+        assert_eq!(t.labels.len(), 7);
+        let e = data.load(only(&data), true).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::MissingFrame { path: p, index: 4, frame }
+                if p == &path && frame == &dir.join("004.png")),
+            "{e}"
+        );
+        png(&dir.join("004.png"), 61, 40);
+        let e = data.load(only(&data), true).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::FrameSizeMismatch { path: p, want_w: 60, want_h: 40, found_w: 61, found_h: 40 }
+                if p == &dir.join("004.png")),
+            "{e}"
+        );
+        png(&dir.join("004.png"), 60, 40);
+        assert_eq!(data.load(only(&data), true).unwrap(), t);
+        // A frame file that is no image.
+        std::fs::write(dir.join("002.png"), b"not a png").unwrap();
+        let e = data.load(only(&data), true).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::Image { path: p, .. } if p == &dir.join("002.png")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn labels_errors_name_the_file_and_the_entry() {
+        let d = tempfile::tempdir().unwrap();
+        // Entry 2's tip (12, 5) lies one past the last column of a 12x80 frame.
+        let path = put(d.path(), "p", "t", &labels_text(Some((12, 80)), 7));
+        let data = Dataset::open(d.path(), None).unwrap();
+        let e = data.load(only(&data), false).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::Entry { path: p, index: 2, message }
+                if p == &path && message.contains("outside the 12x80 frame")),
+            "{e}"
+        );
+        std::fs::write(&path, "[1, 2").unwrap();
+        let e = data.load(only(&data), false).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::Json { path: p, .. } if p == &path),
+            "{e}"
+        );
+        std::fs::write(&path, r#"{"width": 10, "labels": []}"#).unwrap();
+        let e = data.load(only(&data), false).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::Invalid { path: p, message }
+                if p == &path && message == "width without height"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn written_labels_load_back_and_split() {
+        let d = tempfile::tempdir().unwrap();
+        let id = TrajectoryId {
+            patient: "000".into(),
+            trajectory: "001".into(),
+        };
+        let frame = size(64, 48);
+        // 10 frames, keyframes 0, 3, 6, 9: kf3 observes frames 0..=6.
+        let labels: Vec<Label> = (0..10)
+            .map(|i| Label {
+                frame_file: format!("{i:06}.png"),
+                x: 2 * i,
+                y: 47 - i,
+                is_keyframe: i % 3 == 0,
+                confidence: if i % 3 == 0 { 1.0 } else { 0.75 },
+                frame_index: Some(10 + i as u32),
+                truth: Some([2.0 * i as f64 + 0.25, 47.5 - i as f64]),
+                tip_visible: Some(i != 5),
+            })
+            .collect();
+        let path = d
+            .path()
+            .join(&id.patient)
+            .join(&id.trajectory)
+            .join(labels_file_name(&id));
+        write_labels(&path, frame, &labels).unwrap();
+        let data = Dataset::open(d.path(), None).unwrap();
+        let t = data.load(only(&data), false).unwrap();
+        assert_eq!(t.id, id);
+        assert_eq!(t.frame, frame);
+        assert_eq!(t.labels, labels);
+        let s = t.split(Setting::Kf3).unwrap();
+        assert_eq!((s.n_obs, s.n_pred), (7, 3));
+        assert_eq!(
+            t.split(Setting::Kf6),
+            Err(Skip::TooFewKeyframes {
+                found: 4,
+                needed: 7
+            })
+        );
+        assert_eq!(
+            t.pixels(7..10),
+            [
+                PixelPoint::new(14.0, 40.0),
+                PixelPoint::new(16.0, 39.0),
+                PixelPoint::new(18.0, 38.0)
+            ]
+        );
+        // A loose labels file next to its frames.
+        let loose = Dataset::loose(path.parent().unwrap());
+        assert!(loose.trajectories().is_empty() && loose.manifest().is_none());
+        assert_eq!(loose.load(only(&data), false).unwrap(), t);
+    }
+
+    #[test]
+    fn write_json_is_pretty_with_a_final_newline() {
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join("sub/split.json");
+        let s = Splits {
+            train: vec!["a".into()],
+            val: vec![],
+            test: vec!["b".into()],
+        };
+        write_json(&path, &s).unwrap();
+        let text = std::fs::read_to_string(&path).unwrap();
+        assert!(
+            text.ends_with("}\n") && text.contains("\n  \"train\": ["),
+            "{text}"
+        );
+        assert_eq!(Splits::read(&path).unwrap(), s);
+        // Missing keys of a split file are empty.
+        std::fs::write(&path, r#"{"test": ["x"]}"#).unwrap();
+        assert_eq!(
+            Splits::read(&path).unwrap(),
+            Splits {
+                test: vec!["x".into()],
+                ..Splits::default()
+            }
+        );
+    }
+
+    #[test]
+    fn png_size_reads_the_header_and_names_bad_files() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("a.png");
+        png(&p, 7, 3);
+        assert_eq!(png_size(&p).unwrap(), (7, 3));
+        let e = png_size(&d.path().join("none.png")).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::Io { path, .. } if path.ends_with("none.png")),
+            "{e}"
+        );
+        std::fs::write(&p, b"garbage").unwrap();
+        let e = png_size(&p).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::Image { path, .. } if path == &p),
+            "{e}"
+        );
+    }
+}

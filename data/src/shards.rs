@@ -732,3 +732,462 @@ pub fn prepare_split(
     write_json(&index_path, &index)?;
     Ok(index)
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    use safetensors::SafeTensors;
+    use sutureformer_core::geometry::FrameSize;
+    use sutureformer_synth::{CountInterval, SceneConfig};
+
+    use super::*;
+    use crate::dataset::{Label, TrajectoryId};
+    use crate::frames::{PngFrames, SynthFrames, TrajectoryFrames};
+    use crate::synthetic::{self as synth, Frames};
+
+    #[test]
+    fn kept_frames_by_hand() {
+        assert_eq!(kept_frames(10, 3), [0, 3, 6, 9]);
+        assert_eq!(kept_frames(8, 3), [0, 3, 6, 7]);
+        assert_eq!(kept_frames(7, 3), [0, 3, 6]);
+        assert_eq!(kept_frames(4, 1), [0, 1, 2, 3]);
+        assert_eq!(kept_frames(3, 0), [0, 1, 2]);
+        assert_eq!(kept_frames(5, 100), [0, 4]);
+        assert_eq!(kept_frames(1, 3), [0]);
+        assert!(kept_frames(0, 3).is_empty());
+    }
+
+    #[test]
+    fn guidance_tensor_names() {
+        let names: Vec<String> = Extrapolator::ALL
+            .into_iter()
+            .map(guidance_tensor_name)
+            .collect();
+        assert_eq!(
+            names,
+            [
+                "guidance_hold",
+                "guidance_constant_velocity",
+                "guidance_quadratic",
+                "guidance_circle"
+            ]
+        );
+    }
+
+    fn record_record() -> KinematicRecord {
+        KinematicRecord {
+            weights: WEIGHTS_FILE.into(),
+            weights_sha256: "00".repeat(32),
+            lambda: Some(0.1),
+            folds: 2,
+            fold_rule: FOLD_RULE.into(),
+            fold_patients: vec![vec!["a".into()], vec!["b".into()]],
+            fold_lambdas: vec![0.1, 1.0],
+            fold_val_ade: vec![3.0, 4.0],
+            fold_sha256: vec!["11".repeat(32), "22".repeat(32)],
+        }
+    }
+
+    #[test]
+    fn guidance_weights_by_patient_fold() {
+        let g = KinematicGuidance::new(
+            b"full".to_vec(),
+            vec![b"fold0".to_vec(), b"fold1".to_vec()],
+            BTreeMap::from([("a".into(), 0), ("b".into(), 1), ("c".into(), 7)]),
+            record_record(),
+        );
+        assert_eq!(g.weights_for("a"), b"fold0");
+        assert_eq!(g.weights_for("b"), b"fold1");
+        // A fold it does not have, a patient outside train: the full weights.
+        assert_eq!(g.weights_for("c"), b"full");
+        assert_eq!(g.weights_for("val-patient"), b"full");
+        assert_eq!(g.full(), b"full");
+        assert_eq!(g.record(), &record_record());
+    }
+
+    /// A record of `n_obs` kept frames and `n_pred` predicted ones, crop 2, values from
+    /// `seed`.
+    fn hand_record(id: &str, n_obs: usize, n_pred: usize, seed: f32) -> Record {
+        let pairs = |n: usize, k: f32| (0..2 * n).map(|i| seed + k * i as f32).collect::<Vec<_>>();
+        Record {
+            id: id.into(),
+            obs_crops: (0..n_obs * 16)
+                .map(|i| (i as u8).wrapping_add(seed as u8))
+                .collect(),
+            obs_coords: pairs(n_obs, 0.01),
+            obs_frame_index: (0..n_obs as i64).map(|i| 2 * i).collect(),
+            pred_coords: pairs(n_pred, 0.02),
+            pred_conf: vec![0.5; n_pred],
+            pred_is_kf: (0..n_pred).map(|k| u8::from(k + 1 == n_pred)).collect(),
+            transitions: (0..n_pred)
+                .map(|k| Transition {
+                    action: k as u8,
+                    magnitude: 0.25,
+                    reward: -1.0,
+                    done: k + 1 == n_pred,
+                    ..Transition::default()
+                })
+                .collect(),
+            test_guidance: pairs(n_pred, 0.03),
+            guidance: std::array::from_fn(|e| pairs(n_pred, 0.1 * e as f32)),
+            guidance_kinematic: None,
+        }
+    }
+
+    fn meta(ids: &[&str]) -> ShardMeta {
+        ShardMeta {
+            dataset: "tiny".into(),
+            setting: "kf3".into(),
+            guidance: "window".into(),
+            crop: 2,
+            obs_stride: 2,
+            frame_width: 64,
+            frame_height: 48,
+            extrapolator: "quadratic".into(),
+            trajectories: ids.iter().map(|s| s.to_string()).collect(),
+            kinematic: None,
+        }
+    }
+
+    fn f32s(bytes: &[u8]) -> Vec<f32> {
+        bytes
+            .chunks_exact(4)
+            .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
+            .collect()
+    }
+
+    fn i64s(bytes: &[u8]) -> Vec<i64> {
+        bytes
+            .chunks_exact(8)
+            .map(|b| i64::from_le_bytes(b.try_into().unwrap()))
+            .collect()
+    }
+
+    #[test]
+    fn a_written_shard_reads_back() {
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join("kf3-window/train/shard-00000.safetensors");
+        let records = [hand_record("p/a", 3, 2, 1.0), hand_record("p/b", 2, 4, 5.0)];
+        let m = meta(&["p/a", "p/b"]);
+        write_shard(&path, &m, &records).unwrap();
+        assert_eq!(read_shard_meta(&path), Some(m.clone()));
+        let bytes = std::fs::read(&path).unwrap();
+        let st = SafeTensors::deserialize(&bytes).unwrap();
+        let shape = |name: &str| st.tensor(name).unwrap().shape().to_vec();
+        assert_eq!(shape("obs_crops"), [5, 4, 2, 2]);
+        assert_eq!(shape("obs_coords"), [5, 2]);
+        assert_eq!(shape("pred_coords"), [6, 2]);
+        assert_eq!(shape("guidance_circle"), [6, 2]);
+        assert_eq!(shape("done"), [6]);
+        assert!(st.tensor("guidance_kinematic").is_err());
+        let data = |name: &str| st.tensor(name).unwrap().data().to_vec();
+        assert_eq!(i64s(&data("obs_offsets")), [0, 3, 5]);
+        assert_eq!(i64s(&data("pred_offsets")), [0, 2, 6]);
+        assert_eq!(i64s(&data("obs_frame_index")), [0, 2, 4, 0, 2]);
+        assert_eq!(data("expert_action"), [0, 1, 0, 1, 2, 3]);
+        assert_eq!(data("done"), [0, 1, 0, 0, 0, 1]);
+        assert_eq!(data("pred_is_kf"), [0, 1, 0, 0, 0, 1]);
+        assert_eq!(f32s(&data("reward")), [-1.0; 6]);
+        let want: Vec<f32> = records.iter().flat_map(|r| r.guidance[1].clone()).collect();
+        assert_eq!(f32s(&data("guidance_constant_velocity")), want);
+        let crops: Vec<u8> = records.iter().flat_map(|r| r.obs_crops.clone()).collect();
+        assert_eq!(data("obs_crops"), crops);
+        #[cfg(unix)]
+        {
+            use std::os::unix::fs::PermissionsExt;
+            let mode = std::fs::metadata(&path).unwrap().permissions().mode();
+            assert_eq!(mode & 0o777, 0o644);
+        }
+
+        // With the kinematic guidance on every row and its record.
+        let mut with = records.clone();
+        for r in &mut with {
+            r.guidance_kinematic = Some(vec![0.5; 2 * r.n_pred()]);
+        }
+        let mut mk = m.clone();
+        mk.kinematic = Some(record_record());
+        write_shard(&path, &mk, &with).unwrap();
+        assert_eq!(read_shard_meta(&path), Some(mk.clone()));
+        // ... on some rows only, or without the record: refused naming the shard.
+        with[1].guidance_kinematic = None;
+        let e = write_shard(&path, &mk, &with).unwrap_err();
+        assert!(
+            matches!(&e, PrepareError::Shard { path: p, message } if p == &path && message.contains("every row")),
+            "{e}"
+        );
+        with[1].guidance_kinematic = Some(vec![0.5; 8]);
+        let e = write_shard(&path, &m, &with).unwrap_err();
+        assert!(matches!(e, PrepareError::Shard { .. }), "{e}");
+        // A record whose sizes disagree with its tensors' shapes.
+        let mut bad = records.clone();
+        bad[0].obs_crops.pop();
+        assert!(matches!(
+            write_shard(&path, &m, &bad),
+            Err(PrepareError::Shard { .. })
+        ));
+    }
+
+    #[test]
+    fn unreadable_shards_have_no_metadata() {
+        let d = tempfile::tempdir().unwrap();
+        let p = d.path().join("x.safetensors");
+        assert_eq!(read_shard_meta(&p), None);
+        std::fs::write(&p, b"short").unwrap();
+        assert_eq!(read_shard_meta(&p), None);
+        // A header length far beyond the file.
+        std::fs::write(&p, u64::MAX.to_le_bytes()).unwrap();
+        assert_eq!(read_shard_meta(&p), None);
+        // A valid safetensors file without our key.
+        let data = [0u8; 4];
+        let view = TensorView::new(Dtype::F32, vec![1], &data).unwrap();
+        safetensors::serialize_to_file([("x", view)], None, &p).unwrap();
+        assert_eq!(read_shard_meta(&p), None);
+    }
+
+    /// Writes RGB bytes equal to the frame index into every crop.
+    struct Constant;
+    struct ConstantFrames;
+    impl FrameSource for Constant {
+        fn open<'a>(
+            &'a self,
+            _: &'a Trajectory,
+        ) -> Result<Box<dyn TrajectoryFrames + 'a>, FrameError> {
+            Ok(Box::new(ConstantFrames))
+        }
+    }
+    impl TrajectoryFrames for ConstantFrames {
+        fn rgb_crop(
+            &mut self,
+            index: usize,
+            _: i64,
+            _: i64,
+            crop: usize,
+            out: &mut [u8],
+        ) -> Result<(), FrameError> {
+            out[..3 * crop * crop].fill(index as u8 + 1);
+            Ok(())
+        }
+    }
+
+    /// 10 frames on a 101x51 frame, keyframes 0, 3, 6, 9 (kf3 observes 0..=6), the tip at
+    /// `(10 i, 50 - 5 i)`.
+    fn hand_trajectory() -> Trajectory {
+        Trajectory {
+            id: TrajectoryId {
+                patient: "p".into(),
+                trajectory: "t".into(),
+            },
+            dir: PathBuf::new(),
+            frame: FrameSize::new(101, 51).unwrap(),
+            labels: (0..10)
+                .map(|i| Label {
+                    frame_file: String::new(),
+                    x: 10 * i,
+                    y: 50 - 5 * i,
+                    is_keyframe: i % 3 == 0,
+                    confidence: if i % 3 == 0 { 1.0 } else { 0.5 },
+                    frame_index: None,
+                    truth: None,
+                    tip_visible: None,
+                })
+                .collect(),
+        }
+    }
+
+    fn options(stride: usize) -> Options {
+        Options {
+            setting: Setting::Kf3,
+            guidance: GuidanceMode::Window,
+            crop: 4,
+            shard_trajectories: 2,
+            obs_stride: stride,
+            kinematic: None,
+        }
+    }
+
+    #[test]
+    fn a_record_holds_the_kept_crops_and_every_target() {
+        let t = hand_trajectory();
+        let r = record(&t, &options(3), &Constant).unwrap().unwrap();
+        assert_eq!(r.id, "p/t");
+        assert_eq!((r.n_obs(), r.n_pred()), (3, 3));
+        assert_eq!(r.obs_frame_index, [0, 3, 6]);
+        // Normalised: x / 100, y / 50.
+        let want = [0.0, 1.0, 0.3, 0.7, 0.6, 0.4];
+        for (a, b) in r.obs_coords.iter().zip(want) {
+            assert!((a - b).abs() < 1e-6, "{:?}", r.obs_coords);
+        }
+        let want = [0.7, 0.3, 0.8, 0.2, 0.9, 0.1];
+        for (a, b) in r.pred_coords.iter().zip(want) {
+            assert!((a - b).abs() < 1e-6, "{:?}", r.pred_coords);
+        }
+        assert_eq!(r.pred_conf, [0.5, 0.5, 1.0]);
+        assert_eq!(r.pred_is_kf, [0, 0, 1]);
+        assert_eq!(r.transitions.len(), 3);
+        assert!(r.transitions[2].done && !r.transitions[1].done);
+        // Each kept crop: 3 RGB planes of its source frame's bytes, then guidance.
+        let plane = 16;
+        assert_eq!(r.obs_crops.len(), 3 * 4 * plane);
+        for (k, &i) in [0usize, 3, 6].iter().enumerate() {
+            let crop = &r.obs_crops[k * 4 * plane..(k + 1) * 4 * plane];
+            assert!(
+                crop[..3 * plane].iter().all(|&v| v == i as u8 + 1),
+                "frame {i}"
+            );
+        }
+        // Hold's guidance is the last observed point; the default extrapolator's is the
+        // test guidance.
+        let hold = Extrapolator::ALL
+            .iter()
+            .position(|&e| e == Extrapolator::Hold)
+            .unwrap();
+        for p in r.guidance[hold].chunks_exact(2) {
+            assert!((p[0] - 0.6).abs() < 1e-6 && (p[1] - 0.4).abs() < 1e-6);
+        }
+        let quadratic = Extrapolator::ALL
+            .iter()
+            .position(|&e| e == Extrapolator::default())
+            .unwrap();
+        assert_eq!(r.test_guidance, r.guidance[quadratic]);
+        assert_eq!(r.guidance_kinematic, None);
+        // The stride drops crops, nothing else.
+        let full = record(&t, &options(1), &Constant).unwrap().unwrap();
+        assert_eq!(full.obs_frame_index, [0, 1, 2, 3, 4, 5, 6]);
+        assert_eq!(
+            (&full.pred_coords, &full.transitions, &full.guidance),
+            (&r.pred_coords, &r.transitions, &r.guidance)
+        );
+        assert_eq!(
+            &full.obs_crops[6 * 4 * plane..],
+            &r.obs_crops[2 * 4 * plane..],
+            "frame 6 has the same guidance channel under both strides"
+        );
+        // A setting that skips the trajectory.
+        let mut kf6 = options(1);
+        kf6.setting = Setting::Kf6;
+        assert_eq!(record(&t, &kf6, &Constant).unwrap(), None);
+    }
+
+    fn tiny_dataset(out: &Path, frames: Frames) -> Dataset {
+        let options = synth::Options {
+            out: out.to_path_buf(),
+            patients: 2,
+            trajectories_per_patient: 1,
+            seed: 6,
+            config: SceneConfig {
+                width: 160,
+                height: 120,
+                frames: CountInterval::new(20, 24),
+                ..SceneConfig::default()
+            },
+            frames,
+        };
+        synth::generate(&options, &|| {}).unwrap();
+        Dataset::open(out, None).unwrap()
+    }
+
+    #[test]
+    fn prepare_split_writes_resumes_and_rewrites_on_a_new_stride() {
+        let (a, b, out) = (
+            tempfile::tempdir().unwrap(),
+            tempfile::tempdir().unwrap(),
+            tempfile::tempdir().unwrap(),
+        );
+        let data = tiny_dataset(a.path(), Frames::None);
+        let generator = synth::generator_of(data.manifest().unwrap())
+            .unwrap()
+            .unwrap();
+        let rendered = SynthFrames::new(generator);
+        let done = AtomicUsize::new(0);
+        let progress = |n: usize| {
+            done.fetch_add(n, Ordering::Relaxed);
+        };
+        let mut opts = options(2);
+        opts.shard_trajectories = 1;
+        let e =
+            prepare_split(&data, None, &options(0), &rendered, out.path(), &progress).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                PrepareError::Option {
+                    name: "obs_stride",
+                    ..
+                }
+            ),
+            "{e}"
+        );
+        let index = prepare_split(&data, None, &opts, &rendered, out.path(), &progress).unwrap();
+        assert_eq!(done.load(Ordering::Relaxed), 2);
+        let dir = out.path().join("kf3-window/all");
+        assert_eq!(
+            index.shards,
+            ["shard-00000.safetensors", "shard-00001.safetensors"]
+        );
+        assert_eq!((index.trajectories, index.split.as_str()), (2, "all"));
+        assert_eq!(index.dataset, "synthetic-seed6");
+        assert!(index.skipped.is_empty());
+        let mut observed = 0;
+        let mut predicted = 0;
+        for (r, shard) in data.select(None).unwrap().iter().zip(&index.shards) {
+            let t = data.load(r, false).unwrap();
+            let s = t.split(Setting::Kf3).unwrap();
+            observed += kept_frames(s.n_obs, 2).len();
+            predicted += s.n_pred;
+            let m = read_shard_meta(&dir.join(shard)).unwrap();
+            assert_eq!(m.trajectories, [t.id.to_string()]);
+            assert_eq!(
+                (m.crop, m.obs_stride, m.frame_width, m.frame_height),
+                (4, 2, 160, 120)
+            );
+        }
+        assert_eq!(
+            (index.observed_frames, index.predicted_frames),
+            (observed, predicted)
+        );
+        let on_disk: Index =
+            serde_json::from_slice(&std::fs::read(dir.join("index.json")).unwrap()).unwrap();
+        assert_eq!(on_disk, index);
+        assert!(!dir.join(WEIGHTS_FILE).exists());
+
+        // A re-run keeps the shards (same bytes) and reports them done.
+        let shard0 = dir.join(&index.shards[0]);
+        let bytes = std::fs::read(&shard0).unwrap();
+        let modified = std::fs::metadata(&shard0).unwrap().modified().unwrap();
+        done.store(0, Ordering::Relaxed);
+        assert_eq!(
+            prepare_split(&data, None, &opts, &rendered, out.path(), &progress).unwrap(),
+            index
+        );
+        assert_eq!(done.load(Ordering::Relaxed), 2);
+        assert_eq!(
+            std::fs::metadata(&shard0).unwrap().modified().unwrap(),
+            modified
+        );
+        // The same shards from the PNG frames of the same dataset.
+        let png_data = tiny_dataset(b.path(), Frames::Png);
+        let png_out = tempfile::tempdir().unwrap();
+        prepare_split(&png_data, None, &opts, &PngFrames, png_out.path(), &|_| {}).unwrap();
+        assert!(
+            std::fs::read(
+                png_out
+                    .path()
+                    .join("kf3-window/all/shard-00000.safetensors")
+            )
+            .unwrap()
+                == bytes
+        );
+        // Another stride: the shard's metadata differs, so it is rewritten.
+        opts.obs_stride = 3;
+        prepare_split(&data, None, &opts, &rendered, out.path(), &|_| {}).unwrap();
+        assert_eq!(read_shard_meta(&shard0).unwrap().obs_stride, 3);
+        assert!(std::fs::read(&shard0).unwrap() != bytes);
+        // An unknown split is the dataset's refusal.
+        let e =
+            prepare_split(&data, Some("dev"), &opts, &rendered, out.path(), &|_| {}).unwrap_err();
+        assert!(
+            matches!(e, PrepareError::Dataset(DatasetError::UnknownSplit { .. })),
+            "{e}"
+        );
+    }
+}

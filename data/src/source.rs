@@ -364,3 +364,214 @@ impl Source {
         }
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use sutureformer_synth::{CountInterval, Generator, SceneConfig};
+
+    use super::*;
+    use crate::frames::{FrameSource, PngFrames, SynthFrames};
+    use crate::synthetic::{Frames as Written, Options, generate};
+
+    fn tiny() -> SceneConfig {
+        SceneConfig {
+            width: 160,
+            height: 120,
+            frames: CountInterval::new(20, 24),
+            ..SceneConfig::default()
+        }
+    }
+
+    /// A synthetic dataset of 1 patient × 2 trajectories (seed 4) under `out`.
+    fn synth_dataset(out: &Path, frames: Written) -> Dataset {
+        let options = Options {
+            out: out.to_path_buf(),
+            patients: 1,
+            trajectories_per_patient: 2,
+            seed: 4,
+            config: tiny(),
+            frames,
+        };
+        generate(&options, &|| {}).unwrap();
+        Dataset::open(out, None).unwrap()
+    }
+
+    fn crop_of(s: &Source, index: usize, at: (i64, i64), crop: usize) -> Vec<u8> {
+        let mut out = vec![0u8; 3 * crop * crop];
+        s.crop(index, at, crop, &mut Vec::new(), &mut out).unwrap();
+        out
+    }
+
+    #[test]
+    fn a_dataset_crop_equals_the_synth_frames_and_png_frames_crops() {
+        let (a, b) = (tempfile::tempdir().unwrap(), tempfile::tempdir().unwrap());
+        let labels_only = synth_dataset(a.path(), Written::None);
+        let with_png = synth_dataset(b.path(), Written::Png);
+        let rendered = Source::from_dataset(&labels_only, "000/001").unwrap();
+        assert_eq!(
+            rendered.origin,
+            Origin::Dataset {
+                root: a.path().to_path_buf()
+            }
+        );
+        assert_eq!(rendered.frame_size(), FrameSize::new(160, 120).unwrap());
+        assert_eq!(rendered.trajectory.id.to_string(), "000/001");
+        // The same trajectory's PNG files as a loose clip.
+        let r = &with_png.trajectories()[1];
+        let loose = Source::loose(&r.dir, &r.labels_path).unwrap();
+        assert_eq!(loose.trajectory.labels, rendered.trajectory.labels);
+        assert_eq!(loose.trajectory.id.to_string(), "clip/000_001");
+        assert_eq!(loose.len(), rendered.len());
+        assert!(!loose.is_empty());
+        // The frame sources of the shards and the evaluation.
+        let generator = Generator::new(tiny(), 4).unwrap();
+        let synth_frames = SynthFrames::new(generator);
+        let t_png = with_png.load(r, true).unwrap();
+        let mut by_synth = synth_frames.open(&rendered.trajectory).unwrap();
+        let mut by_png = PngFrames.open(&t_png).unwrap();
+        let crop = 48;
+        let mut x = vec![0u8; 3 * crop * crop];
+        let n = rendered.len();
+        for (i, at) in [
+            (
+                0,
+                (
+                    rendered.trajectory.labels[0].x,
+                    rendered.trajectory.labels[0].y,
+                ),
+            ),
+            (n - 1, (80, 60)),
+            (2, (0, 119)),
+            (n / 2, (170, -5)),
+        ] {
+            let want = crop_of(&rendered, i, at, crop);
+            assert!(crop_of(&loose, i, at, crop) == want, "loose, frame {i}");
+            by_synth.rgb_crop(i, at.0, at.1, crop, &mut x).unwrap();
+            assert!(x == want, "SynthFrames, frame {i}");
+            by_png.rgb_crop(i, at.0, at.1, crop, &mut x).unwrap();
+            assert!(x == want, "PngFrames, frame {i}");
+        }
+        // Whole frames too.
+        assert_eq!(rendered.frame(n - 1).unwrap(), loose.frame(n - 1).unwrap());
+        // A synthetic dataset's PNG frames are re-rendered, not read.
+        let from_png_dataset = Source::from_dataset(&with_png, "000/001").unwrap();
+        std::fs::remove_file(r.dir.join(&t_png.labels[2].frame_file)).unwrap();
+        assert_eq!(
+            crop_of(&from_png_dataset, 2, (0, 119), crop),
+            crop_of(&rendered, 2, (0, 119), crop)
+        );
+        let e = loose.frame(2).unwrap_err();
+        assert!(
+            matches!(&e, SourceError::Frame { index: 2, message, .. } if message.contains(&t_png.labels[2].frame_file)),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn unknown_trajectories_and_indices_are_refused() {
+        let a = tempfile::tempdir().unwrap();
+        let data = synth_dataset(a.path(), Written::None);
+        let e = Source::from_dataset(&data, "000/002").unwrap_err();
+        assert!(
+            matches!(&e, SourceError::NoTrajectory { id, count: 2, root } if id == "000/002" && root == a.path()),
+            "{e}"
+        );
+        let s = Source::from_dataset(&data, "000/000").unwrap();
+        let n = s.len();
+        let e = s.frame(n).unwrap_err();
+        assert!(
+            matches!(&e, SourceError::Frame { trajectory, index, message }
+                if trajectory == "000/000" && *index == n && message == &format!("the clip has {n} frames")),
+            "{e}"
+        );
+        let e = s
+            .crop(n, (0, 0), 8, &mut Vec::new(), &mut [0; 192])
+            .unwrap_err();
+        assert!(matches!(e, SourceError::Frame { .. }), "{e}");
+        // A crop buffer too small is the core's refusal, as a frame error.
+        let e = s
+            .crop(0, (0, 0), 8, &mut Vec::new(), &mut [0; 10])
+            .unwrap_err();
+        assert!(matches!(e, SourceError::Frame { index: 0, .. }), "{e}");
+        // A generator that renders another size than the labels say.
+        let mut m = data.manifest().unwrap().clone();
+        m.extra.get_mut("generator").unwrap()["config"]["width"] = 200.into();
+        crate::dataset::write_json(&a.path().join(crate::dataset::MANIFEST), &m).unwrap();
+        let data = Dataset::open(a.path(), None).unwrap();
+        let e = Source::from_dataset(&data, "000/000").unwrap_err();
+        assert!(
+            matches!(&e, SourceError::Synth { message, .. } if message.contains("renders 200x120")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn a_generated_clip_is_labelled_as_synth_labels_it() {
+        let generator = Generator::new(tiny(), 4).unwrap();
+        let s = Source::generated(generator.clip(0, 1), 4, 0, 1).unwrap();
+        assert_eq!(
+            s.origin.to_string(),
+            "the embedded default clip (synthetic, seed 4, patient 0, trajectory 1)"
+        );
+        assert_eq!(s.trajectory.id.to_string(), "000/001");
+        let d = tempfile::tempdir().unwrap();
+        let data = synth_dataset(d.path(), Written::None);
+        let from_data = Source::from_dataset(&data, "000/001").unwrap();
+        assert_eq!(s.trajectory.labels, from_data.trajectory.labels);
+        assert_eq!(s.trajectory.frame, from_data.trajectory.frame);
+        let last = s.len() - 1;
+        assert_eq!(s.frame(last).unwrap(), from_data.frame(last).unwrap());
+        assert_eq!(
+            crop_of(&s, 1, (50, 50), 16),
+            crop_of(&from_data, 1, (50, 50), 16)
+        );
+        assert!(format!("{s:?}").contains(r#"trajectory: "001""#), "{s:?}");
+    }
+
+    #[test]
+    fn loose_clips_need_every_frame() {
+        let d = tempfile::tempdir().unwrap();
+        let frame = FrameSize::new(8, 6).unwrap();
+        let labels: Vec<crate::dataset::Label> = (0..3)
+            .map(|i| crate::dataset::Label {
+                frame_file: format!("{i}.png"),
+                x: i,
+                y: 1,
+                is_keyframe: true,
+                confidence: 1.0,
+                frame_index: None,
+                truth: None,
+                tip_visible: None,
+            })
+            .collect();
+        let path = d.path().join("run_labels.json");
+        crate::dataset::write_labels(&path, frame, &labels).unwrap();
+        for i in 0..2 {
+            image::RgbImage::new(8, 6)
+                .save(d.path().join(format!("{i}.png")))
+                .unwrap();
+        }
+        let e = Source::loose(d.path(), &path).unwrap_err();
+        assert!(
+            matches!(
+                &e,
+                SourceError::Dataset(DatasetError::MissingFrame { index: 2, .. })
+            ),
+            "{e}"
+        );
+        image::RgbImage::new(8, 6)
+            .save(d.path().join("2.png"))
+            .unwrap();
+        let s = Source::loose(d.path(), &path).unwrap();
+        assert_eq!(s.trajectory.id.to_string(), "clip/run");
+        assert_eq!(
+            s.origin,
+            Origin::Loose {
+                frames: d.path().to_path_buf(),
+                labels: path.clone()
+            }
+        );
+        assert!(s.origin.to_string().starts_with("frames "));
+        assert_eq!(s.frame(2).unwrap().dimensions(), (8, 6));
+    }
+}

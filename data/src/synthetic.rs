@@ -393,3 +393,287 @@ fn trajectory(
     write_labels(&labels_path, frame, &labels)?;
     Ok(true)
 }
+
+#[cfg(test)]
+mod tests {
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    use sutureformer_synth::CountInterval;
+
+    use super::*;
+    use crate::dataset::{Dataset, png_size};
+
+    fn tiny() -> SceneConfig {
+        SceneConfig {
+            width: 160,
+            height: 120,
+            frames: CountInterval::new(20, 24),
+            ..SceneConfig::default()
+        }
+    }
+
+    fn options(out: &Path, seed: u64, frames: Frames) -> Options {
+        Options {
+            out: out.to_path_buf(),
+            patients: 2,
+            trajectories_per_patient: 2,
+            seed,
+            config: tiny(),
+            frames,
+        }
+    }
+
+    fn ids(v: &[String]) -> Vec<&str> {
+        v.iter().map(String::as_str).collect()
+    }
+
+    #[test]
+    fn the_papers_split_scales_to_any_patient_count() {
+        let s = split_patients(50);
+        assert_eq!((s.train.len(), s.val.len(), s.test.len()), (35, 8, 7));
+        assert_eq!(
+            (&s.train[0][..], &s.val[0][..], &s.test[6][..]),
+            ("000", "035", "049")
+        );
+        // 10: val round(1.6) = 2, test round(1.4) = 1.
+        let s = split_patients(10);
+        assert_eq!(ids(&s.val), ["007", "008"]);
+        assert_eq!(ids(&s.test), ["009"]);
+        assert_eq!(s.train.len(), 7);
+        // From 3 patients on, val and test have at least one each.
+        let s = split_patients(3);
+        assert_eq!(
+            (ids(&s.train), ids(&s.val), ids(&s.test)),
+            (vec!["000"], vec!["001"], vec!["002"])
+        );
+        // Fewer: no validation patient, one test patient.
+        let s = split_patients(2);
+        assert_eq!(
+            (ids(&s.train), ids(&s.val), ids(&s.test)),
+            (vec!["000"], vec![], vec!["001"])
+        );
+        let s = split_patients(1);
+        assert_eq!(
+            (s.train.len(), s.val.len(), ids(&s.test)),
+            (0, 0, vec!["000"])
+        );
+        assert_eq!(split_patients(0), Splits::default());
+    }
+
+    #[test]
+    fn ids_name_generator_coordinates_and_parse_back() {
+        assert_eq!(
+            (patient_id(7), trajectory_id(12)),
+            ("007".to_string(), "012".to_string())
+        );
+        assert_eq!(patient_id(1234), "1234");
+        let id = |p: &str, t: &str| TrajectoryId {
+            patient: p.into(),
+            trajectory: t.into(),
+        };
+        assert_eq!(parse_id(&id("007", "012")), Some((7, 12)));
+        assert_eq!(parse_id(&id("clip", "000")), None);
+        assert_eq!(parse_id(&id("001", "-1")), None);
+        assert_eq!("png".parse::<Frames>(), Ok(Frames::Png));
+        assert_eq!("none".parse::<Frames>(), Ok(Frames::None));
+        let e = "jpeg".parse::<Frames>().unwrap_err();
+        assert_eq!(e, "\"jpeg\": expected one of none, png");
+        for f in [Frames::None, Frames::Png] {
+            assert_eq!(f.name().parse::<Frames>(), Ok(f));
+        }
+    }
+
+    #[test]
+    fn the_manifest_describes_its_generator() {
+        let d = tempfile::tempdir().unwrap();
+        let m = manifest(&options(d.path(), 9, Frames::None));
+        assert_eq!(m.name, "synthetic-seed9");
+        assert_eq!((m.width, m.height, m.format_version), (160, 120, 1));
+        assert_eq!(m.split, split_patients(2));
+        let g = generator_of(&m).unwrap().unwrap();
+        assert_eq!((g.seed(), *g.config()), (9, tiny()));
+
+        let mut other = m.clone();
+        other.extra.get_mut("generator").unwrap()["name"] = "someone-else".into();
+        assert!(generator_of(&other).is_none());
+        let mut old = m.clone();
+        old.extra.get_mut("generator").unwrap()["version"] = "0.0.0-old".into();
+        let e = generator_of(&old).unwrap().unwrap_err().to_string();
+        assert!(e.contains("0.0.0-old") && e.contains("bit for bit"), "{e}");
+        let mut broken = m.clone();
+        broken
+            .extra
+            .insert("generator".into(), serde_json::json!({"seed": "x"}));
+        assert!(matches!(
+            generator_of(&broken),
+            Some(Err(SynthError::Config(_)))
+        ));
+        let mut none = m;
+        none.extra.clear();
+        assert!(generator_of(&none).is_none());
+    }
+
+    #[test]
+    fn configs_read_from_toml_or_json_with_defaults() {
+        let d = tempfile::tempdir().unwrap();
+        let toml_path = d.path().join("scene.toml");
+        std::fs::write(&toml_path, "width = 160\nheight = 120\n").unwrap();
+        let c = read_config(&toml_path).unwrap();
+        assert_eq!(
+            c,
+            SceneConfig {
+                width: 160,
+                height: 120,
+                ..SceneConfig::default()
+            }
+        );
+        let json_path = d.path().join("scene.json");
+        std::fs::write(&json_path, r#"{"fps": 25.0}"#).unwrap();
+        assert_eq!(read_config(&json_path).unwrap().fps, 25.0);
+        // Out of the domain, unparsable, missing: each names the file.
+        std::fs::write(&json_path, r#"{"width": 10}"#).unwrap();
+        let e = read_config(&json_path).unwrap_err();
+        assert!(
+            matches!(&e, SynthError::Config(m) if m.contains("scene.json")),
+            "{e}"
+        );
+        std::fs::write(&toml_path, "width = \"wide\"").unwrap();
+        let e = read_config(&toml_path).unwrap_err();
+        assert!(
+            matches!(&e, SynthError::Config(m) if m.contains("scene.toml")),
+            "{e}"
+        );
+        let e = read_config(&d.path().join("none.toml")).unwrap_err();
+        assert!(
+            matches!(&e, SynthError::Dataset(DatasetError::Io { path, .. }) if path.ends_with("none.toml")),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn scene_json_keeps_the_parameter_order() {
+        let params = [("zeta", 1.5), ("alpha", -2.0)];
+        assert_eq!(
+            serde_json::to_string(&SceneJson(&params)).unwrap(),
+            r#"{"zeta":1.5,"alpha":-2.0}"#
+        );
+    }
+
+    #[test]
+    fn generate_writes_the_layout_and_resumes() {
+        let d = tempfile::tempdir().unwrap();
+        let opts = options(d.path(), 3, Frames::None);
+        let calls = AtomicUsize::new(0);
+        let progress = || {
+            calls.fetch_add(1, Ordering::Relaxed);
+        };
+        let s = generate(&opts, &progress).unwrap();
+        assert_eq!(
+            s,
+            Summary {
+                generated: 4,
+                resumed: 0
+            }
+        );
+        assert_eq!(calls.load(Ordering::Relaxed), 4);
+
+        let data = Dataset::open(d.path(), None).unwrap();
+        assert_eq!(data.manifest(), Some(&manifest(&opts)));
+        let found: Vec<String> = data
+            .trajectories()
+            .iter()
+            .map(|t| t.id.to_string())
+            .collect();
+        assert_eq!(found, ["000/000", "000/001", "001/000", "001/001"]);
+        let generator = Generator::new(tiny(), 3).unwrap();
+        let frame = FrameSize::new(160, 120).unwrap();
+        for r in data.trajectories() {
+            let t = data.load(r, false).unwrap();
+            let (p, k) = parse_id(&r.id).unwrap();
+            let clip = generator.clip(p, k);
+            assert_eq!(t.frame, frame);
+            assert_eq!(t.labels, clip_labels(&clip, frame).unwrap());
+            assert!((20..=24).contains(&t.labels.len()));
+            // No frames were written; scene.json holds the clip's parameters in order.
+            assert!(!r.dir.join(&t.labels[0].frame_file).exists());
+            let text = std::fs::read_to_string(r.dir.join(SCENE_FILE)).unwrap();
+            let scene: serde_json::Value = serde_json::from_str(&text).unwrap();
+            let params = clip.scene_parameters();
+            assert_eq!(scene.as_object().unwrap().len(), params.len());
+            let mut at = 0;
+            for (k, v) in params {
+                assert_eq!(scene[k].as_f64(), Some(v), "{k}");
+                let pos = text.find(&format!("\"{k}\":")).unwrap();
+                assert!(pos >= at, "{k} out of order in {text}");
+                at = pos;
+            }
+        }
+
+        // A re-run finds everything done; a removed labels file is made again.
+        let before = std::fs::read(&data.trajectories()[2].labels_path).unwrap();
+        assert_eq!(
+            generate(&opts, &|| {}).unwrap(),
+            Summary {
+                generated: 0,
+                resumed: 4
+            }
+        );
+        std::fs::remove_file(&data.trajectories()[2].labels_path).unwrap();
+        assert_eq!(
+            generate(&opts, &|| {}).unwrap(),
+            Summary {
+                generated: 1,
+                resumed: 3
+            }
+        );
+        assert_eq!(
+            std::fs::read(&data.trajectories()[2].labels_path).unwrap(),
+            before
+        );
+
+        // Another seed into the same folder is refused naming dataset.json.
+        let e = generate(&options(d.path(), 4, Frames::None), &|| {}).unwrap_err();
+        assert!(
+            matches!(&e, SynthError::Mismatch { path, .. } if path == &d.path().join(MANIFEST)),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn invalid_configurations_are_refused_before_writing() {
+        let d = tempfile::tempdir().unwrap();
+        let mut opts = options(&d.path().join("out"), 3, Frames::None);
+        opts.config.width = 10;
+        let e = generate(&opts, &|| {}).unwrap_err();
+        assert!(matches!(e, SynthError::Config(_)), "{e}");
+        assert!(!d.path().join("out").exists());
+    }
+
+    #[test]
+    fn png_frames_are_the_rendered_frames() {
+        let d = tempfile::tempdir().unwrap();
+        let mut opts = options(d.path(), 5, Frames::Png);
+        opts.patients = 1;
+        opts.trajectories_per_patient = 1;
+        generate(&opts, &|| {}).unwrap();
+        let data = Dataset::open(d.path(), None).unwrap();
+        let r = &data.trajectories()[0];
+        // Every frame file exists with the right size.
+        let t = data.load(r, true).unwrap();
+        let clip = Generator::new(tiny(), 5).unwrap().clip(0, 0);
+        for (i, l) in t.labels.iter().enumerate() {
+            assert_eq!(l.frame_index, Some(i as u32));
+        }
+        let last = t.labels.len() - 1;
+        let path = r.dir.join(&t.labels[last].frame_file);
+        assert_eq!(png_size(&path).unwrap(), (160, 120));
+        let decoded = image::open(&path).unwrap().into_rgb8();
+        let rendered = render_image(&clip, last as u32).unwrap();
+        assert_eq!(rendered.dimensions(), (160, 120));
+        assert_eq!(decoded, rendered);
+        // write_png round trips an image exactly.
+        let out = d.path().join("copy/frame.png");
+        write_png(&out, &rendered).unwrap();
+        assert_eq!(image::open(&out).unwrap().into_rgb8(), rendered);
+    }
+}

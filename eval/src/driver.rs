@@ -549,3 +549,311 @@ fn stream(
     }
     Ok((steps, start.elapsed().as_secs_f64()))
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::Path;
+
+    use sutureformer_synth::{CountInterval, Generator, SceneConfig};
+
+    use super::*;
+
+    fn golden(name: &str) -> crate::bundle::Bundle {
+        crate::bundle::Bundle::open(
+            &Path::new(env!("CARGO_MANIFEST_DIR"))
+                .join("../tests/golden")
+                .join(name),
+        )
+        .unwrap()
+    }
+
+    /// A generated 160x120 clip of 20 to 24 frames.
+    fn clip() -> Source {
+        let config = SceneConfig {
+            width: 160,
+            height: 120,
+            frames: CountInterval::new(20, 24),
+            ..SceneConfig::default()
+        };
+        let generator = Generator::new(config, 31).unwrap();
+        Source::generated(generator.clip(1, 0), 31, 1, 0).unwrap()
+    }
+
+    fn px(v: &[(f64, f64)]) -> Vec<PixelPoint> {
+        v.iter().map(|&(x, y)| PixelPoint::new(x, y)).collect()
+    }
+
+    fn hand_prediction() -> Prediction {
+        Prediction {
+            model: ModelInfo {
+                name: "m".into(),
+                setting: "kf3".into(),
+                guidance_mode: "window".into(),
+                extrapolator: "quadratic".into(),
+                obs_stride: 1,
+                backend: Backend::Native,
+            },
+            setting: Setting::Kf3,
+            frame: FrameSize::new(101, 101).unwrap(),
+            observed: px(&[(0.0, 0.0), (5.0, 0.0)]),
+            truth: px(&[(0.0, 0.0), (10.0, 0.0), (20.0, 0.0)]),
+            is_keyframe: vec![false, true, true],
+            // 3, 4 and 0 px off.
+            predicted: px(&[(0.0, 3.0), (10.0, 4.0), (20.0, 0.0)]),
+            baseline: px(&[(0.0, 0.0), (10.0, 0.0), (20.0, 0.0)]),
+            live: Vec::new(),
+            model_seconds: 0.0,
+        }
+    }
+
+    #[test]
+    fn scores_and_comparisons_by_hand() {
+        let p = hand_prediction();
+        assert_eq!(p.n_obs(), 2);
+        // Dense: ADE 7/3, FDE 0; every coupling pairs (10, 4) with a point 4 or more away.
+        let s = p.score(&p.predicted, Protocol::Dense).unwrap();
+        assert!(
+            (s.ade - 7.0 / 3.0).abs() < 1e-12 && s.fde == 0.0 && s.fd == Some(4.0),
+            "{s:?}"
+        );
+        // Keyframe: frames 1 and 2 only.
+        let s = p.score(&p.predicted, Protocol::Keyframe).unwrap();
+        assert_eq!((s.ade, s.fde, s.fd), (2.0, 0.0, Some(4.0)));
+        let c = p.compare(Protocol::Keyframe).unwrap();
+        assert_eq!(
+            c.model,
+            ScoresOut {
+                ade: 2.0,
+                fde: 0.0,
+                fd: Some(4.0)
+            }
+        );
+        assert_eq!(
+            (c.baseline.ade, c.baseline.fde, c.baseline.fd),
+            (0.0, 0.0, Some(0.0))
+        );
+        // A path of another length, an empty one, NaN: no score, no panic.
+        assert_eq!(p.score(&p.predicted[..2], Protocol::Dense), None);
+        assert_eq!(p.score(&[], Protocol::Dense), None);
+        assert_eq!(
+            p.score(
+                &px(&[(f64::NAN, 0.0), (1.0, 1.0), (2.0, 2.0)]),
+                Protocol::Dense
+            ),
+            None
+        );
+        // No predicted keyframe: the keyframe protocol scores nothing.
+        let mut none = hand_prediction();
+        none.is_keyframe = vec![false; 3];
+        assert_eq!(none.compare(Protocol::Keyframe), None);
+        assert!(none.compare(Protocol::Dense).is_some());
+        // One scored frame: no Fréchet distance.
+        none.is_keyframe[2] = true;
+        assert_eq!(
+            none.score(&none.predicted, Protocol::Keyframe).unwrap().fd,
+            None
+        );
+    }
+
+    #[test]
+    fn backend_names() {
+        for b in [Backend::Native, Backend::Onnx] {
+            assert_eq!(b.name().parse(), Ok(b));
+        }
+        assert_eq!(Backend::default(), Backend::Native);
+        assert_eq!(
+            "tract".parse::<Backend>().unwrap_err(),
+            "\"tract\": expected one of native, onnx"
+        );
+        assert_eq!(serde_json::to_string(&Backend::Onnx).unwrap(), "\"onnx\"");
+    }
+
+    #[test]
+    fn a_prediction_covers_the_setting_and_its_baseline_is_the_guidance() {
+        let source = clip();
+        let bundle = golden("student-window");
+        let p = predict(&source, &bundle, &Options::default()).unwrap();
+        let split = source.trajectory.split(Setting::Kf3).unwrap();
+        assert_eq!(p.setting, Setting::Kf3);
+        assert_eq!((p.n_obs(), p.truth.len()), (split.n_obs, split.n_pred));
+        assert_eq!(
+            (p.predicted.len(), p.baseline.len()),
+            (split.n_pred, split.n_pred)
+        );
+        assert_eq!(p.is_keyframe.len(), split.n_pred);
+        assert!(p.is_keyframe.contains(&true));
+        assert!(p.live.is_empty() && p.model_seconds >= 0.0);
+        assert_eq!(p.frame, source.frame_size());
+        assert!(p.predicted.iter().all(|q| q.is_finite()));
+        for (t, l) in p.truth.iter().zip(&source.trajectory.labels[split.n_obs..]) {
+            assert!((t.x - l.x as f64).abs() < 1e-3 && (t.y - l.y as f64).abs() < 1e-3);
+        }
+        assert_eq!(
+            p.model,
+            ModelInfo {
+                name: "golden-student-window".into(),
+                setting: "kf3".into(),
+                guidance_mode: "window".into(),
+                extrapolator: "quadratic".into(),
+                obs_stride: 1,
+                backend: Backend::Native,
+            }
+        );
+        assert_eq!(p.model.backend_name(), "native");
+        // The bundle's guidance is the quadratic baseline: the model's goals are the blue
+        // path.
+        let inputs = model_inputs(&source, &bundle).unwrap();
+        assert_eq!(to_pixels(inputs.frame, &inputs.goals), p.baseline);
+        assert_eq!(inputs.kept, (0..split.n_obs).collect::<Vec<_>>());
+        assert_eq!(inputs.observed.len(), split.n_obs);
+        assert_eq!(inputs.is_keyframe.iter().filter(|&&k| k).count(), 3);
+        // Deterministic.
+        assert_eq!(
+            predict(&source, &bundle, &Options::default())
+                .unwrap()
+                .predicted,
+            p.predicted
+        );
+        // The comparison scores both paths.
+        let c = p.compare(Protocol::Dense).unwrap();
+        assert!(c.model.ade.is_finite() && c.baseline.ade.is_finite());
+    }
+
+    #[test]
+    fn a_strided_model_is_fed_only_its_kept_frames() {
+        let source = clip();
+        let bundle = golden("student-causal-s3");
+        let inputs = model_inputs(&source, &bundle).unwrap();
+        let n = inputs.observed.len();
+        let want: Vec<usize> = (0..n).filter(|&k| k % 3 == 0 || k + 1 == n).collect();
+        assert_eq!(inputs.kept, want);
+        let crop = bundle.manifest().crop_size;
+        let plane = 4 * crop * crop;
+        assert_eq!(inputs.images.len(), n * plane);
+        let mut rgb = vec![0u8; 3 * crop * crop];
+        for (k, image) in inputs.images.chunks_exact(plane).enumerate() {
+            if inputs.kept.contains(&k) {
+                let l = &source.trajectory.labels[k];
+                source
+                    .crop(k, (l.x, l.y), crop, &mut Vec::new(), &mut rgb)
+                    .unwrap();
+                let scaled: Vec<f32> = rgb.iter().map(|&b| f32::from(b) / 255.0).collect();
+                assert!(image[..3 * crop * crop] == scaled[..], "frame {k}");
+            } else {
+                assert!(image.iter().all(|&v| v == 0.0), "frame {k} is dropped");
+            }
+        }
+        assert_eq!(
+            predict(&source, &bundle, &Options::default())
+                .unwrap()
+                .model
+                .obs_stride,
+            3
+        );
+    }
+
+    #[test]
+    fn live_mode_predicts_every_frame_and_agrees_at_the_kth_keyframe() {
+        let source = clip();
+        let bundle = golden("student-causal");
+        let once = predict(&source, &bundle, &Options::default()).unwrap();
+        let live = predict(
+            &source,
+            &bundle,
+            &Options {
+                live: true,
+                ..Options::default()
+            },
+        )
+        .unwrap();
+        let n = source.len();
+        let frames: Vec<usize> = live.live.iter().map(|s| s.frame).collect();
+        assert_eq!(frames, (LIVE_FIRST_FRAME..n - 1).collect::<Vec<_>>());
+        for s in &live.live {
+            assert_eq!(s.predicted.len(), n - 1 - s.frame);
+            assert_eq!(s.baseline.len(), n - 1 - s.frame);
+        }
+        // A stream's z_ctx equals a full encode bit for bit.
+        assert_eq!(live.predicted, once.predicted);
+        assert_eq!(live.baseline, once.baseline);
+        let at_k = live
+            .live
+            .iter()
+            .find(|s| s.frame + 1 == once.n_obs())
+            .unwrap();
+        assert_eq!(at_k.baseline, once.baseline);
+    }
+
+    #[test]
+    fn refusals_name_the_model_the_setting_and_the_mode() {
+        let source = clip();
+        let window = golden("student-window");
+        let e = predict(
+            &source,
+            &window,
+            &Options {
+                setting: Some(Setting::Kf6),
+                ..Options::default()
+            },
+        )
+        .unwrap_err();
+        assert!(
+            matches!(&e, PredictError::SettingMismatch { model, trained: Setting::Kf3, requested: Setting::Kf6 }
+                if model == "golden-student-window"),
+            "{e}"
+        );
+        let live = Options {
+            live: true,
+            ..Options::default()
+        };
+        let e = predict(&source, &window, &live).unwrap_err();
+        assert!(
+            matches!(&e, PredictError::Live(m) if m.contains("causal-guidance")),
+            "{e}"
+        );
+        let causal = golden("student-causal");
+        let e = predict(
+            &source,
+            &causal,
+            &Options {
+                backend: Backend::Onnx,
+                ..live
+            },
+        )
+        .unwrap_err();
+        assert!(
+            matches!(&e, PredictError::Live(m) if m.contains("native runtime only")),
+            "{e}"
+        );
+        // Too few keyframes for the setting.
+        let mut few = clip();
+        for l in &mut few.trajectory.labels[1..] {
+            l.is_keyframe = false;
+        }
+        let e = predict(&few, &window, &Options::default()).unwrap_err();
+        assert!(
+            matches!(&e, PredictError::Skipped { trajectory, setting: Setting::Kf3, .. } if trajectory == "001/000"),
+            "{e}"
+        );
+        assert!(matches!(
+            model_inputs(&few, &window),
+            Err(PredictError::Skipped { .. })
+        ));
+        #[cfg(not(feature = "onnx"))]
+        {
+            let e = predict(
+                &source,
+                &window,
+                &Options {
+                    backend: Backend::Onnx,
+                    ..Options::default()
+                },
+            )
+            .unwrap_err();
+            assert!(
+                matches!(&e, PredictError::Runtime { what: "the model", message, .. } if message.contains("no tract backend")),
+                "{e}"
+            );
+        }
+    }
+}

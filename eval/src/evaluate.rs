@@ -649,3 +649,351 @@ impl Report {
         serde_json::to_string_pretty(&obj).unwrap_or_default()
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::path::{Path, PathBuf};
+    use std::sync::atomic::{AtomicUsize, Ordering};
+
+    use serde_json::Value;
+    use sutureformer_data::frames::{PngFrames, SynthFrames};
+    use sutureformer_data::source::Source;
+    use sutureformer_data::synthetic::{self as synth, Frames};
+    use sutureformer_synth::{CountInterval, SceneConfig};
+
+    use super::*;
+    use crate::driver;
+
+    fn golden(name: &str) -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR"))
+            .join("../tests/golden")
+            .join(name)
+    }
+
+    fn mean(ade: f64, fde: f64, fd: Option<f64>, n: usize) -> Mean {
+        Mean {
+            ade,
+            fde,
+            fd,
+            n,
+            fd_n: if fd.is_some() { n } else { 0 },
+        }
+    }
+
+    fn hand_report() -> Report {
+        let m = |name: &str, keyframe, dense| MethodResult {
+            name: name.into(),
+            keyframe,
+            dense,
+            per_trajectory: Vec::new(),
+        };
+        Report {
+            methods: vec![
+                m(
+                    "A",
+                    mean(1.5, 3.0, Some(2.0), 4),
+                    mean(4.0, 5.0, Some(6.0), 4),
+                ),
+                m("B", mean(2.25, 2.0, None, 4), mean(3.0, 5.0, Some(7.0), 4)),
+            ],
+            skipped: vec![("x/y".into(), "too few keyframes".into())],
+        }
+    }
+
+    #[test]
+    fn the_table_bolds_the_best_of_each_column() {
+        let table = hand_report().render(Format::Table, Protocols::Both, Setting::Kf3);
+        assert_eq!(
+            table,
+            "| method | kf3 keyframe ADE | FDE | FD | kf3 dense ADE | FDE | FD |\n\
+             |---|---|---|---|---|---|---|\n\
+             | A | **1.50** | 3.00 | **2.00** | 4.00 | **5.00** | **6.00** |\n\
+             | B | 2.25 | **2.00** | - | **3.00** | **5.00** | 7.00 |\n\
+             \n4 trajectories scored (keyframe), 1 skipped; pixels\n"
+        );
+        let dense = hand_report().render(Format::Table, Protocols::Dense, Setting::Kf6);
+        assert!(dense.starts_with("| method | kf6 dense ADE | FDE | FD |\n|---|---|---|---|\n"));
+        assert!(
+            dense.contains("| A | 4.00 | **5.00** | **6.00** |\n"),
+            "{dense}"
+        );
+        // Keyframe only is the default.
+        let kf = hand_report().render(Format::Table, Protocols::default(), Setting::Kf3);
+        assert!(kf.contains("| B | 2.25 | **2.00** | - |\n"), "{kf}");
+    }
+
+    #[test]
+    fn json_and_csv_carry_every_mean() {
+        let r = hand_report();
+        let json: Value =
+            serde_json::from_str(&r.render(Format::Json, Protocols::Both, Setting::Kf3)).unwrap();
+        assert_eq!(
+            json,
+            serde_json::json!({
+                "A": {
+                    "keyframe": {"ade": 1.5, "fde": 3.0, "fd": 2.0, "n": 4, "fd_n": 4},
+                    "dense": {"ade": 4.0, "fde": 5.0, "fd": 6.0, "n": 4, "fd_n": 4}
+                },
+                "B": {
+                    "keyframe": {"ade": 2.25, "fde": 2.0, "fd": null, "n": 4, "fd_n": 0},
+                    "dense": {"ade": 3.0, "fde": 5.0, "fd": 7.0, "n": 4, "fd_n": 4}
+                },
+                "skipped": 1
+            })
+        );
+        assert_eq!(
+            r.render(Format::Csv, Protocols::Keyframe, Setting::Kf3),
+            "method,protocol,ade,fde,fd,n,fd_n\nA,keyframe,1.5,3,2,4,4\nB,keyframe,2.25,2,,4,0\n"
+        );
+        assert_eq!(
+            r.render(Format::Csv, Protocols::Both, Setting::Kf3)
+                .lines()
+                .count(),
+            5
+        );
+    }
+
+    #[test]
+    fn degenerate_reports_render_without_panicking() {
+        let empty = Report {
+            methods: Vec::new(),
+            skipped: Vec::new(),
+        };
+        let t = empty.render(Format::Table, Protocols::Both, Setting::Kf3);
+        assert!(
+            t.ends_with("\n0 trajectories scored (keyframe), 0 skipped; pixels\n"),
+            "{t}"
+        );
+        assert_eq!(
+            empty.render(Format::Json, Protocols::Both, Setting::Kf3),
+            r#"{"skipped":0}"#
+        );
+        assert_eq!(empty.per_trajectory_json(), "{}");
+        // A NaN mean is never the best and prints as NaN (null in JSON).
+        let mut r = hand_report();
+        r.methods[0].keyframe.ade = f64::NAN;
+        let t = r.render(Format::Table, Protocols::Keyframe, Setting::Kf3);
+        assert!(
+            t.contains("| A | NaN | 3.00 | **2.00** |") && t.contains("| B | **2.25** |"),
+            "{t}"
+        );
+        let json: Value =
+            serde_json::from_str(&r.render(Format::Json, Protocols::Keyframe, Setting::Kf3))
+                .unwrap();
+        assert_eq!(json["A"]["keyframe"]["ade"], Value::Null);
+    }
+
+    #[test]
+    fn option_names_parse() {
+        assert_eq!("oracle".parse(), Ok(Guidance::Oracle));
+        assert_eq!("own".parse(), Ok(Guidance::Own));
+        assert_eq!("kinematic".parse(), Ok(Guidance::Kinematic));
+        assert_eq!(
+            "circle".parse(),
+            Ok(Guidance::Extrapolator(Extrapolator::Circle))
+        );
+        let e = "best".parse::<Guidance>().unwrap_err();
+        assert!(e.ends_with("(or kinematic, oracle, own)"), "{e}");
+        for p in [Protocols::Keyframe, Protocols::Dense, Protocols::Both] {
+            assert_eq!(p.name().parse(), Ok(p));
+        }
+        for f in [Format::Table, Format::Json, Format::Csv] {
+            assert_eq!(f.name().parse(), Ok(f));
+        }
+        assert!("all".parse::<Protocols>().is_err() && "md".parse::<Format>().is_err());
+    }
+
+    /// `p/a`: 10 frames at `(10 i, 50)` on a 101x101 frame, keyframes 0, 3, 6, 9 (kf3
+    /// predicts 7..=9, the last a keyframe); `p/b`: two keyframes (skipped).
+    fn hand_dataset(root: &Path) -> Dataset {
+        for (t, kf) in [("a", "K..K..K..K"), ("b", "K..K")] {
+            let entries: Vec<String> = kf
+                .bytes()
+                .enumerate()
+                .map(|(i, k)| {
+                    format!(
+                        r#"{{"frame_file": "{i}.png", "pos_x": {}, "pos_y": 50, "is_keyframe": {}, "confidence": 1.0}}"#,
+                        10 * i,
+                        k == b'K'
+                    )
+                })
+                .collect();
+            let dir = root.join("p").join(t);
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(
+                dir.join(format!("p_{t}_labels.json")),
+                format!(
+                    r#"{{"width": 101, "height": 101, "labels": [{}]}}"#,
+                    entries.join(",")
+                ),
+            )
+            .unwrap();
+        }
+        Dataset::open(root, None).unwrap()
+    }
+
+    fn options<'a>(setting: Setting, frames: &'a dyn FrameSource) -> Options<'a> {
+        Options {
+            setting,
+            split: None,
+            guidance: Guidance::Own,
+            backend: Backend::Native,
+            frames,
+            check_frames: false,
+            kinematic: None,
+        }
+    }
+
+    #[test]
+    fn extrapolators_score_by_hand() {
+        let d = tempfile::tempdir().unwrap();
+        let data = hand_dataset(d.path());
+        let methods = vec![
+            ("hold".to_string(), Method::Extrapolator(Extrapolator::Hold)),
+            (
+                "cv".to_string(),
+                Method::Extrapolator(Extrapolator::ConstantVelocity),
+            ),
+        ];
+        let calls = AtomicUsize::new(0);
+        let r = evaluate(&data, &methods, &options(Setting::Kf3, &PngFrames), &|| {
+            calls.fetch_add(1, Ordering::Relaxed);
+        })
+        .unwrap();
+        assert_eq!(calls.load(Ordering::Relaxed), 2);
+        assert_eq!(r.skipped.len(), 1);
+        assert_eq!(r.skipped[0].0, "p/b");
+        // Hold sits at (60, 50): 10, 20 and 30 px off; the keyframe is frame 9.
+        let hold = &r.methods[0];
+        let near = |a: f64, b: f64| (a - b).abs() < 1e-3;
+        assert!(
+            near(hold.dense.ade, 20.0) && near(hold.dense.fde, 30.0),
+            "{hold:?}"
+        );
+        assert!(near(hold.dense.fd.unwrap(), 30.0));
+        assert!(near(hold.keyframe.ade, 30.0) && hold.keyframe.fd.is_none());
+        assert_eq!((hold.keyframe.n, hold.keyframe.fd_n), (1, 0));
+        // Constant velocity continues the line exactly.
+        let cv = &r.methods[1];
+        assert!(cv.dense.ade < 1e-3 && cv.keyframe.fde < 1e-3, "{cv:?}");
+        assert_eq!(cv.per_trajectory.len(), 1);
+        assert_eq!(cv.per_trajectory[0].0, "p/a");
+        let table = r.render(Format::Table, Protocols::Keyframe, Setting::Kf3);
+        assert!(table.contains("| hold | 30.00 | 30.00 | - |"), "{table}");
+        assert!(
+            table.contains("| cv | **0.00** | **0.00** | - |"),
+            "{table}"
+        );
+        let per: Value = serde_json::from_str(&r.per_trajectory_json()).unwrap();
+        assert!(near(
+            per["hold"]["p/a"]["dense"]["ade"].as_f64().unwrap(),
+            20.0
+        ));
+        assert_eq!(per["hold"]["p/a"]["keyframe"]["fd"], Value::Null);
+        assert_eq!(per["cv"].as_object().unwrap().len(), 1);
+        // Nothing the setting can score.
+        let e = evaluate(&data, &methods, &options(Setting::Kf6, &PngFrames), &|| {}).unwrap_err();
+        assert!(matches!(e, EvalError::Nothing { skipped: 2 }), "{e}");
+        // A split without a definition.
+        let mut o = options(Setting::Kf3, &PngFrames);
+        o.split = Some("test");
+        let e = evaluate(&data, &methods, &o, &|| {}).unwrap_err();
+        assert!(
+            matches!(e, EvalError::Dataset(DatasetError::NoSplit { .. })),
+            "{e}"
+        );
+    }
+
+    fn tiny_synthetic(root: &Path) -> Dataset {
+        let options = synth::Options {
+            out: root.to_path_buf(),
+            patients: 2,
+            trajectories_per_patient: 1,
+            seed: 12,
+            config: SceneConfig {
+                width: 160,
+                height: 120,
+                frames: CountInterval::new(20, 24),
+                ..SceneConfig::default()
+            },
+            frames: Frames::None,
+        };
+        synth::generate(&options, &|| {}).unwrap();
+        Dataset::open(root, None).unwrap()
+    }
+
+    #[test]
+    fn bundles_score_as_the_prediction_driver_predicts() {
+        let d = tempfile::tempdir().unwrap();
+        let data = tiny_synthetic(d.path());
+        let generator = synth::generator_of(data.manifest().unwrap())
+            .unwrap()
+            .unwrap();
+        let frames = SynthFrames::new(generator);
+        let bundle = Bundle::open(&golden("student-window")).unwrap();
+        let methods = vec![(
+            "golden".to_string(),
+            Method::Bundle(Box::new(bundle.clone())),
+        )];
+        let r = evaluate(&data, &methods, &options(Setting::Kf3, &frames), &|| {}).unwrap();
+        let m = &r.methods[0];
+        assert_eq!(m.per_trajectory.len(), 2);
+        for (id, scores) in &m.per_trajectory {
+            let source = Source::from_dataset(&data, id).unwrap();
+            let p = driver::predict(&source, &bundle, &driver::Options::default()).unwrap();
+            // Scored against the integer annotation (the driver's `truth` went through
+            // normalised f32 coordinates): the same path, bit for bit.
+            let t = &source.trajectory;
+            let truth = t.pixels(p.n_obs()..t.labels.len());
+            let mut row = vec![0.0; truth.len()];
+            for (protocol, got) in [
+                (Protocol::Dense, scores.dense),
+                (Protocol::Keyframe, scores.keyframe),
+            ] {
+                let want = metrics::score(&p.predicted, &truth, &p.is_keyframe, protocol, &mut row);
+                assert_eq!(got, Some(want.unwrap()), "{id} {protocol}");
+                let driver = p.score(&p.predicted, protocol).unwrap();
+                assert!(
+                    (driver.ade - got.unwrap().ade).abs() < 1e-4,
+                    "{id} {protocol}"
+                );
+            }
+        }
+        // The oracle's guidance is another prediction; kinematic guidance needs weights.
+        let mut o = options(Setting::Kf3, &frames);
+        o.guidance = Guidance::Oracle;
+        let oracle = evaluate(&data, &methods, &o, &|| {}).unwrap();
+        assert_ne!(oracle.methods[0].dense, m.dense);
+        o.guidance = Guidance::Kinematic;
+        let e = evaluate(&data, &methods, &o, &|| {}).unwrap_err();
+        assert!(
+            matches!(&e, EvalError::Run { method, message, .. }
+                if method == "golden" && message.contains("without fitted weights")),
+            "{e}"
+        );
+        // A bundle for the other setting.
+        let e = evaluate(&data, &methods, &options(Setting::Kf6, &frames), &|| {}).unwrap_err();
+        assert!(
+            matches!(&e, EvalError::Setting { method, bundle: Setting::Kf3, asked: Setting::Kf6 } if method == "golden"),
+            "{e}"
+        );
+        // Frames checked on disk: a labels-only dataset has none.
+        let mut o = options(Setting::Kf3, &frames);
+        o.check_frames = true;
+        let e = evaluate(&data, &methods, &o, &|| {}).unwrap_err();
+        assert!(
+            matches!(
+                e,
+                EvalError::Dataset(DatasetError::MissingFrame { index: 0, .. })
+            ),
+            "{e}"
+        );
+        #[cfg(not(feature = "onnx"))]
+        {
+            let mut o = options(Setting::Kf3, &frames);
+            o.backend = Backend::Onnx;
+            let e = evaluate(&data, &methods, &o, &|| {}).unwrap_err();
+            assert!(e.to_string().contains("no tract backend"), "{e}");
+        }
+    }
+}

@@ -610,3 +610,356 @@ pub fn predict(
         skipped: ex.skipped,
     })
 }
+
+#[cfg(test)]
+mod tests {
+    use sutureformer_core::split::Setting;
+    use sutureformer_data::synthetic::{self as synth, Frames};
+    use sutureformer_synth::{CountInterval, SceneConfig};
+
+    use super::*;
+
+    fn frame() -> FrameSize {
+        FrameSize::new(1001, 1001).unwrap()
+    }
+
+    /// A trajectory moving at constant velocity `v` from `p0` (normalised): 16 observed
+    /// frames (keyframes every third, 6 of them: kf6's observation) and 9 predicted. Its
+    /// future is an exact linear function of the observed points.
+    fn line(id: &str, p0: (f32, f32), v: (f32, f32)) -> Example {
+        let at = |i: usize| Point::new(p0.0 + v.0 * i as f32, p0.1 + v.1 * i as f32);
+        Example {
+            id: id.into(),
+            frame: frame(),
+            observed: (0..16).map(at).collect(),
+            observed_keyframes: (0..16).map(|i| i % 3 == 0).collect(),
+            scene: Vec::new(),
+            truth: (16..25).map(|i| frame().to_pixels(at(i))).collect(),
+            truth_keyframes: (16..25).map(|i| i % 3 == 0).collect(),
+        }
+    }
+
+    /// Lines from a fixed pseudo-random sequence.
+    fn lines(prefix: &str, n: usize, seed: u32) -> Vec<Example> {
+        let mut s = seed;
+        let mut next = move || {
+            s = s.wrapping_mul(1_664_525).wrapping_add(1_013_904_223);
+            (s >> 8) as f32 / (1u32 << 24) as f32
+        };
+        (0..n)
+            .map(|i| {
+                let p0 = (0.3 + 0.2 * next(), 0.3 + 0.2 * next());
+                let v = (0.012 * next() - 0.006, 0.012 * next() - 0.006);
+                line(&format!("{prefix}/{i}"), p0, v)
+            })
+            .collect()
+    }
+
+    #[test]
+    fn standardise_by_hand() {
+        // Columns: 1, 3, 5 (mean 3, population sd sqrt(8/3)); 10, 10, 10 (constant).
+        let mut x = vec![1.0, 10.0, 3.0, 10.0, 5.0, 10.0];
+        let (mean, scale) = standardise(&mut x, 2);
+        let sd = (8.0f64 / 3.0).sqrt();
+        assert_eq!(mean, [3.0, 10.0]);
+        assert!(
+            (scale[0] - sd).abs() < 1e-12 && scale[1] == 1.0,
+            "{scale:?}"
+        );
+        let want = [-2.0 / sd, 0.0, 0.0, 0.0, 2.0 / sd, 0.0];
+        for (a, b) in x.iter().zip(want) {
+            assert!((a - b).abs() < 1e-12, "{x:?}");
+        }
+        assert_eq!(column_means(&[1.0, 2.0, 3.0, 6.0], 2), [2.0, 4.0]);
+        // A constant column just under MIN_SCALE still counts as constant.
+        let mut y = vec![1.0, 1.0 + 1e-10];
+        let (_, s) = standardise(&mut y, 1);
+        assert_eq!(s, [1.0]);
+    }
+
+    #[test]
+    fn ridge_recovers_an_exact_linear_future_at_small_lambda() {
+        let train = lines("train", 12, 1);
+        let val = lines("val", 4, 2);
+        let fit = fit_examples(&train, &val, "train", "val", Setting::Kf6, Vec::new()).unwrap();
+        assert_eq!((fit.n_train, fit.n_val), (12, 4));
+        assert_eq!(fit.grid.len(), LAMBDAS.len());
+        let (strong, weak) = (fit.grid[0], fit.grid[LAMBDAS.len() - 1]);
+        assert_eq!((strong.0, weak.0), (100.0, 1e-4));
+        assert!(weak.1 < 0.002, "ADE at λ = 1e-4: {} px", weak.1);
+        assert!(strong.1 > 10.0 * weak.1, "{:?}", fit.grid);
+        // The shrinkage falls with λ: the weakest wins.
+        assert_eq!(fit.lambda, 1e-4, "{:?}", fit.grid);
+        let best = fit.grid.iter().find(|(l, _)| *l == fit.lambda).unwrap().1;
+        assert!(fit.grid.iter().all(|(_, a)| *a >= best));
+        // The file predicts unseen lines to a fraction of a pixel.
+        let model = Kinematic::from_safetensors(&fit.bytes).unwrap();
+        let test = lines("test", 3, 3);
+        let pred = predict_examples(&model, &test).unwrap();
+        for e in &test {
+            for (p, t) in pred[&e.id].iter().zip(&e.truth) {
+                assert!(p.distance(*t) < 0.01, "{}: {p:?} vs {t:?}", e.id);
+            }
+        }
+        assert!(keyframe_ade(&test, &pred).unwrap().unwrap() < 0.005);
+        // Equal inputs give equal bytes.
+        let again = fit_examples(&train, &val, "train", "val", Setting::Kf6, Vec::new()).unwrap();
+        assert!(again.bytes == fit.bytes);
+        let (_, meta) = safetensors::SafeTensors::read_metadata(&fit.bytes).unwrap();
+        let record: Value =
+            serde_json::from_str(&meta.metadata().as_ref().unwrap()[FIT_META]).unwrap();
+        assert_eq!(record["setting"], "kf6");
+        assert_eq!(record["n_train"], 12);
+        assert_eq!(
+            record["val_keyframe_ade"].as_array().unwrap().len(),
+            LAMBDAS.len()
+        );
+    }
+
+    #[test]
+    fn fits_without_examples_are_refused_naming_the_split() {
+        let some = lines("x", 2, 1);
+        let e = fit_examples(&[], &some, "train", "val", Setting::Kf3, Vec::new()).unwrap_err();
+        assert!(
+            matches!(&e, KinematicError::Fit(m) if m.contains("\"train\"") && m.contains("kf3")),
+            "{e}"
+        );
+        let e = fit_examples(&some, &[], "tr", "va", Setting::Kf3, Vec::new()).unwrap_err();
+        assert!(
+            matches!(&e, KinematicError::Fit(m) if m.contains("\"va\"") && m.contains("λ")),
+            "{e}"
+        );
+    }
+
+    fn hand_weights(layout: Layout, bias: &[f64], names: &[String]) -> Vec<u8> {
+        let nf = layout.n_features();
+        let record = FitRecord {
+            setting: Setting::Kf3,
+            lambda: 0.5,
+            n_train: 1,
+            n_val: 1,
+            grid: &[(0.5, 2.0)],
+        };
+        let weight = vec![0.0; layout.n_outputs() * nf];
+        write_weights(
+            layout,
+            &vec![0.0; nf],
+            &vec![1.0; nf],
+            &weight,
+            bias,
+            names,
+            &record,
+        )
+        .unwrap()
+    }
+
+    #[test]
+    fn written_weights_load_and_predict_by_hand() {
+        // One anchor at the end of the horizon, zero weights: the bias is the
+        // displacement there, interpolated before it.
+        let layout = Layout::new(1, 1, 0).unwrap();
+        let bytes = hand_weights(layout, &[0.1, -0.2], &[]);
+        assert_eq!(u64::from_le_bytes(bytes[..8].try_into().unwrap()) % 8, 0);
+        let model = Kinematic::from_safetensors(&bytes).unwrap();
+        assert_eq!(model.layout(), layout);
+        let observed = [Point::new(0.2, 0.9), Point::new(0.5, 0.5)];
+        let mut out = [Point::default(); 4];
+        model
+            .predict(&observed, &[true, true], &[], &mut out)
+            .unwrap();
+        let want = [(0.525, 0.45), (0.55, 0.4), (0.575, 0.35), (0.6, 0.3)];
+        for (p, (x, y)) in out.iter().zip(want) {
+            assert!((p.x - x).abs() < 1e-6 && (p.y - y).abs() < 1e-6, "{out:?}");
+        }
+        assert!(scene_names(Path::new("w"), &bytes).unwrap().is_empty());
+        // Scene names round trip; a count that differs from the layout is refused.
+        let names = vec!["alpha".to_string(), "beta".to_string()];
+        let with = hand_weights(Layout::new(1, 1, 2).unwrap(), &[0.0, 0.0], &names);
+        assert_eq!(scene_names(Path::new("w"), &with).unwrap(), names);
+        let wrong = hand_weights(layout, &[0.0, 0.0], &names);
+        let e = scene_names(Path::new("dir/w.safetensors"), &wrong).unwrap_err();
+        assert!(
+            matches!(&e, KinematicError::Weights { path, message }
+                if path == Path::new("dir/w.safetensors") && message.contains("names 2 values, the layout has 0")),
+            "{e}"
+        );
+        let e = scene_names(Path::new("junk"), b"not safetensors").unwrap_err();
+        assert!(matches!(e, KinematicError::Weights { .. }), "{e}");
+    }
+
+    #[test]
+    fn keyframe_ade_by_hand() {
+        let px = |x, y| PixelPoint::new(x, y);
+        let e = |id: &str, kf: [bool; 2]| Example {
+            id: id.into(),
+            frame: frame(),
+            observed: vec![Point::new(0.0, 0.0)],
+            observed_keyframes: vec![true],
+            scene: Vec::new(),
+            truth: vec![px(0.0, 0.0), px(10.0, 0.0)],
+            truth_keyframes: kf.to_vec(),
+        };
+        let examples = [
+            e("a", [false, true]),
+            e("b", [true, true]),
+            e("none", [false; 2]),
+        ];
+        let pred = BTreeMap::from([
+            ("a".to_string(), vec![px(100.0, 0.0), px(13.0, 4.0)]),
+            ("b".to_string(), vec![px(0.0, 2.0), px(10.0, 0.0)]),
+        ]);
+        // a: 5 px at its one keyframe; b: (2 + 0) / 2; "none" has no keyframe.
+        let ade = keyframe_ade(&examples, &pred).unwrap().unwrap();
+        assert!((ade - 3.0).abs() < 1e-12, "{ade}");
+        assert_eq!(keyframe_ade(&examples[2..], &pred).unwrap(), None);
+        assert_eq!(keyframe_ade(&[], &pred).unwrap(), None);
+        // A missing prediction is core's refusal, naming the trajectory.
+        let e = keyframe_ade(&examples, &BTreeMap::new()).unwrap_err();
+        assert!(
+            matches!(&e, KinematicError::Trajectory { trajectory, .. } if trajectory == "a"),
+            "{e}"
+        );
+    }
+
+    #[test]
+    fn scene_files_are_flat_objects_of_finite_numbers() {
+        let d = tempfile::tempdir().unwrap();
+        let path = d.path().join(SCENE_FILE);
+        std::fs::write(&path, r#"{"b": 2, "a": -0.5}"#).unwrap();
+        let s = read_scene(d.path()).unwrap();
+        assert_eq!(s, BTreeMap::from([("a".into(), -0.5), ("b".into(), 2.0)]));
+        for (text, what) in [
+            (r#"{"a": "1"}"#, "a: expected a finite number"),
+            (r#"{"a": null}"#, "a: expected a finite number"),
+            ("[1, 2]", "expected a flat object"),
+        ] {
+            std::fs::write(&path, text).unwrap();
+            let e = read_scene(d.path()).unwrap_err();
+            assert!(
+                matches!(&e, DatasetError::Invalid { path: p, message } if p == &path && message.contains(what)),
+                "{text}: {e}"
+            );
+        }
+        std::fs::write(&path, "{").unwrap();
+        assert!(matches!(
+            read_scene(d.path()),
+            Err(DatasetError::Json { .. })
+        ));
+        std::fs::remove_file(&path).unwrap();
+        assert!(matches!(read_scene(d.path()), Err(DatasetError::Io { path: p, .. }) if p == path));
+    }
+
+    /// Two trajectories `p/a`, `p/b` of 10 frames (kf3 predicts 3), with scene files.
+    fn scene_dataset(root: &Path, scenes: [&str; 2]) -> Dataset {
+        for (t, scene) in ["a", "b"].into_iter().zip(scenes) {
+            let entries: Vec<String> = (0..10)
+                .map(|i| {
+                    format!(
+                        r#"{{"frame_file": "{i}.png", "pos_x": {}, "pos_y": 5, "is_keyframe": {}, "confidence": 1.0}}"#,
+                        3 * i,
+                        i % 3 == 0
+                    )
+                })
+                .collect();
+            let dir = root.join("p").join(t);
+            std::fs::create_dir_all(&dir).unwrap();
+            std::fs::write(
+                dir.join(format!("p_{t}_labels.json")),
+                format!(
+                    r#"{{"width": 40, "height": 10, "labels": [{}]}}"#,
+                    entries.join(",")
+                ),
+            )
+            .unwrap();
+            std::fs::write(dir.join(SCENE_FILE), scene).unwrap();
+        }
+        Dataset::open(root, None).unwrap()
+    }
+
+    #[test]
+    fn examples_carry_the_scene_values_in_name_order() {
+        let d = tempfile::tempdir().unwrap();
+        let data = scene_dataset(d.path(), [r#"{"y": 2, "x": 1}"#, r#"{"x": 3, "y": 4}"#]);
+        let ex = examples(&data, None, Setting::Kf3, Scene::Discover).unwrap();
+        assert_eq!(ex.scene_names, ["x", "y"]);
+        assert_eq!(ex.examples[0].scene, [1.0, 2.0]);
+        assert_eq!(ex.examples[1].scene, [3.0, 4.0]);
+        let e0 = &ex.examples[0];
+        assert_eq!((e0.observed.len(), e0.truth.len()), (7, 3));
+        assert_eq!(e0.truth_keyframes, [false, false, true]);
+        assert_eq!(e0.truth[0], PixelPoint::new(21.0, 5.0));
+        assert!((e0.future()[2].x - 27.0 / 39.0).abs() < 1e-6);
+        let none = examples(&data, None, Setting::Kf3, Scene::None).unwrap();
+        assert!(none.scene_names.is_empty() && none.examples[1].scene.is_empty());
+        // kf6 skips both, reading no scene file.
+        let kf6 = examples(&data, None, Setting::Kf6, Scene::Discover).unwrap();
+        assert!(kf6.examples.is_empty() && kf6.skipped.len() == 2);
+
+        // Another trajectory's keys differ: refused naming its file and the keys.
+        let d = tempfile::tempdir().unwrap();
+        let data = scene_dataset(d.path(), [r#"{"x": 1, "y": 2}"#, r#"{"x": 3, "z": 4}"#]);
+        let e = examples(&data, None, Setting::Kf3, Scene::Discover).unwrap_err();
+        assert!(
+            matches!(&e, KinematicError::Dataset(DatasetError::Invalid { path, message })
+                if path == &d.path().join("p/b").join(SCENE_FILE)
+                    && message.contains("missing: [y], extra: [z]")),
+            "{e}"
+        );
+        let e = examples(&data, None, Setting::Kf3, Scene::Names(vec!["x".into()])).unwrap_err();
+        assert!(e.to_string().contains("extra: [y]"), "{e}");
+    }
+
+    #[test]
+    fn fit_and_predict_a_synthetic_dataset_with_scene_features() {
+        let d = tempfile::tempdir().unwrap();
+        let options = synth::Options {
+            out: d.path().to_path_buf(),
+            patients: 4,
+            trajectories_per_patient: 2,
+            seed: 21,
+            config: SceneConfig {
+                width: 160,
+                height: 120,
+                frames: CountInterval::new(20, 24),
+                ..SceneConfig::default()
+            },
+            frames: Frames::None,
+        };
+        synth::generate(&options, &|| {}).unwrap();
+        let data = Dataset::open(d.path(), None).unwrap();
+        let fit = fit(&data, "train", "val", Setting::Kf3, true).unwrap();
+        assert_eq!((fit.n_train, fit.n_val), (4, 2));
+        let want: Vec<String> = read_scene(&data.trajectories()[0].dir)
+            .unwrap()
+            .into_keys()
+            .collect();
+        assert!(!want.is_empty());
+        assert_eq!(fit.scene_names, want);
+        assert_eq!(scene_names(Path::new("w"), &fit.bytes).unwrap(), want);
+        let model = Kinematic::from_safetensors(&fit.bytes).unwrap();
+        let out = predict(&data, Some("test"), Setting::Kf3, &model, &fit.scene_names).unwrap();
+        assert_eq!(out.predictions.len(), 2);
+        for (id, points) in &out.predictions {
+            let r = data
+                .trajectories()
+                .iter()
+                .find(|t| &t.id.to_string() == id)
+                .unwrap();
+            let s = data.load(r, false).unwrap().split(Setting::Kf3).unwrap();
+            assert_eq!(points.len(), s.n_pred);
+            assert!(
+                points
+                    .iter()
+                    .all(|p| (0.0..=159.0).contains(&p[0]) && (0.0..=119.0).contains(&p[1]))
+            );
+        }
+        // Path only: no scene values.
+        let plain = super::fit(&data, "train", "val", Setting::Kf3, false).unwrap();
+        assert!(plain.scene_names.is_empty());
+        assert!(
+            scene_names(Path::new("w"), &plain.bytes)
+                .unwrap()
+                .is_empty()
+        );
+    }
+}

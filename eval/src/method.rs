@@ -61,3 +61,89 @@ pub fn fit_kinematic(data: &Dataset, setting: Setting) -> Result<Vec<u8>, EvalEr
             message: e.to_string(),
         })
 }
+
+#[cfg(test)]
+mod tests {
+    use sutureformer_core::kinematic::Kinematic;
+    use sutureformer_data::synthetic::{self as synth, Frames};
+    use sutureformer_synth::{CountInterval, SceneConfig};
+
+    use super::*;
+
+    fn golden() -> PathBuf {
+        Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden")
+    }
+
+    #[test]
+    fn names_resolve_to_extrapolators_bundles_or_nothing() {
+        let d = tempfile::tempdir().unwrap();
+        let data = Dataset::loose(d.path());
+        for e in Extrapolator::ALL {
+            let m = resolve(e.name(), &golden(), &data, Setting::Kf3).unwrap();
+            assert!(matches!(m, Method::Extrapolator(x) if x == e), "{m:?}");
+        }
+        // A bundle folder, or a bundle's name under the models folder.
+        let path = golden().join("student-window");
+        let m = resolve(path.to_str().unwrap(), d.path(), &data, Setting::Kf3).unwrap();
+        assert!(matches!(&m, Method::Bundle(b) if b.dir() == path), "{m:?}");
+        let m = resolve("student-causal", &golden(), &data, Setting::Kf3).unwrap();
+        assert!(
+            matches!(&m, Method::Bundle(b) if b.manifest().name == "golden-student-causal"),
+            "{m:?}"
+        );
+        // A folder without model.json, an unknown name.
+        for name in ["README.md", "no-such-model", ""] {
+            let e = resolve(name, &golden(), &data, Setting::Kf3).unwrap_err();
+            assert!(
+                matches!(&e, EvalError::UnknownMethod(n) if n == name),
+                "{e}"
+            );
+        }
+        let e = resolve("Hold", &golden(), &data, Setting::Kf3).unwrap_err();
+        assert!(
+            e.to_string()
+                .starts_with("unknown method `Hold`: expected hold"),
+            "{e}"
+        );
+        // An invalid bundle is the bundle's refusal, not an unknown method.
+        std::fs::write(d.path().join("model.json"), "{}").unwrap();
+        let e = resolve(d.path().to_str().unwrap(), &golden(), &data, Setting::Kf3).unwrap_err();
+        assert!(matches!(e, EvalError::Bundle(_)), "{e}");
+    }
+
+    #[test]
+    fn kinematic_fits_on_the_train_split_and_names_the_fit_when_it_cannot() {
+        let d = tempfile::tempdir().unwrap();
+        let data = Dataset::loose(d.path());
+        let e = resolve(KINEMATIC, &golden(), &data, Setting::Kf3).unwrap_err();
+        assert!(
+            matches!(&e, EvalError::Run { method, trajectory, message }
+                if method == "kinematic" && trajectory == "(fit on the train split)"
+                    && message.contains("no split definition")),
+            "{e}"
+        );
+        let options = synth::Options {
+            out: d.path().join("data"),
+            patients: 4,
+            trajectories_per_patient: 1,
+            seed: 2,
+            config: SceneConfig {
+                width: 160,
+                height: 120,
+                frames: CountInterval::new(20, 24),
+                ..SceneConfig::default()
+            },
+            frames: Frames::None,
+        };
+        synth::generate(&options, &|| {}).unwrap();
+        let data = Dataset::open(&options.out, None).unwrap();
+        let Method::Kinematic(bytes) = resolve(KINEMATIC, &golden(), &data, Setting::Kf6).unwrap()
+        else {
+            panic!("not the kinematic method");
+        };
+        let model = Kinematic::from_safetensors(&bytes).unwrap();
+        assert_eq!(model.layout().keyframes(), 6);
+        assert_eq!(model.layout().scene(), 0);
+        assert!(fit_kinematic(&data, Setting::Kf6).unwrap() == bytes);
+    }
+}
