@@ -67,7 +67,10 @@ impl TrajectoryFrames for PngTrajectory<'_> {
             index,
             message,
         };
-        let path = t.dir.join(&t.labels[index].frame_file);
+        let label = t.labels.get(index).ok_or_else(|| {
+            err(format!("the trajectory has {} frames", t.labels.len()))
+        })?;
+        let path = t.dir.join(&label.frame_file);
         let img = image::open(&path)
             .map_err(|e| err(format!("{}: {e}", path.display())))?
             .into_rgb8();
@@ -146,7 +149,10 @@ impl TrajectoryFrames for SynthTrajectory<'_> {
             index,
             message,
         };
-        let frame = self.t.labels[index].frame_index.unwrap_or(index as u32);
+        let label = self.t.labels.get(index).ok_or_else(|| {
+            err(format!("the trajectory has {} frames", self.t.labels.len()))
+        })?;
+        let frame = label.frame_index.unwrap_or(index as u32);
         let half = (crop / 2) as i64;
         self.window.resize(crop * crop * 3, 0);
         let side = u32::try_from(crop).map_err(|e| err(e.to_string()))?;
@@ -419,5 +425,34 @@ mod tests {
         let e = source.open(&t).err().unwrap();
         assert_eq!(e.trajectory, "clip/000");
         assert!(e.message.contains("not a generator id"), "{e}");
+    }
+
+    #[test]
+    fn a_frame_past_the_end_is_an_error_not_a_panic() {
+        let dir = tempfile::tempdir().unwrap();
+        let t = Trajectory {
+            id: crate::dataset::TrajectoryId {
+                patient: "000".into(),
+                trajectory: "000".into(),
+            },
+            dir: dir.path().to_path_buf(),
+            frame: sutureformer_core::geometry::FrameSize::new(160, 120).unwrap(),
+            labels: Vec::new(),
+        };
+        let mut out = vec![0u8; 3 * 8 * 8];
+        let e = PngFrames.open(&t).unwrap().rgb_crop(0, 1, 1, 8, &mut out).unwrap_err();
+        assert_eq!(e.message, "the trajectory has 0 frames");
+        let g = Generator::new(
+            sutureformer_synth::SceneConfig {
+                width: 160,
+                height: 120,
+                ..sutureformer_synth::SceneConfig::default()
+            },
+            1,
+        )
+        .unwrap();
+        let synth = SynthFrames::new(g);
+        let e = synth.open(&t).unwrap().rgb_crop(3, 1, 1, 8, &mut out).unwrap_err();
+        assert_eq!((e.index, e.message.as_str()), (3, "the trajectory has 0 frames"));
     }
 }
