@@ -549,10 +549,13 @@ pub fn write_shard(path: &Path, meta: &ShardMeta, records: &[Record]) -> Result<
         .map_err(|e| shard_err(e.to_string()))
 }
 
-/// Reads the metadata of an existing shard (only its header), or `None` if it cannot.
+/// Reads the metadata of an existing shard (only its header), or `None` if it cannot, or
+/// if the file is not exactly as long as its header says (a truncated shard, which a
+/// re-run then rewrites).
 pub fn read_shard_meta(path: &Path) -> Option<ShardMeta> {
     use std::io::Read;
     let mut f = std::fs::File::open(path).ok()?;
+    let file_len = f.metadata().ok()?.len();
     let mut len = [0u8; 8];
     f.read_exact(&mut len).ok()?;
     let n = usize::try_from(u64::from_le_bytes(len)).ok()?;
@@ -562,6 +565,17 @@ pub fn read_shard_meta(path: &Path) -> Option<ShardMeta> {
     let mut header = vec![0u8; n];
     f.read_exact(&mut header).ok()?;
     let v: serde_json::Value = serde_json::from_slice(&header).ok()?;
+    // A complete shard is exactly header + data: the data section ends where the last
+    // tensor ends. A truncated (or extended) file is not a shard to keep.
+    let data_end = v
+        .as_object()?
+        .iter()
+        .filter(|(k, _)| k.as_str() != "__metadata__")
+        .map(|(_, t)| t.get("data_offsets")?.get(1)?.as_u64())
+        .try_fold(0u64, |end, e| e.map(|e| end.max(e)))?;
+    if file_len != 8 + n as u64 + data_end {
+        return None;
+    }
     serde_json::from_str(v.get("__metadata__")?.get(META_KEY)?.as_str()?).ok()
 }
 
@@ -1189,5 +1203,28 @@ mod tests {
             matches!(e, PrepareError::Dataset(DatasetError::UnknownSplit { .. })),
             "{e}"
         );
+    }
+
+    #[test]
+    fn a_truncated_shard_is_not_kept() {
+        let dir = tempfile::tempdir().unwrap();
+        let path = dir.path().join("shard-00000.safetensors");
+        let records = [hand_record("p/a", 3, 2, 1.0), hand_record("p/b", 2, 4, 5.0)];
+        let m = meta(&["p/a", "p/b"]);
+        write_shard(&path, &m, &records).unwrap();
+        assert_eq!(read_shard_meta(&path), Some(m.clone()));
+        let bytes = std::fs::read(&path).unwrap();
+        // Cut anywhere in the data section (the header intact): not a shard to keep.
+        for cut in [bytes.len() - 1, bytes.len() - 100, bytes.len() / 2] {
+            std::fs::write(&path, &bytes[..cut]).unwrap();
+            assert_eq!(read_shard_meta(&path), None, "cut at {cut}");
+        }
+        // One byte too many is not it either.
+        let mut longer = bytes.clone();
+        longer.push(0);
+        std::fs::write(&path, &longer).unwrap();
+        assert_eq!(read_shard_meta(&path), None);
+        std::fs::write(&path, &bytes).unwrap();
+        assert_eq!(read_shard_meta(&path), Some(m));
     }
 }

@@ -352,7 +352,32 @@ pub fn generate(options: &Options, progress: &(dyn Fn() + Sync)) -> Result<Summa
     })
 }
 
-/// Generates one trajectory unless its labels file exists; returns whether it did.
+/// Whether `path` is a JSON document that parses (a truncated one does not).
+fn json_is_whole(path: &Path) -> bool {
+    std::fs::read(path)
+        .ok()
+        .is_some_and(|b| serde_json::from_slice::<serde::de::IgnoredAny>(&b).is_ok())
+}
+
+/// Whether `path` is a PNG that ends with its `IEND` chunk (what a truncated one lacks);
+/// reads its first 8 and last 12 bytes only.
+fn png_is_whole(path: &Path) -> bool {
+    use std::io::{Read, Seek, SeekFrom};
+    const SIGNATURE: [u8; 8] = [0x89, b'P', b'N', b'G', 0x0d, 0x0a, 0x1a, 0x0a];
+    const IEND: [u8; 12] = [0, 0, 0, 0, b'I', b'E', b'N', b'D', 0xae, 0x42, 0x60, 0x82];
+    let check = || -> std::io::Result<bool> {
+        let mut f = std::fs::File::open(path)?;
+        let (mut head, mut tail) = ([0u8; 8], [0u8; 12]);
+        f.read_exact(&mut head)?;
+        f.seek(SeekFrom::End(-12))?;
+        f.read_exact(&mut tail)?;
+        Ok(head == SIGNATURE && tail == IEND)
+    };
+    check().unwrap_or(false)
+}
+
+/// Generates one trajectory unless it is finished (its labels, scene file and frames all
+/// there and whole); returns whether it did.
 fn trajectory(
     generator: &Generator,
     frame: FrameSize,
@@ -366,18 +391,26 @@ fn trajectory(
     };
     let dir = options.out.join(&id.patient).join(&id.trajectory);
     let labels_path = dir.join(labels_file_name(&id));
-    if labels_path.is_file() {
-        return Ok(false);
-    }
     let clip = generator.clip(p, t);
     let labels = clip_labels(&clip, frame).map_err(|e| SynthError::Generate {
         trajectory: id.to_string(),
         message: e.to_string(),
     })?;
+    // Finished: every file there and whole (a file cut short by a crash or a full disk
+    // outside our atomic writes is made again).
+    let frames_whole = || {
+        options.frames == Frames::None
+            || labels
+                .iter()
+                .all(|l| png_is_whole(&dir.join(&l.frame_file)))
+    };
+    if json_is_whole(&labels_path) && json_is_whole(&dir.join(SCENE_FILE)) && frames_whole() {
+        return Ok(false);
+    }
     if options.frames == Frames::Png {
         for l in &labels {
             let path = dir.join(&l.frame_file);
-            if path.is_file() {
+            if png_is_whole(&path) {
                 continue;
             }
             let img = render_image(&clip, l.frame_index.unwrap_or(0)).map_err(|e| {
@@ -675,5 +708,44 @@ mod tests {
         let out = d.path().join("copy/frame.png");
         write_png(&out, &rendered).unwrap();
         assert_eq!(image::open(&out).unwrap().into_rgb8(), rendered);
+    }
+
+    #[test]
+    fn a_truncated_file_is_made_again_on_resume() {
+        let dir = tempfile::tempdir().unwrap();
+        let options = Options {
+            out: dir.path().join("d"),
+            patients: 1,
+            trajectories_per_patient: 1,
+            seed: 5,
+            config: SceneConfig {
+                width: 160,
+                height: 120,
+                ..SceneConfig::default()
+            },
+            frames: Frames::Png,
+        };
+        generate(&options, &|| {}).unwrap();
+        let t = options.out.join("000/000");
+        let labels = t.join("000_000_labels.json");
+        let png = t.join("000003.png");
+        let scene = t.join(SCENE_FILE);
+        let whole: Vec<Vec<u8>> = [&labels, &png, &scene]
+            .iter()
+            .map(|p| std::fs::read(p).unwrap())
+            .collect();
+        for (i, path) in [&labels, &png, &scene].into_iter().enumerate() {
+            let bytes = &whole[i];
+            std::fs::write(path, &bytes[..bytes.len() * 2 / 3]).unwrap();
+            let s = generate(&options, &|| {}).unwrap();
+            assert_eq!((s.generated, s.resumed), (1, 0), "{}", path.display());
+            for (p, w) in [&labels, &png, &scene].iter().zip(&whole) {
+                assert_eq!(&std::fs::read(p).unwrap(), w, "{}", p.display());
+            }
+        }
+        // Whole files: nothing to do.
+        let s = generate(&options, &|| {}).unwrap();
+        assert_eq!((s.generated, s.resumed), (0, 1));
+        assert!(!png_is_whole(&t.join("missing.png")));
     }
 }
