@@ -14,7 +14,8 @@
 //!
 //! Everything below [`api`] is plain Rust (tested natively and under wasm-pack); the
 //! bindings only convert types, and every error becomes a JS exception carrying the
-//! [`Error`]'s message. Nothing panics on any input.
+//! [`Error`]'s message. Nothing panics on any input, and nothing is `unsafe`.
+#![forbid(unsafe_code)]
 
 pub mod analysis;
 pub mod api;

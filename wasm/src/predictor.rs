@@ -1,20 +1,18 @@
-//! A bundle's model fed one video frame at a time: each frame is cropped around its tip
-//! point, given its guidance channel and pushed into the model's stream; a prediction
-//! rolls the policy out from the frames so far.
+//! A bundle's model fed one video frame at a time: core's prediction
+//! [`Session`] (crop around the tip point, guidance channel, stream or kept crops,
+//! rollout) with the JS API's argument checks and pixel conversions.
 //!
-//! A `causal` model streams (one CNN pass and O(T) attention per frame, core's
-//! [`Stream`]); a `window` model cannot (every frame's guidance changes as points
-//! arrive), so its crops are kept and the observation is encoded whole at each
-//! prediction.
-
-use core::mem::ManuallyDrop;
-use core::ptr::NonNull;
+//! The predictor owns the verified bundle and a session, which borrows nothing; at each
+//! call it opens the model over the bundle's weights from the [`ModelLayout`] taken when
+//! the bundle was first opened (zero-copy, no parsing: a few microseconds against a
+//! millisecond of a streamed frame), so it needs no `unsafe` to keep a model beside
+//! its bytes.
 
 use sutureformer_bundle::Bundle;
 use sutureformer_core::geometry::{FrameSize, PixelPoint, Point};
-use sutureformer_core::model::{Model, Runtime, Stream};
-use sutureformer_core::observe::{self, GuidanceMode, Track};
-use sutureformer_core::rollout::rollout_with_goals;
+use sutureformer_core::model::{Model, ModelLayout};
+use sutureformer_core::observe::Pixels;
+use sutureformer_core::session::{Session, Tip};
 
 use crate::Error;
 use crate::error::During;
@@ -36,70 +34,6 @@ pub fn tip_pixel(frame: FrameSize, x: f64, y: f64) -> Result<(i64, i64), Error> 
     Ok(frame.clamp_int(x.round() as i64, y.round() as i64))
 }
 
-/// Copies the `S×S` window centred on `(cx, cy)` (rows `cy - S/2 ..`, columns
-/// `cx - S/2 ..`, as core's [`observe::crop_rgb`]) out of an RGBA frame (`W×H×4` bytes,
-/// row-major, as `ImageData` holds it) into `out` as HWC RGB (`S×S×3`); pixels outside
-/// the frame are 0 and alpha is dropped.
-pub fn rgba_window(
-    rgba: &[u8],
-    frame: FrameSize,
-    cx: i64,
-    cy: i64,
-    crop: usize,
-    out: &mut [u8],
-) -> Result<(), Error> {
-    rgba_window_rows(rgba.len(), frame, cx, cy, crop, out, |at, row| {
-        row.copy_from_slice(&rgba[at..at + row.len()]);
-    })
-}
-
-/// [`rgba_window`] from a frame of `len` bytes that is not in this memory (a JS typed
-/// array): `read(at, row)` must fill `row` with the frame's bytes `at .. at + row.len()`.
-/// Only the window's rows are read (what the web page's `pushRgba` and `pushImageData`
-/// copy into wasm: 64 KB for a 128-pixel window instead of a 4.5 MB frame).
-pub fn rgba_window_rows(
-    len: usize,
-    frame: FrameSize,
-    cx: i64,
-    cy: i64,
-    crop: usize,
-    out: &mut [u8],
-    mut read: impl FnMut(usize, &mut [u8]),
-) -> Result<(), Error> {
-    let (w, h) = (frame.width() as usize, frame.height() as usize);
-    let expected = w.checked_mul(h).and_then(|n| n.checked_mul(4));
-    if expected != Some(len) {
-        return Err(Error::argument(
-            "RGBA frame",
-            format!("{len} bytes for a {w}x{h} frame (W*H*4 expected)"),
-        ));
-    }
-    if out.len() != crop * crop * 3 {
-        return Err(Error::argument(
-            "crop window",
-            format!("{} bytes, S*S*3 = {} expected", out.len(), crop * crop * 3),
-        ));
-    }
-    out.fill(0);
-    let half = (crop / 2) as i64;
-    let (x0, y0) = (cx.saturating_sub(half), cy.saturating_sub(half));
-    let c_lo = x0.saturating_neg().clamp(0, crop as i64) as usize;
-    let c_hi = (w as i64).saturating_sub(x0).clamp(0, crop as i64) as usize;
-    let mut row = vec![0u8; c_hi.saturating_sub(c_lo) * 4];
-    for r in 0..crop {
-        let y = y0.saturating_add(r as i64);
-        if y < 0 || y >= h as i64 || c_lo >= c_hi {
-            continue;
-        }
-        read((y as usize * w + (x0 + c_lo as i64) as usize) * 4, &mut row);
-        let dst = &mut out[(r * crop + c_lo) * 3..(r * crop + c_hi) * 3];
-        for (d, s) in dst.chunks_exact_mut(3).zip(row.chunks_exact(4)) {
-            d.copy_from_slice(&s[..3]);
-        }
-    }
-    Ok(())
-}
-
 /// What a prediction returns, in pixels.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Prediction {
@@ -108,54 +42,6 @@ pub struct Prediction {
     /// The test-time guidance `g_0..g_{P-1}` the policy was conditioned on: the
     /// bundle's extrapolator on the observed points (the "baseline" path).
     pub goals: Vec<PixelPoint>,
-}
-
-/// The heap parts a [`Stream`] borrows, owned through raw pointers so that the stream
-/// can live beside them (a self-referential value). Freed in [`Predictor`]'s `Drop`,
-/// after the stream.
-struct Owned {
-    bundle: NonNull<Bundle>,
-    model: NonNull<Model<'static>>,
-    memory: NonNull<[f32]>,
-}
-
-impl Owned {
-    /// Takes ownership of a verified bundle and opens its native model.
-    fn new(bundle: Bundle, stream_len: impl FnOnce(&Model<'_>) -> usize) -> Result<Self, Error> {
-        let bundle = NonNull::from(Box::leak(Box::new(bundle)));
-        // SAFETY: `bundle` came from `Box::leak` just above and is freed only by `free`,
-        // after everything that borrows it.
-        let model = match unsafe { bundle.as_ref() }.native() {
-            Ok(m) => m,
-            Err(e) => {
-                // SAFETY: nothing borrows the bundle yet; it was leaked from a Box above.
-                drop(unsafe { Box::from_raw(bundle.as_ptr()) });
-                return Err(e.into());
-            }
-        };
-        let len = stream_len(&model);
-        let model = NonNull::from(Box::leak(Box::new(model)));
-        let memory = NonNull::from(Box::leak(vec![0.0f32; len].into_boxed_slice()));
-        Ok(Self {
-            bundle,
-            model,
-            memory,
-        })
-    }
-
-    /// Frees the three allocations, model and memory before the bundle they borrow.
-    ///
-    /// # Safety
-    /// Nothing may use a reference into them afterwards, and `free` runs once.
-    unsafe fn free(&mut self) {
-        // SAFETY: each pointer came from `Box::leak` in `new`; the caller guarantees no
-        // later use and a single call.
-        unsafe {
-            drop(Box::from_raw(self.memory.as_ptr()));
-            drop(Box::from_raw(self.model.as_ptr()));
-            drop(Box::from_raw(self.bundle.as_ptr()));
-        }
-    }
 }
 
 /// A verified bundle's model taking one frame at a time ([module docs](self)).
@@ -173,41 +59,19 @@ impl Owned {
 /// # Ok::<(), sutureformer_wasm::Error>(())
 /// ```
 pub struct Predictor {
-    /// The stream of a `causal` model (`None` for `window` models). It borrows `owned`:
-    /// dropped by hand in `Drop`, before `owned` is freed.
-    stream: ManuallyDrop<Option<Stream<'static, 'static, 'static>>>,
-    owned: Owned,
-    capacity: usize,
-    frame: Option<FrameSize>,
-    points: Vec<(i64, i64)>,
-    confidence: Vec<f32>,
-    coords: Vec<Point>,
-    /// RGB crops (`3 S²` CHW bytes each) of every frame, kept for `window` models.
-    crops: Vec<u8>,
-    window: Vec<u8>,
-    chw: Vec<u8>,
-    observation: Vec<f32>,
-    scratch: Vec<f32>,
+    bundle: Bundle,
+    /// Where the bundle's weights hold the model's tensors.
+    layout: ModelLayout,
+    session: Session,
 }
 
 impl core::fmt::Debug for Predictor {
     fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
         f.debug_struct("Predictor")
-            .field("name", &self.bundle().manifest().name)
+            .field("name", &self.bundle.manifest().name)
             .field("frames", &self.len())
-            .field("capacity", &self.capacity)
+            .field("capacity", &self.capacity())
             .finish_non_exhaustive()
-    }
-}
-
-impl Drop for Predictor {
-    fn drop(&mut self) {
-        // SAFETY: the stream (the only borrower of `owned`) is dropped first and never
-        // used again; `free` runs once, here.
-        unsafe {
-            ManuallyDrop::drop(&mut self.stream);
-            self.owned.free();
-        }
     }
 }
 
@@ -215,103 +79,61 @@ impl Predictor {
     /// A predictor for a verified bundle, holding up to `capacity` frames (default and
     /// maximum: the model's position table, `max_len`).
     pub fn new(bundle: Bundle, capacity: Option<usize>) -> Result<Self, Error> {
-        let mut cap = 0usize;
-        let owned = Owned::new(bundle, |model| {
-            let max = model.architecture().max_len;
-            cap = capacity.unwrap_or(max);
-            if model.guidance() == GuidanceMode::Causal {
-                model.stream_len(cap.min(max))
-            } else {
-                0
-            }
-        })?;
-        // From here on `owned` is freed by `Predictor`'s Drop, also on the errors below.
-        let mut p = Self {
-            stream: ManuallyDrop::new(None),
-            owned,
-            capacity: cap,
-            frame: None,
-            points: Vec::new(),
-            confidence: Vec::new(),
-            coords: Vec::new(),
-            crops: Vec::new(),
-            window: Vec::new(),
-            chw: Vec::new(),
-            observation: Vec::new(),
-            scratch: Vec::new(),
-        };
-        // SAFETY: `owned.model` lives as long as `p`.
-        let model: &Model<'static> = unsafe { p.owned.model.as_ref() };
+        let model = bundle.native()?;
         let max = model.architecture().max_len;
+        let cap = capacity.unwrap_or(max);
         if cap == 0 || cap > max {
             return Err(Error::argument(
                 "capacity",
                 format!("{cap} frames; this model holds 1..={max}"),
             ));
         }
-        let s = model.crop();
-        let scratch = if model.guidance() == GuidanceMode::Causal {
-            model.step_scratch_len()
-        } else {
-            model.scratch_len(cap)
-        };
-        p.window = vec![0; 3 * s * s];
-        p.chw = vec![0; 3 * s * s];
-        p.observation = vec![0.0; model.frame_len()];
-        p.scratch = vec![0.0; scratch];
-        if model.guidance() == GuidanceMode::Causal {
-            // SAFETY: `model` and `memory` live in `owned` until the stream is dropped
-            // (Drop drops the stream first); nothing else touches `memory`.
-            let (model, memory) =
-                unsafe { (p.owned.model.as_ref(), &mut *p.owned.memory.as_ptr()) };
-            let stream = Stream::new(model, cap, memory).during("opening the model's stream")?;
-            *p.stream = Some(stream);
-        }
-        Ok(p)
+        let layout = model
+            .layout(bundle.weights())
+            .during("laying out the model")?;
+        let session = Session::new(&model, cap).during("opening the model's stream")?;
+        Ok(Self {
+            bundle,
+            layout,
+            session,
+        })
     }
 
     /// The verified bundle.
     pub fn bundle(&self) -> &Bundle {
-        // SAFETY: `owned.bundle` lives as long as `self`.
-        unsafe { self.owned.bundle.as_ref() }
+        &self.bundle
     }
 
-    /// The native model.
-    pub fn model(&self) -> &Model<'static> {
-        // SAFETY: `owned.model` lives as long as `self`.
-        unsafe { self.owned.model.as_ref() }
+    /// What the native model is: its architecture, crop size, guidance mode and
+    /// observation stride (its layout in the bundle's weights).
+    pub fn model(&self) -> &ModelLayout {
+        &self.layout
     }
 
     /// Frames pushed since the last [`reset`](Self::reset).
     pub fn len(&self) -> usize {
-        self.points.len()
+        self.session.len()
     }
 
     /// Whether no frame has been pushed.
     pub fn is_empty(&self) -> bool {
-        self.points.is_empty()
+        self.session.is_empty()
     }
 
     /// The most frames a clip may push.
     pub fn capacity(&self) -> usize {
-        self.capacity
+        self.session.capacity()
     }
 
     /// The frame size of the current clip (set by its first frame).
     pub fn frame_size(&self) -> Option<FrameSize> {
-        self.frame
+        self.session.frame_size()
     }
 
-    /// Forgets every frame: the next push starts a new clip (of any frame size).
+    /// Forgets every frame: the next push starts a new clip (of any frame size). Never
+    /// fails (the JS API's `reset` may throw; this one does not).
     pub fn reset(&mut self) -> Result<(), Error> {
-        if let Some(stream) = self.stream.as_mut() {
-            stream.rewind(0).during("rewinding the stream")?;
-        }
-        self.frame = None;
-        self.points.clear();
-        self.confidence.clear();
-        self.coords.clear();
-        self.crops.clear();
+        self.session.reset();
         Ok(())
     }
 
@@ -331,9 +153,10 @@ impl Predictor {
         })
     }
 
-    /// [`push_rgba`](Self::push_rgba) from a frame of `len` bytes read row by row
-    /// through `read` (see [`rgba_window_rows`]): the JS API's path, which copies only
-    /// the crop window out of the page's typed array.
+    /// [`push_rgba`](Self::push_rgba) from a frame of `len` bytes read through `read`
+    /// (core's [`sutureformer_core::observe::crop_rgba_rows`]: `read(at, bytes)` fills
+    /// `bytes` with the frame's bytes `at ..`): the JS API's path, which copies only the
+    /// crop window out of the page's typed array.
     #[allow(clippy::too_many_arguments)]
     pub fn push_rgba_rows(
         &mut self,
@@ -347,9 +170,11 @@ impl Predictor {
     ) -> Result<(), Error> {
         let frame = self.check_push(width, height, confidence)?;
         let (px, py) = tip_pixel(frame, x, y)?;
-        let s = self.model().crop();
-        rgba_window_rows(len, frame, px, py, s, &mut self.window, read)?;
-        self.push_crop(frame, px, py, confidence)
+        let model = open(&self.layout, &self.bundle)?;
+        let tip = tip(px, py, confidence);
+        self.session
+            .push_rgba_rows(&model, frame, tip, len, read)
+            .during("streaming the frame")
     }
 
     /// Pushes the next frame from the `S×S` RGB window (HWC, `S = cropSize`) centred on
@@ -366,22 +191,7 @@ impl Predictor {
         y: i64,
         confidence: f64,
     ) -> Result<(), Error> {
-        let frame = self.check_push(width, height, confidence)?;
-        if frame.clamp_int(x, y) != (x, y) {
-            return Err(Error::argument(
-                "tip pixel",
-                format!("({x}, {y}) is outside the {width}x{height} frame"),
-            ));
-        }
-        let s = self.model().crop();
-        if window.len() != 3 * s * s {
-            return Err(Error::argument(
-                "crop window",
-                format!("{} bytes, S*S*3 = {} expected", window.len(), 3 * s * s),
-            ));
-        }
-        self.window.copy_from_slice(window);
-        self.push_crop(frame, x, y, confidence)
+        self.push_pixels(Pixels::RgbWindow(window), width, height, x, y, confidence)
     }
 
     /// [`push_window`](Self::push_window) from an RGBA window (`S×S×4`, e.g. a canvas's
@@ -397,24 +207,37 @@ impl Predictor {
         y: i64,
         confidence: f64,
     ) -> Result<(), Error> {
-        let s = self.model().crop();
-        if window.len() != 4 * s * s {
-            return Err(Error::argument(
-                "RGBA crop window",
-                format!("{} bytes, S*S*4 = {} expected", window.len(), 4 * s * s),
-            ));
-        }
-        let rgb: Vec<u8> = window
-            .chunks_exact(4)
-            .flat_map(|p| [p[0], p[1], p[2]])
-            .collect();
-        self.push_window(&rgb, width, height, x, y, confidence)
+        self.push_pixels(Pixels::RgbaWindow(window), width, height, x, y, confidence)
     }
 
-    /// Checks a frame's size and confidence against the clip and the capacity.
+    /// Pushes a window centred on tip pixel `(x, y)`, which must lie in the frame.
+    fn push_pixels(
+        &mut self,
+        pixels: Pixels<'_>,
+        width: u32,
+        height: u32,
+        x: i64,
+        y: i64,
+        confidence: f64,
+    ) -> Result<(), Error> {
+        let frame = self.check_push(width, height, confidence)?;
+        if frame.clamp_int(x, y) != (x, y) {
+            return Err(Error::argument(
+                "tip pixel",
+                format!("({x}, {y}) is outside the {width}x{height} frame"),
+            ));
+        }
+        let model = open(&self.layout, &self.bundle)?;
+        self.session
+            .push(&model, frame, tip(x, y, confidence), pixels)
+            .during("streaming the frame")
+    }
+
+    /// Checks a frame's size and confidence against the clip and the capacity (the
+    /// session checks them too; these are the JS API's messages).
     fn check_push(&self, width: u32, height: u32, confidence: f64) -> Result<FrameSize, Error> {
         let frame = FrameSize::new(width, height).during("frame size")?;
-        if let Some(f) = self.frame.filter(|&f| f != frame) {
+        if let Some(f) = self.frame_size().filter(|&f| f != frame) {
             return Err(Error::argument(
                 "frame size",
                 format!(
@@ -430,57 +253,16 @@ impl Predictor {
                 format!("{confidence} is not in [0, 1]"),
             ));
         }
-        if self.len() >= self.capacity {
+        if self.len() >= self.capacity() {
             return Err(Error::argument(
                 "frames",
                 format!(
                     "this predictor holds {} frames; reset for a new clip",
-                    self.capacity
+                    self.capacity()
                 ),
             ));
         }
         Ok(frame)
-    }
-
-    /// Pushes the crop in `self.window` of the frame whose tip pixel is `(px, py)`.
-    fn push_crop(
-        &mut self,
-        frame: FrameSize,
-        px: i64,
-        py: i64,
-        confidence: f64,
-    ) -> Result<(), Error> {
-        let t = self.len();
-        let s = self.model().crop();
-        let mode = self.model().guidance();
-        observe::window_to_chw(&self.window, s, &mut self.chw).during("crop")?;
-        let coord = frame.to_normalized(PixelPoint::new(px as f64, py as f64));
-        self.points.push((px, py));
-        self.confidence.push(confidence as f32);
-        self.coords.push(coord);
-        let track = Track {
-            points: &self.points,
-            confidence: &self.confidence,
-        };
-        let pushed = match self.stream.as_mut() {
-            Some(stream) => {
-                observe::observation(&self.chw, track, t, mode, s, &mut self.observation)
-                    .and_then(|()| stream.push(&self.observation, coord))
-                    .during("streaming the frame")
-            }
-            None => {
-                self.crops.extend_from_slice(&self.chw);
-                Ok(())
-            }
-        };
-        if let Err(e) = pushed {
-            self.points.pop();
-            self.confidence.pop();
-            self.coords.pop();
-            return Err(e);
-        }
-        self.frame = Some(frame);
-        Ok(())
     }
 
     /// Predicts the next `n_pred` frames' tip pixels from the frames pushed so far
@@ -489,7 +271,7 @@ impl Predictor {
     /// 1, data-format.md §1).
     pub fn predict(&mut self, n_pred: usize) -> Result<Prediction, Error> {
         let frame = self
-            .frame
+            .frame_size()
             .ok_or_else(|| Error::argument("predict", "no frame has been pushed"))?;
         if n_pred == 0 || n_pred > MAX_PREDICT {
             return Err(Error::argument(
@@ -497,56 +279,13 @@ impl Predictor {
                 format!("{n_pred} (1..={MAX_PREDICT})"),
             ));
         }
-        // The guidance first (it borrows the bundle; the rollout below borrows `scratch`).
-        let is_keyframe: Vec<bool> = self.confidence.iter().map(|&c| c >= 1.0).collect();
         let mut goals = vec![Point::default(); n_pred];
-        self.bundle()
-            .guide()?
-            .goals(&self.coords, &is_keyframe, frame, &mut goals)
-            .during("guidance")?;
-        let d = self.model().d_model();
-        let mut z = vec![0.0f32; d];
-        // SAFETY: `owned.model` lives as long as `self`; `Runtime` below borrows it only
-        // within this call.
-        let model: &Model<'static> = unsafe { self.owned.model.as_ref() };
-        match self.stream.as_ref() {
-            Some(stream) => z.copy_from_slice(
-                stream
-                    .z_ctx()
-                    .ok_or_else(|| Error::argument("predict", "the stream is empty"))?,
-            ),
-            None => {
-                let (s, n) = (model.crop(), self.len());
-                let fl = model.frame_len();
-                let mut images = vec![0.0f32; n * fl];
-                let track = Track {
-                    points: &self.points,
-                    confidence: &self.confidence,
-                };
-                for t in 0..n {
-                    let chw = &self.crops[t * 3 * s * s..][..3 * s * s];
-                    observe::observation(
-                        chw,
-                        track,
-                        t,
-                        model.guidance(),
-                        s,
-                        &mut images[t * fl..][..fl],
-                    )
-                    .during("observation")?;
-                }
-                model
-                    .encode(&images, &self.coords, &mut self.scratch, &mut z)
-                    .during("encoding the observation")?;
-            }
-        }
         let mut positions = vec![Point::default(); n_pred];
-        let mut rt = Runtime::new(model, &mut self.scratch);
-        let start = *self
-            .coords
-            .last()
-            .ok_or_else(|| Error::argument("predict", "no frame has been pushed"))?;
-        rollout_with_goals(&mut rt, &z, start, &goals, &mut positions).during("rollout")?;
+        let guide = self.bundle.guide()?;
+        let model = open(&self.layout, &self.bundle)?;
+        self.session
+            .predict(&model, &guide, &mut goals, &mut positions)
+            .during("predicting")?;
         let px = |p: &[Point]| p.iter().map(|&q| frame.to_pixels(q)).collect();
         Ok(Prediction {
             positions: px(&positions),
@@ -556,13 +295,32 @@ impl Predictor {
 
     /// The observed tip pixels pushed so far.
     pub fn observed(&self) -> impl Iterator<Item = PixelPoint> + '_ {
-        self.points
+        self.session
+            .points()
             .iter()
             .map(|&(x, y)| PixelPoint::new(x as f64, y as f64))
     }
 
     /// The name of the bundle's guidance source (an extrapolator or `kinematic`).
     pub fn extrapolator(&self) -> &str {
-        self.bundle().guide_name()
+        self.bundle.guide_name()
+    }
+}
+
+/// The native model over the bundle's weights, opened from its layout (no parsing, no
+/// copy of the weights).
+fn open<'b>(layout: &ModelLayout, bundle: &'b Bundle) -> Result<Model<'b>, Error> {
+    layout.open(bundle.weights()).during("opening the model")
+}
+
+/// The session's tip of a pushed frame: a keyframe when its confidence is 1
+/// (data-format.md §1).
+fn tip(x: i64, y: i64, confidence: f64) -> Tip {
+    let confidence = confidence as f32;
+    Tip {
+        x,
+        y,
+        confidence,
+        is_keyframe: confidence >= 1.0,
     }
 }
