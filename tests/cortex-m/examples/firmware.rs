@@ -17,13 +17,17 @@
 //!    - one RGB crop, `3×S×S` bytes;
 //!    - the policy's scratch, [`Model::step_scratch_len`] `f32` (or
 //!      [`Model::scratch_len`]`(T)` to also run [`Model::encode`] of `T` frames at once).
-//! 3. [`Stream::new`] once per clip; per camera frame: [`observe::crop_rgb`] around the
-//!    tip, [`observe::observation`] (adds the guidance channel from the tip track), then
-//!    [`Stream::push`] with the tip's normalised coordinates.
-//! 4. To predict: [`Stream::z_ctx`], then [`rollout`] on a [`Runtime`] over the policy
-//!    scratch with the guide of step 1 and the observed frames' keyframe flags (which the
-//!    kinematic predictor reads; the extrapolators ignore them); `goals` receives the
-//!    guidance and `positions` one normalised point per predicted frame.
+//! 3. [`StreamState::new`] over the stream memory once per clip (it borrows nothing: the
+//!    model and the memory come with each call, so it can live in any static or struct
+//!    beside them); per camera frame: [`observe::crop_rgb`] around the tip,
+//!    [`observe::observation`] (adds the guidance channel from the tip track), then
+//!    [`StreamState::push`] with the tip's normalised coordinates.
+//! 4. To predict: [`StreamState::z_ctx`] (read in the stream memory, no copy), then
+//!    [`rollout`] on a [`Runtime`] over the policy scratch with the guide of step 1 and
+//!    the observed frames' keyframe flags (which the kinematic predictor reads; the
+//!    extrapolators ignore them); `goals` receives the guidance and `positions` one
+//!    normalised point per predicted frame. (With an allocator, core's `session::Session`
+//!    does steps 2 to 4 for you: feature `alloc`.)
 //!
 //! This one runs the golden kinematic-guided student (`tests/golden/student-causal-kinematic`,
 //! kf6, random weights, a seeded kinematic predictor) on a drawn 320×240 clip of a moving
@@ -43,7 +47,7 @@ use cortex_m_semihosting::{debug, hprintln};
 use sutureformer_core::geometry::{FrameSize, PixelPoint, Point};
 use sutureformer_core::guide::Guide;
 use sutureformer_core::kinematic::Kinematic;
-use sutureformer_core::model::{Model, Runtime, Stream};
+use sutureformer_core::model::{Model, Runtime, StreamState};
 use sutureformer_core::observe::{self, GuidanceMode, Track};
 use sutureformer_core::rollout::rollout;
 use sutureformer_cortex_m::stack;
@@ -73,7 +77,6 @@ const HEIGHT: usize = 240;
 const MEMORY_LEN: usize = 110_000;
 const FRAME_LEN: usize = 4 * CROP * CROP;
 const STEP_LEN: usize = 1_024;
-const MAX_D: usize = 256;
 
 /// Every buffer the firmware needs, in `.bss` (zeroed at reset, no allocator).
 struct Buffers {
@@ -81,7 +84,6 @@ struct Buffers {
     observation: [f32; FRAME_LEN],
     rgb_crop: [u8; 3 * CROP * CROP],
     step: [f32; STEP_LEN],
-    z_ctx: [f32; MAX_D],
     camera: [u8; WIDTH * HEIGHT * 3],
 }
 
@@ -90,7 +92,6 @@ static mut BUFFERS: Buffers = Buffers {
     observation: [0.0; FRAME_LEN],
     rgb_crop: [0; 3 * CROP * CROP],
     step: [0.0; STEP_LEN],
-    z_ctx: [0.0; MAX_D],
     camera: [0; WIDTH * HEIGHT * 3],
 };
 
@@ -140,7 +141,6 @@ fn run() -> sutureformer_core::Result<()> {
         ("memory", model.stream_len(MAX_T), MEMORY_LEN),
         ("observation", model.frame_len(), FRAME_LEN),
         ("step", model.step_scratch_len(), STEP_LEN),
-        ("z_ctx", model.d_model(), MAX_D),
     ];
     for (what, needed, available) in needs {
         hprintln!("buffer {}: {} of {} f32", what, needed, available);
@@ -157,7 +157,7 @@ fn run() -> sutureformer_core::Result<()> {
     let keyframes: [bool; MAX_T] = core::array::from_fn(is_keyframe);
     let confidence = keyframes.map(|k| if k { 1.0f32 } else { 0.75 });
     let mut observed = [Point::default(); MAX_T];
-    let mut stream = Stream::new(&model, MAX_T, &mut b.memory)?;
+    let mut stream = StreamState::new(&model, MAX_T, &mut b.memory)?;
     for t in 0..MAX_T {
         capture(t, &mut b.camera);
         let (x, y) = tip(t);
@@ -169,15 +169,15 @@ fn run() -> sutureformer_core::Result<()> {
             confidence: &confidence[..=t],
         };
         observe::observation(&b.rgb_crop, track, t, MODE, CROP, &mut b.observation)?;
-        stream.push(&b.observation, observed[t])?;
+        stream.push(&model, &mut b.memory, &b.observation, observed[t])?;
     }
-    let d = model.d_model();
-    let z = &mut b.z_ctx[..d];
-    z.copy_from_slice(stream.z_ctx().ok_or(sutureformer_core::Error::TooFew {
-        what: "observed frames",
-        needed: 1,
-        found: 0,
-    })?);
+    let z = stream
+        .z_ctx(&b.memory)
+        .ok_or(sutureformer_core::Error::TooFew {
+            what: "observed frames",
+            needed: 1,
+            found: 0,
+        })?;
     let mut policy = Runtime::new(&model, &mut b.step);
     let mut goals = [Point::default(); N_PRED];
     let mut positions = [Point::default(); N_PRED];
