@@ -5,6 +5,7 @@ import dataclasses
 import json
 import math
 import shutil
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -416,6 +417,80 @@ def test_resume_equals_an_uninterrupted_run(tiny_tensors, tmp_path, ema):
     # A different configuration cannot resume this run.
     with pytest.raises(Exception, match="configured differently"):
         train(tiny_config(seed=1, **v2), tiny_tensors, part, resume=True, log=quiet, export=False)
+
+
+def _same_state(a, b, where="checkpoint"):
+    """Every tensor, number and string of two (nested) checkpoint states equal, bit for
+    bit; `seconds` (wall time) is the one field allowed to differ."""
+    if isinstance(a, torch.Tensor):
+        assert isinstance(b, torch.Tensor) and a.dtype == b.dtype and torch.equal(a, b), where
+    elif isinstance(a, dict):
+        assert isinstance(b, dict) and set(a) == set(b), (where, sorted(set(a) ^ set(b)))
+        for k in a:
+            if k != "seconds":
+                _same_state(a[k], b[k], f"{where}.{k}")
+    elif isinstance(a, (list, tuple)):
+        assert isinstance(b, (list, tuple)) and len(a) == len(b), where
+        for i, (x, y) in enumerate(zip(a, b)):
+            _same_state(x, y, f"{where}[{i}]")
+    elif isinstance(a, float) and math.isnan(a):
+        assert isinstance(b, float) and math.isnan(b), where
+    else:
+        assert a == b, (where, a, b)
+
+
+def test_a_run_killed_mid_epoch_resumes_to_the_same_bytes(tiny_tensors, tmp_path):
+    """`train.py` killed (SIGKILL) in the middle of an epoch, between two periodic
+    checkpoints, then `--resume`d: the final checkpoint — weights, target critics, the
+    whole optimiser state, the EMA state, the best model and the log — equals an
+    uninterrupted run's, bit for bit, and so does the bundle's weights file."""
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    preset = tmp_path / "tiny.toml"
+    arch = ", ".join(f"{k} = {json.dumps(v)}" for k, v in TINY_ARCH.items())
+    preset.write_text(
+        'extends = "ours-kf6"\n'
+        f"arch = {{ {arch} }}\n"
+        "obs_stride = 2\nthreads = 1\nbatch_size = 1\nepochs = 5\ncheckpoint_every = 3\n"
+        'ema_decay = 0.9\nstep_loss = "pixel"\nguidance_noise_fraction = 0.0\ncoord_jitter = 0.0004\n')
+    script = Path(__file__).resolve().parents[1] / "train.py"
+
+    def cmd(out, *extra):
+        return [sys.executable, str(script), "--preset", str(preset), "--data", str(tiny_tensors),
+                "--out", str(out), *extra]
+
+    full = tmp_path / "full"
+    subprocess.run(cmd(full), check=True, capture_output=True)
+    part = tmp_path / "part"
+    proc = subprocess.Popen(cmd(part), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    log_csv = part / "log.csv"
+    deadline = time.monotonic() + 600
+    # Epoch 4 is logged (the last checkpoint is epoch 3's): kill during epoch 5.
+    while not (log_csv.is_file() and len(log_csv.read_text().splitlines()) >= 1 + 4):
+        assert proc.poll() is None, "the run ended before it could be killed"
+        assert time.monotonic() < deadline
+        time.sleep(0.005)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    assert proc.returncode == -signal.SIGKILL
+    ck = _checkpoint(part)
+    assert ck["epoch"] == 3, "killed between checkpoints: the resume point is epoch 3's"
+    assert not (part / "summary.json").exists() and not (part / "bundle").exists()
+    subprocess.run(cmd(part, "--resume"), check=True, capture_output=True)
+    a, b = _checkpoint(full), _checkpoint(part)
+    assert a["epoch"] == b["epoch"] == 5
+    _same_state(a["learner"], b["learner"], "learner")
+    assert "ema" in a["learner"] and a["learner"]["ema"]["updates"] > 0
+    _same_state(a["best"], b["best"], "best")
+    _same_state(a["log"], b["log"], "log")
+    summary = lambda run: {k: v for k, v in json.loads((run / "summary.json").read_text()).items()  # noqa: E731
+                           if k != "bundle"}
+    assert summary(full) == summary(part)
+    assert (full / "bundle" / "weights.safetensors").read_bytes() == \
+        (part / "bundle" / "weights.safetensors").read_bytes()
 
 
 def test_no_vision_bundle_records_its_config(tiny_tensors, tmp_path):
