@@ -67,9 +67,10 @@ impl TrajectoryFrames for PngTrajectory<'_> {
             index,
             message,
         };
-        let label = t.labels.get(index).ok_or_else(|| {
-            err(format!("the trajectory has {} frames", t.labels.len()))
-        })?;
+        let label = t
+            .labels
+            .get(index)
+            .ok_or_else(|| err(format!("the trajectory has {} frames", t.labels.len())))?;
         let path = t.dir.join(&label.frame_file);
         let img = image::open(&path)
             .map_err(|e| err(format!("{}: {e}", path.display())))?
@@ -149,9 +150,11 @@ impl TrajectoryFrames for SynthTrajectory<'_> {
             index,
             message,
         };
-        let label = self.t.labels.get(index).ok_or_else(|| {
-            err(format!("the trajectory has {} frames", self.t.labels.len()))
-        })?;
+        let label = self
+            .t
+            .labels
+            .get(index)
+            .ok_or_else(|| err(format!("the trajectory has {} frames", self.t.labels.len())))?;
         let frame = label.frame_index.unwrap_or(index as u32);
         let half = (crop / 2) as i64;
         self.window.resize(crop * crop * 3, 0);
@@ -440,7 +443,11 @@ mod tests {
             labels: Vec::new(),
         };
         let mut out = vec![0u8; 3 * 8 * 8];
-        let e = PngFrames.open(&t).unwrap().rgb_crop(0, 1, 1, 8, &mut out).unwrap_err();
+        let e = PngFrames
+            .open(&t)
+            .unwrap()
+            .rgb_crop(0, 1, 1, 8, &mut out)
+            .unwrap_err();
         assert_eq!(e.message, "the trajectory has 0 frames");
         let g = Generator::new(
             sutureformer_synth::SceneConfig {
@@ -452,7 +459,14 @@ mod tests {
         )
         .unwrap();
         let synth = SynthFrames::new(g);
-        let e = synth.open(&t).unwrap().rgb_crop(3, 1, 1, 8, &mut out).unwrap_err();
-        assert_eq!((e.index, e.message.as_str()), (3, "the trajectory has 0 frames"));
+        let e = synth
+            .open(&t)
+            .unwrap()
+            .rgb_crop(3, 1, 1, 8, &mut out)
+            .unwrap_err();
+        assert_eq!(
+            (e.index, e.message.as_str()),
+            (3, "the trajectory has 0 frames")
+        );
     }
 }
