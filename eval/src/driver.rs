@@ -8,7 +8,7 @@
 //! the two differ only by floating-point reassociation inside the graphs.
 //!
 //! Live mode ([`Options::live`]) streams the clip through a `causal` model (core's
-//! [`Stream`]) and predicts at every frame from the third on, from the points observed up
+//! [`Session`]) and predicts at every frame from the third on, from the points observed up
 //! to that frame only, to the end of the clip. Its prediction at the K-th keyframe is the
 //! ordinary one: a stream's `z_ctx` equals a full encode bit for bit.
 
@@ -20,9 +20,11 @@ use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, PixelPoint, Point};
 use sutureformer_core::guide::Guide;
 use sutureformer_core::metrics::{self, Protocol, Scores};
-use sutureformer_core::model::{Model, Runtime, Stream, kept_frame};
+use sutureformer_core::model::{Model, Runtime, kept_frame};
 use sutureformer_core::observe::GuidanceMode;
+use sutureformer_core::observe::Pixels;
 use sutureformer_core::rollout::{self, Encode, Policy};
+use sutureformer_core::session::{Session, Tip};
 use sutureformer_core::split::Setting;
 
 use sutureformer_data::source::{Source, SourceError};
@@ -486,7 +488,8 @@ fn onnx(_: &Bundle, _: &ModelInputs) -> Result<Vec<Point>, String> {
     Err("this build has no tract backend (the cli's `onnx` feature is off)".to_string())
 }
 
-/// Live mode: every frame through a [`Stream`], a rollout after each from the third on.
+/// Live mode: every frame through core's streaming [`Session`], a prediction after each
+/// from the third on.
 fn stream(
     source: &Source,
     track: &Labelled,
@@ -502,45 +505,39 @@ fn stream(
     let n = source.len();
     let frame = source.frame_size();
     let crop = model.crop();
-    let plane = 4 * crop * crop;
-    let every: Vec<usize> = (0..n).collect();
-    // In causal mode frame t draws the points 0..=t whatever the observation's length,
-    // so one pass over the whole clip gives every frame's input.
-    let images = clip_observations(source, track, n, &every, GuidanceMode::Causal, crop)?;
+    let rgb_len = 3 * crop * crop;
+    // Every frame's crop first: decoding or rendering frames is not the model's time.
+    let mut window = Vec::new();
+    let mut crops = vec![0u8; n * rgb_len];
+    for (t, out) in crops.chunks_exact_mut(rgb_len).enumerate() {
+        source.crop(t, track.pixels[t], crop, &mut window, out)?;
+    }
     let start = Instant::now();
     let err = runtime_error(source, "the stream");
-    let mut memory = vec![0.0f32; model.stream_len(n)];
-    let mut stream = Stream::new(model, n, &mut memory).map_err(&err)?;
-    let mut scratch = vec![0.0f32; model.step_scratch_len()];
+    // core's streaming session, the one the page's Predictor and the firmware drive.
+    let mut session = Session::new(model, n).map_err(&err)?;
     let mut steps = Vec::new();
-    for (t, image) in images.chunks_exact(plane).enumerate() {
-        stream.push(image, track.normalized[t]).map_err(&err)?;
+    for (t, chw) in crops.chunks_exact(rgb_len).enumerate() {
+        let (x, y) = track.pixels[t];
+        let tip = Tip {
+            x,
+            y,
+            confidence: track.confidence[t],
+            is_keyframe: track.is_keyframe[t],
+        };
+        session
+            .push(model, frame, tip, Pixels::Crop(chw))
+            .map_err(&err)?;
         let horizon = n - 1 - t;
         if t < LIVE_FIRST_FRAME || horizon == 0 {
             continue;
         }
-        let z = stream.z_ctx().ok_or(sutureformer_core::Error::TooFew {
-            what: "streamed frames",
-            needed: 1,
-            found: 0,
-        });
-        let z = z.map_err(&err)?;
-        let observed = &track.normalized[..=t];
         let mut goals = vec![Point::default(); horizon];
         let mut positions = vec![Point::default(); horizon];
-        let mut policy = Runtime::new(model, &mut scratch);
-        rollout::rollout(
-            &mut policy,
-            z,
-            observed,
-            &track.is_keyframe[..=t],
-            frame,
-            guide,
-            &mut goals,
-            &mut positions,
-        )
-        .map_err(&err)?;
-        let baseline = extrapolate(observed, frame, horizon).map_err(&err)?;
+        session
+            .predict(model, guide, &mut goals, &mut positions)
+            .map_err(&err)?;
+        let baseline = extrapolate(&track.normalized[..=t], frame, horizon).map_err(&err)?;
         steps.push(LiveStep {
             frame: t,
             predicted: to_pixels(frame, &positions),
