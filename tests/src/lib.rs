@@ -8,7 +8,9 @@
 //! - [`native`]: core's native runtime on the golden bundles of `tests/golden/` (parity
 //!   with PyTorch's outputs, the guidance channel rebuilt exactly, and an FNV-1a hash of
 //!   every native output against `tests/golden/native-hash.txt`);
-//! - [`scene`]: hashes of the bytes that `sutureformer-synth` renders.
+//! - [`scene`]: hashes of the bytes that `sutureformer-synth` renders;
+//! - [`firmware`]: the clip of the Cortex-M firmware example and the hash of its
+//!   predicted path (`tests/golden/firmware-hash.txt`), checked natively too.
 //!
 //! Every input is compiled in with `include_bytes!`/`include_str!`: nothing here needs a
 //! file system, threads or a clock. The checks return [`Result`]; only the test
@@ -21,6 +23,7 @@
 
 #![cfg_attr(not(feature = "std"), no_std)]
 
+pub mod firmware;
 #[cfg(feature = "std")]
 pub mod native;
 pub mod run;

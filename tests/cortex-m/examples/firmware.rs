@@ -65,13 +65,9 @@ const MODE: GuidanceMode = GuidanceMode::Causal;
 /// `crop_size` of `model.json`.
 const CROP: usize = 128;
 
-/// The longest observation the firmware streams.
-const MAX_T: usize = 16;
-/// Frames predicted.
-const N_PRED: usize = 8;
-/// The camera's frame.
-const WIDTH: usize = 320;
-const HEIGHT: usize = 240;
+/// The clip (drawn frames, tip track, keyframes; shared with the native check of its
+/// predicted path, `sutureformer_golden::firmware`).
+use sutureformer_golden::firmware::{self as clip, HEIGHT, MAX_T, N_PRED, WIDTH};
 
 /// Buffer sizes for this model (start-up checks them against the model's own numbers).
 const MEMORY_LEN: usize = 110_000;
@@ -105,29 +101,6 @@ fn buffers() -> Option<&'static mut Buffers> {
     Some(unsafe { &mut *addr_of_mut!(BUFFERS) })
 }
 
-/// The tip's pixel in camera frame `t` (a stand-in for the tracker or the annotation).
-fn tip(t: usize) -> (i64, i64) {
-    let t = t as i64;
-    (90 + 7 * t, 150 - 4 * t + (t * t) / 8)
-}
-
-/// Whether camera frame `t` is a keyframe (an expert-annotated point, confidence 1; the
-/// frames between carry a densified point of lower confidence, method.md §3).
-fn is_keyframe(t: usize) -> bool {
-    t.is_multiple_of(3)
-}
-
-/// Draws camera frame `t`: a shaded background and a dark needle tip.
-fn capture(t: usize, frame: &mut [u8]) {
-    let (tx, ty) = tip(t);
-    for (i, px) in frame.chunks_exact_mut(3).enumerate() {
-        let (x, y) = ((i % WIDTH) as i64, (i / WIDTH) as i64);
-        let near = (x - tx).abs() <= 2 && (y - ty).abs() <= 2;
-        let base = if near { 20 } else { 120 + (x + y) % 90 };
-        px.copy_from_slice(&[base as u8, (base / 2) as u8, (base / 3) as u8]);
-    }
-}
-
 fn run() -> sutureformer_core::Result<()> {
     let model = Model::from_safetensors(WEIGHTS, DELTA_MAX)?
         .with_crop(CROP)?
@@ -154,13 +127,13 @@ fn run() -> sutureformer_core::Result<()> {
     }
     let size = FrameSize::new(WIDTH as u32, HEIGHT as u32)?;
     let mut track = [(0i64, 0i64); MAX_T];
-    let keyframes: [bool; MAX_T] = core::array::from_fn(is_keyframe);
-    let confidence = keyframes.map(|k| if k { 1.0f32 } else { 0.75 });
+    let keyframes: [bool; MAX_T] = core::array::from_fn(clip::is_keyframe);
+    let confidence: [f32; MAX_T] = core::array::from_fn(clip::confidence);
     let mut observed = [Point::default(); MAX_T];
     let mut stream = StreamState::new(&model, MAX_T, &mut b.memory)?;
     for t in 0..MAX_T {
-        capture(t, &mut b.camera);
-        let (x, y) = tip(t);
+        clip::capture(t, &mut b.camera);
+        let (x, y) = clip::tip(t);
         track[t] = (x, y);
         observed[t] = size.to_normalized(PixelPoint::new(x as f64, y as f64));
         observe::crop_rgb(&b.camera, size, x, y, CROP, &mut b.rgb_crop)?;
@@ -202,6 +175,9 @@ fn run() -> sutureformer_core::Result<()> {
             f64::from(g.y) * sy
         );
     }
+    // The native test (core's Session on the same clip) commits this hash in
+    // tests/golden/firmware-hash.txt; tests/cortex-m/run compares.
+    hprintln!("firmware {:016x}", clip::path_hash(&positions, &goals));
     Ok(())
 }
 

@@ -60,3 +60,62 @@ fn rendered_bytes_match_the_golden_hashes() {
     let got = ok(scene::check_render_hashes());
     report!("synth {}: {got:#018x?}", sutureformer_synth::VERSION);
 }
+
+/// The committed hash of the firmware example's predicted path
+/// (`tests/golden/firmware-hash.txt`).
+fn committed_firmware_hash() -> Option<u64> {
+    include_str!("../../golden/firmware-hash.txt")
+        .lines()
+        .filter(|l| !l.starts_with('#'))
+        .find_map(|l| l.strip_prefix("firmware "))
+        .and_then(|h| u64::from_str_radix(h.trim(), 16).ok())
+}
+
+/// The firmware example's clip (`sutureformer_golden::firmware`) predicted through core's
+/// streaming `Session` (whole RGB frames in; the firmware does the same steps by hand on
+/// the emulated Cortex-M7, and `tests/cortex-m/run` compares its printed hash with the
+/// same committed value).
+#[cfg_attr(target_arch = "wasm32", wasm_bindgen_test::wasm_bindgen_test)]
+#[cfg_attr(not(target_arch = "wasm32"), test)]
+fn firmware_path_hashes_to_the_committed_value() {
+    use sutureformer_core::geometry::{FrameSize, Point};
+    use sutureformer_core::guide::Guide;
+    use sutureformer_core::kinematic::Kinematic;
+    use sutureformer_core::model::Model;
+    use sutureformer_core::observe::{GuidanceMode, Pixels};
+    use sutureformer_core::session::{Session, Tip};
+    use sutureformer_golden::firmware::{self, HEIGHT, MAX_T, N_PRED, WIDTH};
+
+    let weights = include_bytes!("../../golden/student-causal-kinematic/weights.safetensors");
+    let kinematic = include_bytes!("../../golden/student-causal-kinematic/kinematic.safetensors");
+    // The bundle's model.json: delta_max 0.05 (kf6), crop 128, causal guidance.
+    let model = Model::from_safetensors(weights, 0.05)
+        .and_then(|m| m.with_crop(128))
+        .and_then(|m| m.with_guidance(GuidanceMode::Causal))
+        .unwrap();
+    let guide = Guide::Kinematic(Kinematic::from_safetensors(kinematic).unwrap());
+    let size = FrameSize::new(WIDTH as u32, HEIGHT as u32).unwrap();
+    let mut session = Session::new(&model, MAX_T).unwrap();
+    let mut frame = vec![0u8; WIDTH * HEIGHT * 3];
+    for t in 0..MAX_T {
+        firmware::capture(t, &mut frame);
+        let (x, y) = firmware::tip(t);
+        let tip = Tip {
+            x,
+            y,
+            confidence: firmware::confidence(t),
+            is_keyframe: firmware::is_keyframe(t),
+        };
+        session.push(&model, size, tip, Pixels::Rgb(&frame)).unwrap();
+    }
+    let mut goals = [Point::default(); N_PRED];
+    let mut positions = [Point::default(); N_PRED];
+    session.predict(&model, &guide, &mut goals, &mut positions).unwrap();
+    let h = firmware::path_hash(&positions, &goals);
+    report!("firmware {h:016x}");
+    assert_eq!(
+        committed_firmware_hash(),
+        Some(h),
+        "the firmware clip's path hashes to {h:016x}, not tests/golden/firmware-hash.txt's"
+    );
+}
