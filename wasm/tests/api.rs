@@ -27,6 +27,10 @@ fn tampered_bundles_are_refused_by_from_bundle_naming_the_file() {
     common::tamper::every_flipped_byte_is_refused_naming_the_file();
 }
 
+/// `sutureformer predict`'s keyframe ADE of the embedded model on the embedded clip
+/// (pinned in cli/tests/predict.rs too).
+const EMBEDDED_ADE: f64 = 44.89;
+
 tests! {
     fn streamed_predictions_equal_a_full_recompute_and_the_committed_hash() {
         let report = common::check_pipeline();
@@ -47,6 +51,36 @@ tests! {
         assert_eq!((pred.positions.len(), pred.goals.len()), (7, 7));
         let f = FrameSize::new(common::W, common::H).unwrap();
         assert!(pred.positions.iter().all(|&q| f.contains(q)));
+    }
+
+    /// The embedded model on the embedded clip (the CLI's default clip: the same seed,
+    /// trajectory and pixels) streamed frame by frame up to the kf6 split gives the
+    /// prediction `sutureformer predict` makes with no arguments: its keyframe ADE against
+    /// the clip's labels is the value `cli/tests/predict.rs` pins (models/README.md).
+    fn embedded_student_on_the_embedded_clip_scores_what_predict_scores() {
+        let clip = SynthClip::embedded().unwrap();
+        let f = clip.frame_size();
+        let split = clip.split(sutureformer_core::split::Setting::Kf6).unwrap();
+        let mut p = Predictor::new(embedded::bundle().unwrap(), None).unwrap();
+        let s = p.model().crop();
+        let mut win = vec![0u8; 3 * s * s];
+        let labels = clip.labels().to_vec();
+        for (t, l) in labels.iter().enumerate().take(split.n_obs) {
+            clip.render_window(t as u32, l.x, l.y, s as u32, &mut win).unwrap();
+            p.push_window(&win, f.width(), f.height(), l.x, l.y, l.confidence).unwrap();
+        }
+        let pred = p.predict(split.n_pred).unwrap();
+        let future = &labels[split.n_obs..];
+        let errors: Vec<f64> = pred
+            .positions
+            .iter()
+            .zip(future)
+            .filter(|(_, l)| l.is_keyframe)
+            .map(|(q, l)| (q.x - l.x as f64).hypot(q.y - l.y as f64))
+            .collect();
+        assert_eq!(errors.len(), 3, "kf6 scores three predicted keyframes");
+        let ade = errors.iter().sum::<f64>() / errors.len() as f64;
+        assert!((ade - EMBEDDED_ADE).abs() < 0.01, "embedded model ADE {ade}");
     }
 
     fn bad_inputs_are_errors_naming_them() {
