@@ -39,7 +39,7 @@ MODELS=(
   "no-vision-kf6|1|$TRAIN --preset ours2-kf6 --ablation no-vision"
   "bc-regress-kf6|1|$TRAIN --preset ours2-kf6 --ablation bc-regress"
   "bc-regress-kf3|1|$TRAIN --preset ours2-kf3 --ablation bc-regress"
-  "student-kf6|1|$TRAIN --preset student-regress-kf6"
+  "student-kf6|1|$TRAIN --preset student2-kf6"
   "student-kf3|1|$TRAIN --preset student2-kf3"
 )
 
