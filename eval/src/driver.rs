@@ -358,24 +358,44 @@ fn to_pixels(frame: FrameSize, points: &[Point]) -> Vec<PixelPoint> {
     points.iter().map(|&p| frame.to_pixels(p)).collect()
 }
 
-/// Runs core's whole prediction on any backend: encode the observation, then roll out
-/// toward the inputs' goals (method.md §6).
+/// Core's whole prediction on any backend (method.md §6): encode the observation
+/// (`images` of the `observed` points' frames), then roll the policy out from the last
+/// observed point toward `goals`, one point per goal into `path`. The one rollout driver
+/// of `predict`, `render` and `eval`.
+pub fn encode_and_roll_out<B>(
+    backend: &mut B,
+    images: &[f32],
+    observed: &[Point],
+    goals: &[Point],
+    path: &mut [Point],
+) -> Result<(), <B as Policy>::Error>
+where
+    B: Encode<Error = <B as Policy>::Error> + Policy,
+{
+    let start = observed.last().copied().unwrap_or_default();
+    let mut z = vec![0.0f32; backend.z_len()];
+    backend.encode(images, observed, &mut z)?;
+    rollout::rollout_with_goals(backend, &z, start, goals, path)
+}
+
+/// [`encode_and_roll_out`] of a clip's [`ModelInputs`].
 fn run_backend<B>(backend: &mut B, inputs: &ModelInputs) -> Result<Vec<Point>, String>
 where
     B: Encode<Error = <B as Policy>::Error> + Policy,
     <B as Policy>::Error: std::fmt::Display,
 {
-    let mut z = vec![0.0f32; backend.z_len()];
+    if inputs.observed.is_empty() {
+        return Err("no observed point".to_string());
+    }
     let mut positions = vec![Point::default(); inputs.goals.len()];
-    let start = *inputs
-        .observed
-        .last()
-        .ok_or_else(|| "no observed point".to_string())?;
-    backend
-        .encode(&inputs.images, &inputs.observed, &mut z)
-        .map_err(|e| e.to_string())?;
-    rollout::rollout_with_goals(backend, &z, start, &inputs.goals, &mut positions)
-        .map_err(|e| e.to_string())?;
+    encode_and_roll_out(
+        backend,
+        &inputs.images,
+        &inputs.observed,
+        &inputs.goals,
+        &mut positions,
+    )
+    .map_err(|e| e.to_string())?;
     Ok(positions)
 }
 

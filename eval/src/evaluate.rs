@@ -20,7 +20,6 @@ use sutureformer_core::guide::Guide;
 use sutureformer_core::kinematic::Kinematic;
 use sutureformer_core::metrics::{self, Aggregate, Mean, Protocol, Scores};
 use sutureformer_core::model::{Model, Runtime, kept_frame};
-use sutureformer_core::rollout::{Encode, Policy, rollout_with_goals};
 use sutureformer_core::split::{Setting, Split};
 
 use sutureformer_data::dataset::{Dataset, DatasetError, Trajectory};
@@ -28,6 +27,7 @@ use sutureformer_data::frames::{FrameError, FrameSource};
 
 use crate::bundle::{Bundle, BundleError};
 pub use crate::driver::Backend;
+use crate::driver::encode_and_roll_out;
 pub use crate::method::{Method, fit_kinematic, resolve};
 use crate::observations::{Labelled, observations};
 
@@ -257,18 +257,17 @@ fn predict(
                     }
                 };
             let images = bundle_observations(bundle, item, options.frames)?;
-            let start = observed[s.n_obs - 1];
             match runner {
                 Runner::Native(model) => {
                     let mut scratch = vec![0.0f32; model.scratch_len(s.n_obs)];
                     let mut rt = Runtime::new(model, &mut scratch);
-                    run(&mut rt, &images, &observed, start, &goals, &mut path)
+                    encode_and_roll_out(&mut rt, &images, &observed, &goals, &mut path)
                         .map_err(|e| run_err(e.to_string()))?;
                 }
                 #[cfg(feature = "onnx")]
                 Runner::Onnx(onnx) => {
                     let mut onnx = onnx.clone();
-                    run(&mut onnx, &images, &observed, start, &goals, &mut path)
+                    encode_and_roll_out(&mut onnx, &images, &observed, &goals, &mut path)
                         .map_err(|e| run_err(e.to_string()))?;
                 }
                 Runner::None => return Err(run_err("internal: no runtime for the bundle".into())),
@@ -276,23 +275,6 @@ fn predict(
         }
     }
     Ok(path.into_iter().map(|p| t.frame.to_pixels(p)).collect())
-}
-
-/// Encode and roll out on any backend.
-fn run<B>(
-    backend: &mut B,
-    images: &[f32],
-    observed: &[Point],
-    start: Point,
-    goals: &[Point],
-    path: &mut [Point],
-) -> Result<(), <B as Policy>::Error>
-where
-    B: Encode<Error = <B as Policy>::Error> + Policy,
-{
-    let mut z = vec![0.0f32; backend.z_len()];
-    backend.encode(images, observed, &mut z)?;
-    rollout_with_goals(backend, &z, start, goals, path)
 }
 
 /// The `[n_obs, 4, S, S]` observation of a trajectory in the bundle's guidance mode

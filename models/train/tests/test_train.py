@@ -116,7 +116,7 @@ def test_config_errors_name_the_problem(tmp_path):
     assert config_from_dict(json.loads(json.dumps(c.to_dict()))).to_dict() == c.to_dict()
     assert {p.stem for p in PRESET_DIR.glob("*.toml")} == {
         "paper", "paper-kf6", "paper-kf3", "reference-kf6", "reference-kf3", "ours-kf6",
-        "ours-kf3", "ours2-kf6", "ours2-kf3", "student-regress-kf6", "student2-kf3"}
+        "ours-kf3", "ours2-kf6", "ours2-kf3", "student-regress-kf6", "student2-kf3", "student2-kf6"}
     # paper-kf6: the paper's recipe at ours-kf6's sizes and budget, nothing else.
     paper, ours, ref = (load_config(n).to_dict() for n in ("paper-kf6", "ours-kf6", "paper"))
     for k in ("arch", "obs_stride", "epochs", "threads", "device", "batch_size"):
@@ -145,6 +145,13 @@ def test_config_errors_name_the_problem(tmp_path):
     assert a3.coord_freqs == ours2.architecture().coord_freqs == 8
     for k in ("objective", "rollout_share", "training_guidance", "step_loss", "ema_decay", "setting"):
         assert getattr(st3, k) == getattr(ours2, k), k
+    # The bundled kf6 student likewise: kf6 distillation sizes, ours2-kf6's recipe.
+    st6, ours6 = load_config("student2-kf6"), load_config("ours2-kf6")
+    a6, d6 = st6.architecture(), dist.architecture()
+    assert (st6.guidance_mode, st6.obs_stride) == (dist.guidance_mode, dist.obs_stride)
+    assert (a6.cnn_channels, a6.d_model, a6.n_layers, a6.coord_freqs) == (d6.cnn_channels, d6.d_model, d6.n_layers, 8)
+    for k in ("objective", "rollout_share", "training_guidance", "step_loss", "ema_decay", "setting"):
+        assert getattr(st6, k) == getattr(ours6, k), k
 
 
 # ----------------------------------------------------------------------------- data
