@@ -12,11 +12,11 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use libfuzzer_sys::fuzz_target;
-use sutureformer_eval::baseline;
-use sutureformer_data::dataset::{Dataset, labels_file_name, write_labels};
-use sutureformer_eval::score;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::split::Setting;
+use sutureformer_data::dataset::{Dataset, labels_file_name, write_labels};
+use sutureformer_eval::baseline;
+use sutureformer_eval::score;
 use sutureformer_fuzz::{scratch_dir, write_scratch};
 
 const MANIFEST: &[u8] = br#"{"format_version": 1, "name": "fuzz", "width": 64, "height": 48,

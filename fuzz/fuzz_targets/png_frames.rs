@@ -9,10 +9,10 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
-use sutureformer_data::dataset::{Label, Trajectory, TrajectoryId};
-use sutureformer_data::frames::{FrameSource, PngFrames};
 use sutureformer_core::geometry::FrameSize;
 use sutureformer_core::observe::MAX_CROP;
+use sutureformer_data::dataset::{Label, Trajectory, TrajectoryId};
+use sutureformer_data::frames::{FrameSource, PngFrames};
 use sutureformer_fuzz::{Input, fix_png_crcs, scratch_dir, write_scratch};
 
 fuzz_target!(|data: &[u8]| {

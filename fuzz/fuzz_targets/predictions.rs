@@ -8,11 +8,11 @@ use std::path::PathBuf;
 use std::sync::OnceLock;
 
 use libfuzzer_sys::fuzz_target;
-use sutureformer_data::dataset::{Dataset, Label, write_labels};
-use sutureformer_eval::score::{self, Format};
 use sutureformer_core::geometry::FrameSize;
 use sutureformer_core::metrics::Protocol;
 use sutureformer_core::split::Setting;
+use sutureformer_data::dataset::{Dataset, Label, write_labels};
+use sutureformer_eval::score::{self, Format};
 use sutureformer_fuzz::{scratch_dir, write_scratch};
 
 fn dataset() -> &'static Dataset {

@@ -3,13 +3,13 @@
 
 use std::path::{Path, PathBuf};
 
-use sutureformer_data::dataset::{Label, Trajectory, TrajectoryId};
-use sutureformer_data::frames::{FrameSource, PngFrames};
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
 use sutureformer_core::guide::Guide;
 use sutureformer_core::model::{Model, Runtime};
 use sutureformer_core::rollout::predict;
+use sutureformer_data::dataset::{Label, Trajectory, TrajectoryId};
+use sutureformer_data::frames::{FrameSource, PngFrames};
 use sutureformer_fuzz::Input;
 
 fn seed(target: &str, name: &str) -> Vec<u8> {
