@@ -124,3 +124,37 @@ fn labels_seeds_load() {
         assert!(t.labels.len() >= 16, "{name}");
     }
 }
+
+#[test]
+fn architecture_seeds_parse_and_validate() {
+    use sutureformer_core::model::Architecture;
+    for name in [
+        "student-causal",
+        "student-causal-metadata",
+        "teacher-window",
+        "teacher-window-metadata",
+    ] {
+        let a = Architecture::from_json(&seed("architecture", name), 0)
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        a.validate().unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(
+            a.tensor_count() > 0 && a.tensor(a.tensor_count()).is_none(),
+            "{name}"
+        );
+    }
+}
+
+#[test]
+fn prediction_seeds_read_and_the_bad_one_is_refused() {
+    let dir = tempfile::tempdir().unwrap();
+    let read = |name: &str| {
+        let path = dir.path().join(name);
+        std::fs::write(&path, seed("predictions", name)).unwrap();
+        sutureformer_eval::score::read_predictions(&path)
+    };
+    for name in ["kf3", "kf6"] {
+        let p = read(name).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(!p.is_empty(), "{name}");
+    }
+    assert!(read("bad-point").is_err());
+}
