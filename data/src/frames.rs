@@ -21,6 +21,15 @@ pub struct FrameError {
     pub message: String,
 }
 
+/// Label `index` of `t`, or the error naming the frame past the end.
+fn label(t: &Trajectory, index: usize) -> Result<&crate::labels::Label, FrameError> {
+    t.labels.get(index).ok_or_else(|| FrameError {
+        trajectory: t.id.to_string(),
+        index,
+        message: format!("the trajectory has {} frames", t.labels.len()),
+    })
+}
+
 /// Where the RGB crops come from.
 pub trait FrameSource: Sync {
     /// Opens the frames of one trajectory.
@@ -67,11 +76,7 @@ impl TrajectoryFrames for PngTrajectory<'_> {
             index,
             message,
         };
-        let label = t
-            .labels
-            .get(index)
-            .ok_or_else(|| err(format!("the trajectory has {} frames", t.labels.len())))?;
-        let path = t.dir.join(&label.frame_file);
+        let path = t.dir.join(&label(t, index)?.frame_file);
         let img = image::open(&path)
             .map_err(|e| err(format!("{}: {e}", path.display())))?
             .into_rgb8();
@@ -150,12 +155,7 @@ impl TrajectoryFrames for SynthTrajectory<'_> {
             index,
             message,
         };
-        let label = self
-            .t
-            .labels
-            .get(index)
-            .ok_or_else(|| err(format!("the trajectory has {} frames", self.t.labels.len())))?;
-        let frame = label.frame_index.unwrap_or(index as u32);
+        let frame = label(self.t, index)?.frame_index.unwrap_or(index as u32);
         let half = (crop / 2) as i64;
         self.window.resize(crop * crop * 3, 0);
         let side = u32::try_from(crop).map_err(|e| err(e.to_string()))?;
@@ -178,30 +178,7 @@ pub enum FrameInput {
     Render,
 }
 
-impl FrameInput {
-    /// Every value's name, as the command line spells it.
-    pub const NAMES: &[&str] = &["auto", "png", "render"];
-
-    /// Its name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            FrameInput::Auto => "auto",
-            FrameInput::Png => "png",
-            FrameInput::Render => "render",
-        }
-    }
-}
-
-impl std::str::FromStr for FrameInput {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        [FrameInput::Auto, FrameInput::Png, FrameInput::Render]
-            .into_iter()
-            .find(|v| v.name() == s)
-            .ok_or_else(|| format!("{s:?}: expected one of {}", Self::NAMES.join(", ")))
-    }
-}
+crate::choices!(FrameInput { Auto => "auto", Png => "png", Render => "render" });
 
 /// The crop source `input` asks for on `dataset`, and whether it reads frame files (so
 /// trajectories must be loaded with their frames checked).

@@ -2,7 +2,8 @@
 //!
 //! Without features (what the browser build uses): [`labels`] (the reference labels
 //! format from bytes and to bytes) and [`keyframes`] (expert keyframes, the mapping of a
-//! synthetic clip's keyframes and their densification into labels). With `fs` (default):
+//! synthetic clip's keyframes and their densification into labels) and [`names`] (the
+//! command-line names of its enums and `sutureformer-eval`'s, without clap). With `fs`:
 //! [`dataset`] (the folder layout, `dataset.json`, splits), [`synthetic`] (the synthetic
 //! dataset's naming, manifest, `scene.json` and generation), [`frames`] (where a
 //! trajectory's crops come from), [`source`] (one clip with its frames), [`shards`] (the
@@ -11,6 +12,7 @@
 
 pub mod keyframes;
 pub mod labels;
+pub mod names;
 
 #[cfg(feature = "fs")]
 pub mod atomic;

@@ -74,29 +74,7 @@ pub enum Frames {
     Png,
 }
 
-impl Frames {
-    /// Every value's name, as the command line spells it.
-    pub const NAMES: &[&str] = &["none", "png"];
-
-    /// Its name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Frames::None => "none",
-            Frames::Png => "png",
-        }
-    }
-}
-
-impl std::str::FromStr for Frames {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        [Frames::None, Frames::Png]
-            .into_iter()
-            .find(|v| v.name() == s)
-            .ok_or_else(|| format!("{s:?}: expected one of {}", Self::NAMES.join(", ")))
-    }
-}
+crate::choices!(Frames { None => "none", Png => "png" });
 
 /// The `generator` entry of `dataset.json`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -391,20 +369,23 @@ fn trajectory(
     };
     let dir = options.out.join(&id.patient).join(&id.trajectory);
     let labels_path = dir.join(labels_file_name(&id));
+    // Finished: every file there and whole (a file cut short by a crash or a full disk
+    // outside our atomic writes is made again). Without frames, the JSON files tell it
+    // before any clip is made.
+    let json_whole = json_is_whole(&labels_path) && json_is_whole(&dir.join(SCENE_FILE));
+    if json_whole && options.frames == Frames::None {
+        return Ok(false);
+    }
     let clip = generator.clip(p, t);
     let labels = clip_labels(&clip, frame).map_err(|e| SynthError::Generate {
         trajectory: id.to_string(),
         message: e.to_string(),
     })?;
-    // Finished: every file there and whole (a file cut short by a crash or a full disk
-    // outside our atomic writes is made again).
-    let frames_whole = || {
-        options.frames == Frames::None
-            || labels
-                .iter()
-                .all(|l| png_is_whole(&dir.join(&l.frame_file)))
-    };
-    if json_is_whole(&labels_path) && json_is_whole(&dir.join(SCENE_FILE)) && frames_whole() {
+    if json_whole
+        && labels
+            .iter()
+            .all(|l| png_is_whole(&dir.join(&l.frame_file)))
+    {
         return Ok(false);
     }
     if options.frames == Frames::Png {

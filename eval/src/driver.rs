@@ -48,29 +48,7 @@ pub enum Backend {
     Onnx,
 }
 
-impl Backend {
-    /// Every value's name, as the command line spells it.
-    pub const NAMES: &[&str] = &["native", "onnx"];
-
-    /// Its name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Backend::Native => "native",
-            Backend::Onnx => "onnx",
-        }
-    }
-}
-
-impl std::str::FromStr for Backend {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        [Backend::Native, Backend::Onnx]
-            .into_iter()
-            .find(|v| v.name() == s)
-            .ok_or_else(|| format!("{s:?}: expected one of {}", Self::NAMES.join(", ")))
-    }
-}
+sutureformer_data::choices!(Backend { Native => "native", Onnx => "onnx" });
 
 /// A prediction that cannot be made, naming what is wrong.
 #[derive(Debug, thiserror::Error)]

@@ -30,6 +30,9 @@ pub use crate::driver::Backend;
 use crate::driver::encode_and_roll_out;
 pub use crate::method::{Method, fit_kinematic, resolve};
 use crate::observations::{Labelled, observations};
+/// Output formats of `eval` (those of `score`): a Markdown table with the best value of
+/// each column in bold, one JSON object, or CSV with one row per method and protocol.
+pub use crate::score::Format;
 
 /// An evaluation that cannot run, naming what is wrong.
 #[derive(Debug, thiserror::Error)]
@@ -403,30 +406,7 @@ pub enum Protocols {
     Both,
 }
 
-impl Protocols {
-    /// Every value's name, as the command line spells it.
-    pub const NAMES: &[&str] = &["keyframe", "dense", "both"];
-
-    /// Its name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Protocols::Keyframe => "keyframe",
-            Protocols::Dense => "dense",
-            Protocols::Both => "both",
-        }
-    }
-}
-
-impl std::str::FromStr for Protocols {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        [Protocols::Keyframe, Protocols::Dense, Protocols::Both]
-            .into_iter()
-            .find(|v| v.name() == s)
-            .ok_or_else(|| format!("{s:?}: expected one of {}", Self::NAMES.join(", ")))
-    }
-}
+sutureformer_data::choices!(Protocols { Keyframe => "keyframe", Dense => "dense", Both => "both" });
 
 impl Protocols {
     fn list(self) -> &'static [Protocol] {
@@ -435,43 +415,6 @@ impl Protocols {
             Protocols::Dense => &[Protocol::Dense],
             Protocols::Both => &[Protocol::Keyframe, Protocol::Dense],
         }
-    }
-}
-
-/// Output formats of `eval`.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
-pub enum Format {
-    /// A Markdown table, the best value of each column in bold.
-    #[default]
-    Table,
-    /// One JSON object.
-    Json,
-    /// CSV, one row per method and protocol.
-    Csv,
-}
-
-impl Format {
-    /// Every value's name, as the command line spells it.
-    pub const NAMES: &[&str] = &["table", "json", "csv"];
-
-    /// Its name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Format::Table => "table",
-            Format::Json => "json",
-            Format::Csv => "csv",
-        }
-    }
-}
-
-impl std::str::FromStr for Format {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        [Format::Table, Format::Json, Format::Csv]
-            .into_iter()
-            .find(|v| v.name() == s)
-            .ok_or_else(|| format!("{s:?}: expected one of {}", Self::NAMES.join(", ")))
     }
 }
 

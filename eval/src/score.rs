@@ -194,10 +194,11 @@ pub fn score(
     })
 }
 
-/// Output formats of a report.
-#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+/// Output formats of a report (and of `eval`'s table, [`crate::evaluate::Format`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub enum Format {
     /// A Markdown table for people.
+    #[default]
     Table,
     /// One JSON object `{"ade", "fde", "fd", "fd_n", "n", "skipped"}`; `fd` is `null` when
     /// no trajectory has a Fréchet distance.
@@ -206,30 +207,7 @@ pub enum Format {
     Csv,
 }
 
-impl Format {
-    /// Every value's name, as the command line spells it.
-    pub const NAMES: &[&str] = &["table", "json", "csv"];
-
-    /// Its name.
-    pub const fn name(self) -> &'static str {
-        match self {
-            Format::Table => "table",
-            Format::Json => "json",
-            Format::Csv => "csv",
-        }
-    }
-}
-
-impl std::str::FromStr for Format {
-    type Err = String;
-
-    fn from_str(s: &str) -> Result<Self, String> {
-        [Format::Table, Format::Json, Format::Csv]
-            .into_iter()
-            .find(|v| v.name() == s)
-            .ok_or_else(|| format!("{s:?}: expected one of {}", Self::NAMES.join(", ")))
-    }
-}
+sutureformer_data::choices!(Format { Table => "table", Json => "json", Csv => "csv" });
 
 impl Report {
     /// Renders the report. `fd_n` is the number of trajectories FD's mean covers (those
