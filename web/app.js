@@ -476,11 +476,14 @@ for (const r of document.querySelectorAll('input[name=source]')) {
 $('setting').addEventListener('change', () => {
   if (demo.mode === 'clip') playClip().catch(fail);
 });
-// The clip and a live stream redraw every frame; a video's last picture is redrawn here.
+// A live stream redraws every frame; a video's last picture and the clip's shown frame
+// (which stays while the clip is held) are redrawn here.
 for (const k of toggles) {
   $(`show-${k}`).addEventListener('change', () => {
-    if (demo.mode !== 'video' || !demo.lastPaths) return;
-    ctx.drawImage(video, 0, 0, view.width, view.height);
+    if (!demo.lastPaths) return;
+    if (demo.mode === 'video') ctx.drawImage(video, 0, 0, view.width, view.height);
+    else if (demo.mode === 'clip' && clipFrames[demo.shownFrame]) ctx.drawImage(clipFrames[demo.shownFrame], 0, 0);
+    else return;
     drawPaths(demo.lastPaths);
   });
 }

@@ -143,6 +143,57 @@ fn check_outputs(out: &Path, doc: &Value) {
     assert_ne!(frames[0], frames[n - 1]);
 }
 
+/// The committed native prediction on the embedded default clip, which the browser test
+/// (`web/tests/e2e.mjs`) compares with the red path it reads off a screenshot.
+const COMMITTED_PREDICTION: &str = "../web/tests/embedded-prediction.json";
+
+/// Compares the embedded default's prediction with [`COMMITTED_PREDICTION`], bit for bit
+/// (f64 values as JSON writes them). `SUTUREFORMER_BLESS=1` rewrites the file instead
+/// (`scripts/golden-hashes` does, when the default model or clip changes on purpose).
+fn check_committed_prediction(doc: &Value) {
+    let mut want = serde_json::Map::new();
+    want.insert(
+        "comment".into(),
+        Value::from(
+            "sutureformer predict on the embedded default (native); written by \
+             SUTUREFORMER_BLESS=1 cargo test -p sutureformer --test predict \
+             predict_on_the_embedded_default, checked by that test",
+        ),
+    );
+    want.insert("model".into(), doc["model"]["name"].clone());
+    want.insert("setting".into(), doc["setting"].clone());
+    want.insert("clip".into(), doc["clip"].clone());
+    for key in [
+        "observed",
+        "predicted",
+        "truth",
+        "keyframes",
+        "baseline_method",
+        "baseline",
+    ] {
+        want.insert(key.into(), doc[key].clone());
+    }
+    want.insert("keyframe".into(), doc["keyframe"].clone());
+    want.insert("dense".into(), doc["dense"].clone());
+    let want = Value::Object(want);
+    let path = Path::new(env!("CARGO_MANIFEST_DIR")).join(COMMITTED_PREDICTION);
+    if std::env::var_os("SUTUREFORMER_BLESS").is_some_and(|v| v == "1") {
+        let mut text = serde_json::to_string_pretty(&want).unwrap();
+        text.push('\n');
+        std::fs::write(&path, text).unwrap();
+        return;
+    }
+    let have: Value = serde_json::from_slice(
+        &std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display())),
+    )
+    .unwrap_or_else(|e| panic!("{}: {e}", path.display()));
+    assert!(
+        have == want,
+        "{} differs from the embedded default's prediction (SUTUREFORMER_BLESS=1 rewrites it)",
+        path.display()
+    );
+}
+
 #[test]
 fn predict_on_the_embedded_default() {
     let out = tempfile::tempdir().unwrap();
@@ -175,6 +226,7 @@ fn predict_on_the_embedded_default() {
         points(&doc["observed"]).len()
     );
     assert!(summary["total_seconds"].as_f64().unwrap() > 0.0);
+    check_committed_prediction(&doc);
     // Deterministic: a second run writes the same prediction.
     let again = tempfile::tempdir().unwrap();
     let (_, doc2) = predict(again.path(), &[]);

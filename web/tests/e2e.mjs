@@ -3,9 +3,11 @@
 //
 //   node tests/e2e.mjs [--native-bench FILE] [--report FILE] [--screenshot PNG]
 //
-// Checks: the synthetic clip plays with the paths drawn (pixels of a screenshot); a test
-// video made here with ffmpeg gets a prediction after clicking keyframes; a live
-// MediaStream source works; the console stays free of errors. Then the bench page, whose
+// Checks: the synthetic clip plays, and the red path of its screenshot is the native
+// prediction and scores its ADE; a test video made here with ffmpeg gets a prediction
+// after clicking keyframes that heads along the video's tip path; a live MediaStream
+// source followed by clicks gets one in the tip's direction; the console stays free of
+// errors. Then the bench page, whose
 // numbers (with the native ones from --native-bench) go to the report; timings are
 // reported, never asserted.
 import { spawnSync } from 'node:child_process';
@@ -23,14 +25,15 @@ const opt = (name) => {
   return i >= 0 ? args[i + 1] : null;
 };
 
-// Once the embedded student is a trained one, the end of the red prediction must come
-// nearer the end of the green truth than both non-learned answers do: holding still (the
-// last observed point) and the blue quadratic baseline the page draws. (A fixed 60 px
-// bound was planned before any model existed; the trained kf6 student ends ~90 px from the
-// truth at the checked frame, 142 px for holding still, see models/README.md, so the bound
-// is relative.) The golden
-// random-weight student (name "golden-...") predicts nothing meaningful, so then only the
-// honest checks run.
+// The clip's prediction is read off a screenshot: the red stroke is what the picture loses
+// when the prediction is toggled off (the same frame redrawn). It must lie on the native
+// prediction of the same clip (tests/embedded-prediction.json, written and checked by
+// `cargo test -p sutureformer --test predict predict_on_the_embedded_default`), and the
+// per-frame points read from it must score the native ADE over every predicted frame
+// (within 2 px) and beat holding still on that clip. A page built with a random-weight
+// golden stand-in (name "golden-...") fails: the shipped page embeds the trained student.
+// The video and the live stream have known tip paths (tipAt, liveTipAt): their red paths
+// must head along them.
 
 let failures = 0;
 function check(ok, what) {
@@ -129,6 +132,53 @@ function pixelsOf(shot, rgb, tol = 40) {
 const RED = [235, 40, 40];
 const GREEN = [40, 220, 60];
 const nearest = (pts, p) => Math.min(...pts.map(([x, y]) => Math.hypot(x - p[0], y - p[1])));
+const dist = (a, b) => Math.hypot(a[0] - b[0], a[1] - b[1]);
+const mean = (v) => v.reduce((a, b) => a + b, 0) / v.length;
+
+// The pixels (canvas coordinates) that path `kind` adds to the picture: `rgb` in a
+// screenshot with it shown, and changed in one of the same picture with it toggled off.
+// The page must hold the picture still (`__demo.paused`; a live stream redraws every
+// frame, so there only the path's own colour counts).
+async function strokePixels(page, kind, rgb) {
+  const shown = await screenshotPixels(page);
+  await page.uncheck(`#show-${kind}`);
+  await page.waitForTimeout(300);
+  const hidden = await screenshotPixels(page);
+  await page.check(`#show-${kind}`);
+  await page.waitForTimeout(300);
+  const pts = [];
+  for (let y = 0; y < shown.h; y++) {
+    for (let x = 0; x < shown.w; x++) {
+      const i = (y * shown.w + x) * 4;
+      const a = shown.data;
+      const b = hidden.data;
+      const like = Math.abs(a[i] - rgb[0]) + Math.abs(a[i + 1] - rgb[1]) + Math.abs(a[i + 2] - rgb[2]) <= 40;
+      const changed = Math.abs(a[i] - b[i]) + Math.abs(a[i + 1] - b[i + 1]) + Math.abs(a[i + 2] - b[i + 2]) > 30;
+      if (like && changed) pts.push([(x + 0.5) * shown.scale, (y + 0.5) * shown.scale]);
+    }
+  }
+  return { pts, scale: shown.scale };
+}
+
+// Distance from p to the polyline through `line` (points [x, y]).
+function toPolyline(p, line) {
+  let best = Infinity;
+  for (let i = 0; i + 1 < line.length; i++) {
+    const [a, b] = [line[i], line[i + 1]];
+    const d = [b[0] - a[0], b[1] - a[1]];
+    const l2 = d[0] * d[0] + d[1] * d[1];
+    const u = l2 > 0 ? Math.max(0, Math.min(1, ((p[0] - a[0]) * d[0] + (p[1] - a[1]) * d[1]) / l2)) : 0;
+    best = Math.min(best, dist(p, [a[0] + u * d[0], a[1] + u * d[1]]));
+  }
+  return line.length === 1 ? dist(p, line[0]) : best;
+}
+
+// The stroke pixel farthest from `start`: where the drawn path ends (its end dot).
+const farthest = (pts, start) => pts.reduce((b, p) => (dist(p, start) > dist(b, start) ? p : b), start);
+
+// The committed native prediction on the embedded clip.
+const NATIVE = JSON.parse(readFileSync(join(WEB, 'tests', 'embedded-prediction.json'), 'utf8'));
+const xyOf = (pts) => pts.map((p) => [p.x, p.y]);
 
 // --- the run ---------------------------------------------------------------------------
 
@@ -177,54 +227,48 @@ try {
   const shotFile = opt('--screenshot');
   if (shotFile) await page.screenshot({ path: shotFile });
   const shot = await screenshotPixels(page);
-  const red = pixelsOf(shot, RED);
-  const green = pixelsOf(shot, GREEN);
-  const lastObs = paths.observed.slice(-2);
-  check(red.length > 20, `the red prediction is drawn (${red.length} red pixels)`);
-  check(green.length > 20, `the green truth is drawn (${green.length} green pixels)`);
-  check(paths.prediction[0] === lastObs[0] && paths.prediction[1] === lastObs[1], 'the prediction starts at the last observed point');
-  check(nearest(red, lastObs) <= 4 * shot.scale, `red pixels at the last observed point (${nearest(red, lastObs).toFixed(1)} px)`);
+  check(pixelsOf(shot, GREEN).length > 20, 'the green truth is drawn');
+  check(trained, `the page embeds the trained student (${model.name}), not a golden stand-in`);
+  check(model.name === NATIVE.model && clip.n === NATIVE.clip.frames && clip.nObs === NATIVE.observed.length,
+    `the page's model and clip are those of tests/embedded-prediction.json (${model.name}, ${clip.n} frames, ${clip.nObs} observed)`);
   const inside = paths.prediction.every((v, i) => v >= 0 && v <= (i % 2 === 0 ? clip.w - 1 : clip.h - 1));
   check(inside, 'every predicted point lies inside the frame');
   check(paths.prediction.length / 2 === clip.n - clip.nObs + 1, 'one predicted point per frame after the split');
-  const endGap = Math.hypot(paths.prediction.at(-2) - paths.truth.at(-2), paths.prediction.at(-1) - paths.truth.at(-1));
-  report.clip_end_gap_px = endGap;
-  const holdGap = Math.hypot(lastObs[0] - paths.truth.at(-2), lastObs[1] - paths.truth.at(-1));
-  const baseGap = paths.baseline.length >= 2
-    ? Math.hypot(paths.baseline.at(-2) - paths.truth.at(-2), paths.baseline.at(-1) - paths.truth.at(-1))
-    : Infinity;
-  report.clip_end_gap_hold_px = holdGap;
-  report.clip_end_gap_baseline_px = baseGap;
-  const gaps = `${endGap.toFixed(1)} px; holding still ${holdGap.toFixed(1)} px, the blue baseline ${baseGap.toFixed(1)} px`;
-  if (trained) {
-    check(paths.baseline.length >= 4, 'the blue baseline is drawn');
-    check(endGap < holdGap && endGap < baseGap, `the prediction ends nearer the truth than holding still and the baseline (${gaps})`);
-  } else console.log(`skip (random-weight ${model.name}): prediction end to truth end ${gaps}`);
-  await page.evaluate(() => { window.__demo.paused = false; });
-  // Toggling a path off removes its colour.
-  await page.evaluate(() => { window.__demo.paused = true; });
-  await page.uncheck('#show-prediction');
-  // Wait for a redraw: the clip's next frame (it may be in the pause between loops).
-  const frameBefore = await page.evaluate(() => window.__demo.shownFrame);
-  await page.evaluate(() => { window.__demo.paused = false; });
-  await page.waitForFunction((f) => window.__demo.shownFrame !== f, frameBefore, { timeout: 15000 });
-  await page.waitForTimeout(100);
-  await page.evaluate(() => { window.__demo.paused = true; });
-  await page.waitForTimeout(200);
-  // Count red only along the predicted path: the synthetic scene has reddish pixels of its
-  // own (tissue, vessels), which a global count would pick up.
-  const alongPath = (pts, scale) => {
-    const path = paths.prediction;
-    return pts.filter(([x, y]) => {
-      for (let i = 0; i < path.length; i += 2) {
-        if (Math.hypot(x - path[i], y - path[i + 1]) <= 2 * scale) return true;
-      }
-      return false;
-    }).length;
-  };
-  const shownAlong = alongPath(red, shot.scale);
-  const hiddenShot = await screenshotPixels(page);
-  const hiddenAlong = alongPath(pixelsOf(hiddenShot, RED), hiddenShot.scale);
+  // The red stroke, from pixels only.
+  const red = await strokePixels(page, 'prediction', RED);
+  const lw = Math.max(2, clip.w / 300); // the page's line width; the end dot has radius 1.5 lw
+  const lastObs = xyOf(NATIVE.observed).at(-1);
+  const nativePred = xyOf(NATIVE.predicted);
+  const truth = xyOf(NATIVE.truth);
+  check(red.pts.length > 20, `the red prediction is drawn (${red.pts.length} pixels of stroke)`);
+  if (red.pts.length > 20) {
+    const line = [lastObs, ...nativePred];
+    const off = Math.max(...red.pts.map((p) => toPolyline(p, line)));
+    check(off <= 1.5 * lw + 2 * red.scale, `every red pixel lies on the native prediction (farthest ${off.toFixed(1)} px, bound ${(1.5 * lw + 2 * red.scale).toFixed(1)})`);
+    // Each predicted frame's point as the screenshot shows it: the stroke pixel nearest
+    // the native point of that frame, which must be on the stroke.
+    const read = nativePred.map((p) => red.pts.reduce((b, q) => (dist(q, p) < dist(b, p) ? q : b)));
+    const miss = Math.max(...read.map((q, k) => dist(q, nativePred[k])));
+    check(miss <= red.scale + 1, `every native predicted point is on the red stroke (worst ${miss.toFixed(2)} px)`);
+    const pixelAde = mean(read.map((q, k) => dist(q, truth[k])));
+    const nativeAde = mean(nativePred.map((p, k) => dist(p, truth[k])));
+    const holdAde = mean(truth.map((t) => dist(lastObs, t)));
+    report.clip_pixel_ade_px = pixelAde;
+    report.clip_native_ade_px = nativeAde;
+    report.clip_hold_ade_px = holdAde;
+    const ades = `screenshot ${pixelAde.toFixed(2)} px, native ${nativeAde.toFixed(2)} px, holding still ${holdAde.toFixed(2)} px`;
+    check(Math.abs(pixelAde - nativeAde) <= 2, `the red path's ADE over all ${truth.length} predicted frames is the native one (${ades})`);
+    check(pixelAde < holdAde, `the red path beats holding still on the clip (${ades})`);
+    check(nearest(red.pts, lastObs) <= lw, `the red path starts at the last observed point (${nearest(red.pts, lastObs).toFixed(1)} px)`);
+  }
+  // Toggling the path off removes its colour along it (the same frame redrawn).
+  const hiddenAlong = await (async () => {
+    await page.uncheck('#show-prediction');
+    await page.waitForTimeout(300);
+    const s2 = await screenshotPixels(page);
+    return pixelsOf(s2, RED).filter((p) => toPolyline(p, [lastObs, ...nativePred]) <= lw / 2).length;
+  })();
+  const shownAlong = pixelsOf(shot, RED).filter((p) => toPolyline(p, [lastObs, ...nativePred]) <= lw / 2).length;
   check(shownAlong > 20 && hiddenAlong < shownAlong / 10,
     `the prediction toggle hides the red path (${shownAlong} red pixels along it shown, ${hiddenAlong} hidden)`);
   await page.check('#show-prediction');
@@ -260,6 +304,18 @@ try {
   const kf16 = tipAt(16);
   const obs16 = vpaths.observed.slice(-2);
   check(Math.hypot(obs16[0] - kf16[0], obs16[1] - kf16[1]) <= 2, 'the last observed point is the clicked tip of keyframe 16');
+  // From pixels: the red path heads along the video's tip path (frames 17..40 predicted).
+  const vred = await strokePixels(page, 'prediction', RED);
+  const vTruth = Array.from({ length: 24 }, (_, i) => tipAt(17 + i));
+  if (vred.pts.length > 10) {
+    const vEnd = farthest(vred.pts, kf16);
+    const cover = mean(vTruth.map((t) => nearest(vred.pts, t)));
+    const hold = mean(vTruth.map((t) => dist(kf16, t)));
+    report.video_path_to_tip_px = cover;
+    report.video_hold_to_tip_px = hold;
+    check(dist(vEnd, tipAt(40)) < dist(kf16, tipAt(40)) && cover < hold,
+      `the video's red path heads along the tip path: ends ${dist(vEnd, tipAt(40)).toFixed(1)} px from the tip at frame 40 (holding still: ${dist(kf16, tipAt(40)).toFixed(1)}); the tip's future points are ${cover.toFixed(1)} px from it on average (from the held point: ${hold.toFixed(1)})`);
+  } else check(false, `the video's red path is drawn (${vred.pts.length} pixels of stroke)`);
 
   // 2b. The same video with a labels file in the reference format instead of clicks.
   const labelsFile = join(dir, 'needle_labels.json');
@@ -280,40 +336,62 @@ try {
   check((await page.evaluate(() => window.__demo.predictions)) - beforeLabels === 17 && lp.length / 2 === 17,
     'a labels file in the reference format drives the prediction');
 
-  // 3. A live MediaStream (as from a camera or a capture card).
+  // 3. A live MediaStream (as from a camera or a capture card): a bright tip moving at a
+  // known velocity (liveTipAt, pixels at a time in ms), which the test follows with clicks
+  // as a user (or a tracker) would.
   await page.evaluate(() => {
     const c = document.createElement('canvas');
     c.width = 320;
     c.height = 240;
     const x = c.getContext('2d');
-    let t = 0;
+    const t0 = performance.now();
+    window.__liveTip = () => {
+      const s = (performance.now() - t0) / 1000;
+      return [70 + 40 * s, 170 - 20 * s];
+    };
     const draw = () => {
       x.fillStyle = '#a04050';
       x.fillRect(0, 0, 320, 240);
       x.fillStyle = '#f0f0e0';
       x.beginPath();
-      x.arc(100 + 40 * Math.sin(t / 20), 120, 5, 0, 2 * Math.PI);
+      const [tx, ty] = window.__liveTip();
+      x.arc(tx, ty, 5, 0, 2 * Math.PI);
       x.fill();
-      t += 1;
       requestAnimationFrame(draw);
     };
     draw();
     window.__demo.useStream(c.captureStream(30));
   });
   await page.waitForFunction(() => document.getElementById('status').textContent.startsWith('live'), null, { timeout: 30000 });
-  await page.waitForTimeout(500);
   const lbox = await page.locator('#view').boundingBox();
   const lsize = await page.evaluate(() => [document.getElementById('view').width, document.getElementById('view').height]);
-  await page.mouse.click(lbox.x + (100 * lbox.width) / lsize[0], lbox.y + (120 * lbox.height) / lsize[1]);
-  await page.waitForFunction(() => window.__demo.live.pushed >= 10, null, { timeout: 60000 });
+  const clickTip = async () => {
+    const [x, y] = await page.evaluate(() => window.__liveTip());
+    await page.mouse.click(lbox.x + (x * lbox.width) / lsize[0], lbox.y + (y * lbox.height) / lsize[1]);
+  };
+  for (let i = 0; i < 200 && (await page.evaluate(() => window.__demo.live.pushed)) < 20; i++) {
+    await clickTip();
+    await page.waitForTimeout(50);
+  }
   await page.evaluate(() => { window.__demo.paused = true; });
   await page.waitForTimeout(300);
   const lpaths = await page.evaluate(() => {
     const p = window.__demo.lastPaths;
-    return { prediction: p.prediction ? p.prediction.length : 0 };
+    return { prediction: p.prediction ? p.prediction.length : 0, observed: Array.from(p.observed) };
   });
   check(lpaths.prediction === 2 * 31, 'the live stream gets a 30-frame prediction');
-  check(pixelsOf(await screenshotPixels(page), RED).length > 10, 'the live view shows the red prediction');
+  // From pixels: the red path leaves the last clicked point in the tip's direction of
+  // motion (+40, -20 px/s), not elsewhere.
+  const lred = await strokePixels(page, 'prediction', RED);
+  const lStart = lpaths.observed.slice(-2);
+  if (lred.pts.length > 10) {
+    const lEnd = farthest(lred.pts, lStart);
+    const d = [lEnd[0] - lStart[0], lEnd[1] - lStart[1]];
+    const cos = (d[0] * 40 - d[1] * 20) / (Math.hypot(...d) * Math.hypot(40, 20));
+    report.live_direction_cos = cos;
+    check(Math.hypot(...d) > 4 && cos > 0.7,
+      `the live red path heads the tip's way (${Math.hypot(...d).toFixed(1)} px, cosine ${cos.toFixed(2)} with its velocity)`);
+  } else check(false, `the live view shows the red prediction (${lred.pts.length} pixels of stroke)`);
 
   const pageErrors = await page.evaluate(() => window.__demo.errors);
   check(pageErrors.length === 0, `the page reported no errors${pageErrors.length ? `: ${pageErrors.join('; ')}` : ''}`);
