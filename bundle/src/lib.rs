@@ -120,6 +120,70 @@ pub struct Manifest {
     pub rest: BTreeMap<String, serde_json::Value>,
 }
 
+impl Manifest {
+    /// Parses and checks `model.json` alone: the format version, guidance mode, setting,
+    /// extrapolator (`kinematic` needs format 2 and `kinematic.safetensors` listed; any
+    /// other extrapolator must not list it), a positive `delta_max`, and an entry in
+    /// `files` for each of [`FILES`]. [`Bundle::verify`] does this first, then checks the
+    /// files against it.
+    pub fn parse(bytes: &[u8]) -> Result<Self, BundleError> {
+        let bad = |message: String| BundleError::Manifest { message };
+        let manifest: Manifest = serde_json::from_slice(bytes).map_err(|e| bad(e.to_string()))?;
+        if !(MIN_FORMAT_VERSION..=FORMAT_VERSION).contains(&manifest.format_version) {
+            return Err(bad(format!(
+                "format version {} (this build reads {MIN_FORMAT_VERSION} to {FORMAT_VERSION})",
+                manifest.format_version
+            )));
+        }
+        let parse_err = |e: sutureformer_core::Error| bad(e.to_string());
+        manifest
+            .guidance_mode
+            .parse::<GuidanceMode>()
+            .map_err(parse_err)?;
+        manifest.setting.parse::<Setting>().map_err(parse_err)?;
+        let kinematic = manifest.extrapolator == KINEMATIC;
+        if kinematic {
+            if manifest.format_version < 2 {
+                return Err(bad(format!(
+                    "extrapolator {KINEMATIC} needs format version 2, the manifest says {}",
+                    manifest.format_version
+                )));
+            }
+        } else {
+            manifest
+                .extrapolator
+                .parse::<Extrapolator>()
+                .map_err(parse_err)?;
+        }
+        let listed = manifest.files.contains_key(KINEMATIC_FILE);
+        if listed != kinematic {
+            return Err(bad(if listed {
+                format!(
+                    "files lists {KINEMATIC_FILE} but the extrapolator is {}",
+                    manifest.extrapolator
+                )
+            } else {
+                format!("files lists no {KINEMATIC_FILE} (the extrapolator is {KINEMATIC})")
+            }));
+        }
+        if !(manifest.delta_max.is_finite() && manifest.delta_max > 0.0) {
+            return Err(bad(format!(
+                "delta_max {} must be positive",
+                manifest.delta_max
+            )));
+        }
+        if let Some(name) = FILES.iter().find(|n| !manifest.files.contains_key(**n)) {
+            return Err(bad(format!("files lists no {name}")));
+        }
+        Ok(manifest)
+    }
+
+    /// The size and SHA-256 (lowercase hex) the manifest lists for `file`.
+    pub fn file(&self, file: &str) -> Option<(u64, &str)> {
+        self.files.get(file).map(|e| (e.bytes, e.sha256.as_str()))
+    }
+}
+
 /// A verified bundle with its files in memory.
 #[derive(Debug, Clone)]
 pub struct Bundle {
@@ -153,45 +217,16 @@ impl Bundle {
         mut file: impl FnMut(&'static str) -> Option<Vec<u8>>,
     ) -> Result<Self, BundleError> {
         let bad = |message: String| BundleError::Manifest { message };
-        let manifest: Manifest =
-            serde_json::from_slice(manifest).map_err(|e| bad(e.to_string()))?;
-        if !(MIN_FORMAT_VERSION..=FORMAT_VERSION).contains(&manifest.format_version) {
-            return Err(bad(format!(
-                "format version {} (this build reads {MIN_FORMAT_VERSION} to {FORMAT_VERSION})",
-                manifest.format_version
-            )));
-        }
+        let manifest = Manifest::parse(manifest)?;
         let parse_err = |e: sutureformer_core::Error| bad(e.to_string());
         let guidance = manifest.guidance_mode.parse().map_err(parse_err)?;
         let setting = manifest.setting.parse().map_err(parse_err)?;
         let extrapolator = if manifest.extrapolator == KINEMATIC {
-            if manifest.format_version < 2 {
-                return Err(bad(format!(
-                    "extrapolator {KINEMATIC} needs format version 2, the manifest says {}",
-                    manifest.format_version
-                )));
-            }
             None
         } else {
             Some(manifest.extrapolator.parse().map_err(parse_err)?)
         };
         let listed = manifest.files.contains_key(KINEMATIC_FILE);
-        if listed != extrapolator.is_none() {
-            return Err(bad(if listed {
-                format!(
-                    "files lists {KINEMATIC_FILE} but the extrapolator is {}",
-                    manifest.extrapolator
-                )
-            } else {
-                format!("files lists no {KINEMATIC_FILE} (the extrapolator is {KINEMATIC})")
-            }));
-        }
-        if !(manifest.delta_max.is_finite() && manifest.delta_max > 0.0) {
-            return Err(bad(format!(
-                "delta_max {} must be positive",
-                manifest.delta_max
-            )));
-        }
         let mut contents = Vec::with_capacity(FILES.len() + 1);
         let names = FILES.iter().chain(listed.then_some(&KINEMATIC_FILE));
         for &name in names {
@@ -367,6 +402,37 @@ mod tests {
         assert_eq!(model.delta_max(), 0.07);
         assert_eq!(model.guidance(), GuidanceMode::Causal);
         assert_eq!(model.obs_stride(), b.obs_stride());
+    }
+
+    #[test]
+    fn manifests_are_checked_alone() {
+        let (manifest, _) = files(&golden("student-causal-kinematic"));
+        let m = Manifest::parse(&manifest).unwrap();
+        assert_eq!(m.extrapolator, KINEMATIC);
+        let (bytes, sha) = m.file(KINEMATIC_FILE).unwrap();
+        assert!(bytes > 0 && sha.len() == 64);
+        let text = String::from_utf8(manifest).unwrap();
+        let refused = |edited: String, what: &str| {
+            let e = Manifest::parse(edited.as_bytes()).unwrap_err().to_string();
+            assert!(e.contains(what), "{e} (expected {what})");
+        };
+        refused(
+            text.replacen("\"format_version\": 2", "\"format_version\": 1", 1),
+            "needs format version 2",
+        );
+        refused(
+            text.replacen("\"format_version\": 2", "\"format_version\": 9", 1),
+            "format version 9",
+        );
+        refused(
+            text.replacen("\"policy.onnx\": {", "\"policy.old\": {", 1),
+            "files lists no policy.onnx",
+        );
+        refused(
+            text.replacen("\"setting\": \"kf6\"", "\"setting\": \"kf9\"", 1),
+            "unknown setting",
+        );
+        refused(text.replacen("{", "[", 1), "expected");
     }
 
     #[test]

@@ -589,21 +589,42 @@ fn labels_error(path: &Path, e: LabelsError) -> DatasetError {
 
 /// The size of an image file, reading only its header.
 pub fn png_size(path: &Path) -> Result<(u32, u32), DatasetError> {
-    image::ImageReader::open(path)
-        .map_err(|source| DatasetError::Io {
-            path: path.to_path_buf(),
-            source,
-        })?
+    let reader = image::ImageReader::open(path).map_err(|source| DatasetError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
+    header_size(reader, path)
+}
+
+/// The size of an image in memory (`path` names it in errors), reading only its header:
+/// what [`png_size`] does on a file's first bytes.
+pub fn image_size(bytes: &[u8], path: &Path) -> Result<(u32, u32), DatasetError> {
+    header_size(image::ImageReader::new(std::io::Cursor::new(bytes)), path)
+}
+
+fn header_size<R: std::io::BufRead + std::io::Seek>(
+    reader: image::ImageReader<R>,
+    path: &Path,
+) -> Result<(u32, u32), DatasetError> {
+    let image_error = |message: String| DatasetError::Image {
+        path: path.to_path_buf(),
+        message,
+    };
+    let (w, h) = reader
         .with_guessed_format()
         .map_err(|source| DatasetError::Io {
             path: path.to_path_buf(),
             source,
         })?
         .into_dimensions()
-        .map_err(|e| DatasetError::Image {
-            path: path.to_path_buf(),
-            message: e.to_string(),
-        })
+        .map_err(|e| image_error(e.to_string()))?;
+    // A header may declare an empty image (found by the png_header fuzz target).
+    if w == 0 || h == 0 {
+        return Err(image_error(format!(
+            "the header declares an empty {w}x{h} image"
+        )));
+    }
+    Ok((w, h))
 }
 
 /// Writes a labels file (atomically) in the reference format, plus our `width` and
@@ -1079,6 +1100,19 @@ mod tests {
         );
         std::fs::write(&p, b"garbage").unwrap();
         let e = png_size(&p).unwrap_err();
+        assert!(
+            matches!(&e, DatasetError::Image { path, .. } if path == &p),
+            "{e}"
+        );
+        // In memory: the same answers from the same bytes.
+        png(&p, 7, 3);
+        let bytes = std::fs::read(&p).unwrap();
+        assert_eq!(image_size(&bytes, &p).unwrap(), (7, 3));
+        // An empty image (the png_header fuzz target's finding: a GIF header of height 0).
+        let gif = b"GIF87a\xb0\xf0\x00\x00\x08\x00\x00\x00\x00\x00\x00;";
+        let e = image_size(gif, &p).unwrap_err();
+        assert!(e.to_string().contains("empty"), "{e}");
+        let e = image_size(&bytes[..20], &p).unwrap_err();
         assert!(
             matches!(&e, DatasetError::Image { path, .. } if path == &p),
             "{e}"

@@ -66,15 +66,21 @@ pub type Predictions = BTreeMap<String, Vec<PixelPoint>>;
 
 /// Reads a predictions file, checking every point.
 pub fn read_predictions(path: &Path) -> Result<Predictions, ScoreError> {
-    let bad = |message: String| ScoreError::Predictions {
-        path: path.to_path_buf(),
-        message,
-    };
     let bytes = std::fs::read(path).map_err(|source| DatasetError::Io {
         path: path.to_path_buf(),
         source,
     })?;
-    let doc: Value = serde_json::from_slice(&bytes).map_err(|source| DatasetError::Json {
+    parse_predictions(&bytes, path)
+}
+
+/// Parses the bytes of a predictions file (`path` names it in errors), checking every
+/// point: what [`read_predictions`] does once the file is read.
+pub fn parse_predictions(bytes: &[u8], path: &Path) -> Result<Predictions, ScoreError> {
+    let bad = |message: String| ScoreError::Predictions {
+        path: path.to_path_buf(),
+        message,
+    };
+    let doc: Value = serde_json::from_slice(bytes).map_err(|source| DatasetError::Json {
         path: path.to_path_buf(),
         source,
     })?;

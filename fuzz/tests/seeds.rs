@@ -158,3 +158,126 @@ fn prediction_seeds_read_and_the_bad_one_is_refused() {
     }
     assert!(read("bad-point").is_err());
 }
+
+/// The observe target's reading of a seed: the frame and crop it asks for, and whether
+/// `crop_rgb` and `guidance` accept them (as the target computes them).
+fn observe_seed(name: &str) -> (bool, bool) {
+    use sutureformer_core::observe::{GuidanceMode, Track, crop_rgb, guidance};
+    let s = seed("observe", name);
+    let mut r = Input::new(&s);
+    let (w, h) = (r.u32(), r.u32());
+    let crop = r.u32() as usize;
+    let (cx, cy) = (r.i64(), r.i64());
+    let t = usize::from(r.u16());
+    let mode = if r.u8() & 1 == 0 {
+        GuidanceMode::Window
+    } else {
+        GuidanceMode::Causal
+    };
+    let short = usize::from(r.u8());
+    let n = usize::from(r.u8() % 64);
+    let (mut points, mut conf) = (Vec::new(), Vec::new());
+    for _ in 0..n {
+        points.push((r.i64(), r.i64()));
+        conf.push(r.f32());
+    }
+    if r.u8() & 1 == 1 {
+        conf.pop();
+    }
+    let c = if crop <= sutureformer_core::observe::MAX_CROP {
+        crop
+    } else {
+        4
+    };
+    let mut out = vec![0u8; (3 * c * c).saturating_sub(short)];
+    let cropped = match FrameSize::new(w, h) {
+        Ok(size) => {
+            let bytes = (u64::from(w) * u64::from(h)).saturating_mul(3);
+            let frame: Vec<u8> = if bytes <= 4 << 20 {
+                (0..bytes as usize).map(|i| (i % 251) as u8).collect()
+            } else {
+                vec![0; usize::from(r.u16())]
+            };
+            crop_rgb(&frame, size, cx, cy, crop, &mut out).is_ok()
+        }
+        Err(_) => false,
+    };
+    let track = Track {
+        points: &points,
+        confidence: &conf,
+    };
+    let mut g = vec![0f32; (c * c).saturating_sub(short)];
+    (cropped, guidance(track, t, mode, crop, &mut g).is_ok())
+}
+
+#[test]
+fn observe_seeds_reach_the_crop_and_the_guidance() {
+    assert_eq!(observe_seed("small"), (true, true), "small");
+    assert_eq!(observe_seed("causal-edge"), (true, true), "causal-edge");
+    assert!(!observe_seed("huge-frame").0, "a huge frame is refused");
+    assert!(!observe_seed("bad-crop").0, "a bad crop is refused");
+}
+
+#[test]
+fn labels_parse_seeds_parse_and_validate() {
+    use sutureformer_data::labels::Document;
+    for name in ["synth-full", "own-size", "reference-style"] {
+        let s = seed("labels_parse", name);
+        let doc = Document::parse(&s[1..]).unwrap_or_else(|e| panic!("{name}: {e}"));
+        let frame = doc
+            .frame_size()
+            .unwrap()
+            .unwrap_or_else(|| FrameSize::new(64 * (u32::from(s[0] % 32) + 1), 48).unwrap());
+        let labels = doc.labels(frame).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(labels.len() >= 16, "{name}");
+    }
+}
+
+#[test]
+fn predictions_parse_seeds_parse_and_the_bad_one_is_refused() {
+    use sutureformer_eval::score::parse_predictions;
+    let path = Path::new("p.json");
+    for name in ["kf3", "kf6"] {
+        let p = parse_predictions(&seed("predictions_parse", name), path)
+            .unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(!p.is_empty(), "{name}");
+    }
+    let e = parse_predictions(&seed("predictions_parse", "bad-point"), path).unwrap_err();
+    assert!(e.to_string().contains("p.json"), "{e}");
+}
+
+#[test]
+fn weights_header_seeds_load() {
+    let raw = seed("weights_header", "student-raw");
+    assert_eq!(raw[0] & 1, 0, "raw mode");
+    assert!(Model::from_safetensors(&raw[1..], 0.07).is_ok());
+    assert!(Model::from_safetensors(&seed("weights_header", "truncated")[1..], 0.07).is_err());
+}
+
+#[test]
+fn png_header_seeds_give_their_sizes() {
+    use sutureformer_data::dataset::image_size;
+    let s = seed("png_header", "rgb8");
+    assert_eq!(s[0] & 1, 0, "CRCs repaired");
+    assert_eq!(image_size(&s[1..], Path::new("f.png")).unwrap(), (64, 48));
+    for name in ["gray8-edge", "graya8", "palette", "rgba16"] {
+        let s = seed("png_header", name);
+        let (w, h) =
+            image_size(&s[1..], Path::new("f.png")).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert!(w > 0 && h > 0, "{name}");
+    }
+}
+
+#[test]
+fn bundle_manifest_seeds_parse() {
+    use sutureformer_bundle::Manifest;
+    for name in [
+        "student-kf6",
+        "teacher-kf3",
+        "paper-kf6",
+        "golden-student-causal-kinematic",
+        "student-window",
+    ] {
+        Manifest::parse(&seed("bundle_manifest", name)).unwrap_or_else(|e| panic!("{name}: {e}"));
+    }
+}
