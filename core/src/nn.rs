@@ -31,10 +31,12 @@ use crate::{Error, Result};
 /// The LayerNorm epsilon of the family (`norm_eps`).
 pub const NORM_EPS: f32 = 1e-5;
 
-/// Output channels a convolution computes together (its accumulator block).
-const CONV_BLOCK: usize = 8;
-/// The widest block of output channels any code path computes at once (AVX-512: 32).
-const MAX_CONV_BLOCK: usize = 32;
+/// The most output channels a convolution tile computes together. (Tiles of 8 made
+/// LLVM vectorise across the channels instead of the positions: 8-lane vectors over
+/// channels with the positions one by one, 30–100× slower; measured with `bench --layers`.)
+const CONV_CHANNELS: usize = 4;
+/// The most output positions one convolution tile covers (AVX-512: 4 vectors of 16).
+const MAX_CONV_TILE: usize = 64;
 
 /// A borrowed row-major tensor of little-endian `f32` values (zero-copy view of weight
 /// bytes; any alignment).
@@ -284,6 +286,21 @@ impl<'a> Conv3x3<'a> {
         })
     }
 
+    /// Input channels.
+    pub fn c_in(&self) -> usize {
+        self.c_in
+    }
+
+    /// Output channels.
+    pub fn c_out(&self) -> usize {
+        self.c_out
+    }
+
+    /// The stride (1 or 2).
+    pub fn stride(&self) -> usize {
+        self.stride
+    }
+
     /// Output size along one axis for an input of `n`: `(n - 1) / stride + 1` (0 for 0).
     pub fn out_size(&self, n: usize) -> usize {
         if n == 0 { 0 } else { (n - 1) / self.stride + 1 }
@@ -309,17 +326,13 @@ impl<'a> Conv3x3<'a> {
 
     /// [`packed_work_len`](Self::packed_work_len) of a convolution with `c_in` input
     /// channels and `stride` on `height × width` inputs, before its weights exist: the
-    /// zero-padded input planes and the accumulators of one block of output channels.
+    /// input's phase planes ([`ConvGrid`]) with a tile's slack after them, and the output
+    /// grid of one block of output channels.
     pub fn packed_work_len_for(c_in: usize, stride: usize, height: usize, width: usize) -> usize {
-        let planes = c_in
-            .saturating_mul(height.saturating_add(2))
-            .saturating_mul(width.saturating_add(2));
-        let out = if width == 0 {
-            0
-        } else {
-            (width - 1) / stride.max(1) + 1
-        };
-        planes.saturating_add(MAX_CONV_BLOCK.saturating_mul(out))
+        let g = ConvGrid::new(stride.clamp(1, 2), height, width);
+        c_in.saturating_mul(g.phases_len())
+            .saturating_add(MAX_CONV_TILE)
+            .saturating_add(CONV_CHANNELS.saturating_mul(g.stage_len()))
     }
 
     /// Writes the weights with output channels innermost, `packed[(ci · 9 + k) · c_out + o]
@@ -347,11 +360,15 @@ impl<'a> Conv3x3<'a> {
     /// `relu` is set. `work` holds at least [`work_len(height, width)`](Self::work_len)
     /// values.
     ///
-    /// Under `std` on x86-64 the same code is also compiled for AVX2 and AVX-512F and
-    /// chosen at run time. Wider vectors only compute more output channels side by side:
-    /// every output still sums bias, input channels and taps in the same order with
-    /// separate multiplies and adds (no FMA), so every path gives the same bits (the
-    /// golden hash tests compare them with wasm32).
+    /// The kernel vectorises over output positions: it computes tiles of output channels
+    /// × positions of the output grid in registers (see [`ConvGrid`]), each element
+    /// summing its bias, then input channels in order, then the 9 taps row-major, with
+    /// separate multiplies and adds (no FMA). Under `std` on x86-64 the same code is also
+    /// compiled for AVX2 (4 channels × up to 2 vectors of 8) and AVX-512F (4 × up to 4
+    /// vectors of 16) and chosen at run time; elsewhere tiles are 4 channels × 4 lanes (two vectors of SIMD128 on wasm32
+    /// built with `simd128`). The tile shapes change only which elements are computed
+    /// together, never an element's order, so every path gives the same bits (the golden
+    /// hash tests compare them across targets).
     pub fn forward(
         &self,
         input: &[f32],
@@ -399,10 +416,30 @@ impl<'a> Conv3x3<'a> {
                 return unsafe { self.forward_avx2(packed, input, height, width, relu, work, out) };
             }
         }
-        self.forward_with::<CONV_BLOCK>(packed, input, height, width, relu, work, out)
+        self.forward_portable(packed, input, height, width, relu, work, out)
     }
 
-    /// [`forward`](Self::forward) compiled for AVX-512F, 32 output channels at a time.
+    /// [`forward`](Self::forward) with 4-lane tiles: SIMD128 on wasm32 built with
+    /// `simd128` (two vectors a tile), scalar registers elsewhere (one).
+    #[allow(clippy::too_many_arguments)]
+    fn forward_portable(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        #[cfg(target_arch = "wasm32")]
+        return self.forward_with::<4, 2>(packed, input, height, width, relu, work, out);
+        #[cfg(not(target_arch = "wasm32"))]
+        return self.forward_with::<4, 1>(packed, input, height, width, relu, work, out);
+    }
+
+    /// [`forward`](Self::forward) compiled for AVX-512F: tiles of 4 channels × up to 4
+    /// vectors of 16.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx512f")]
     #[allow(clippy::too_many_arguments)]
@@ -416,10 +453,11 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
-        self.forward_with::<32>(packed, input, height, width, relu, work, out)
+        self.forward_with::<16, 4>(packed, input, height, width, relu, work, out)
     }
 
-    /// [`forward`](Self::forward) compiled for AVX2, 8 output channels at a time.
+    /// [`forward`](Self::forward) compiled for AVX2: tiles of 4 channels × up to 2 vectors
+    /// of 8.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments)]
@@ -433,14 +471,14 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
-        self.forward_with::<8>(packed, input, height, width, relu, work, out)
+        self.forward_with::<8, 2>(packed, input, height, width, relu, work, out)
     }
 
-    /// The convolution with blocks of `BLOCK` output channels (then 16, 8, 4 and 1 for the
-    /// rest); inlined into each target-specific wrapper.
+    /// The convolution with tiles of 4 output channels (then 1 for the rest) × up to `V`
+    /// vectors of `L` lanes of positions; inlined into each target-specific wrapper.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
-    fn forward_with<const BLOCK: usize>(
+    fn forward_with<const L: usize, const V: usize>(
         &self,
         packed: &[f32],
         input: &[f32],
@@ -470,142 +508,233 @@ impl<'a> Conv3x3<'a> {
         if plane_out == 0 {
             return Ok(());
         }
-        let pw = width + 2;
         let packed = &packed[..self.packed_len()];
-        // Every input plane once, zero-padded to (height + 2) × (width + 2); for stride 2
-        // each padded row is stored as its even then its odd columns, so that every tap
-        // of every output row reads a contiguous run.
-        let ph = height + 2;
-        let (planes, acc) = work.split_at_mut(self.c_in * ph * pw);
-        let acc = &mut acc[..MAX_CONV_BLOCK * wo];
-        let plane_in = height * width;
-        for ci in 0..self.c_in {
-            for ir in 0..ph {
-                let dst = &mut planes[(ci * ph + ir) * pw..][..pw];
-                dst.fill(0.0);
-                if ir == 0 || ir > height {
-                    continue;
-                }
-                let src = &input[ci * plane_in + (ir - 1) * width..][..width];
-                if self.stride == 1 {
-                    dst[1..=width].copy_from_slice(src);
-                } else {
-                    // Padded column j holds src[j - 1] (zero at 0 and width + 1):
-                    // even[i] = src[2i - 1] for i >= 1, odd[i] = src[2i].
-                    let (even, odd) = dst.split_at_mut(pw.div_ceil(2));
-                    for (e, v) in even[1..].iter_mut().zip(src[1..].iter().step_by(2)) {
-                        *e = *v;
-                    }
-                    for (o, v) in odd.iter_mut().zip(src.iter().step_by(2)) {
-                        *o = *v;
-                    }
-                }
-            }
-        }
+        let g = ConvGrid::new(self.stride, height, width);
+        let (planes, stage) = work.split_at_mut(self.c_in * g.phases_len() + MAX_CONV_TILE);
+        g.fill(input, self.c_in, height, width, planes);
         let planes = &*planes;
-        for r in 0..ho {
-            let mut o = 0;
-            while o + BLOCK <= self.c_out {
-                self.block::<BLOCK>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
-                o += BLOCK;
+        let stage = &mut stage[..CONV_CHANNELS * g.stage_len()];
+        let taps = g.taps();
+        let mut o = 0;
+        while o < self.c_out {
+            let nc = if o + CONV_CHANNELS <= self.c_out {
+                self.tiles::<L, CONV_CHANNELS, V>(o, packed, planes, &g, &taps, stage);
+                CONV_CHANNELS
+            } else {
+                self.tiles::<L, 1, V>(o, packed, planes, &g, &taps, stage);
+                1
+            };
+            // The grid's rows hold `g.cols >= wo` positions; the first `wo` are outputs.
+            for c in 0..nc {
+                let grid = &stage[c * g.stage_len()..][..ho * g.cols];
+                let dst = &mut out[(o + c) * plane_out..][..plane_out];
+                for (d, s) in dst.chunks_exact_mut(wo).zip(grid.chunks_exact(g.cols)) {
+                    for (d, &v) in d.iter_mut().zip(&s[..wo]) {
+                        *d = if relu && v < 0.0 { 0.0 } else { v };
+                    }
+                }
             }
-            while o + 16 <= self.c_out {
-                self.block::<16>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
-                o += 16;
-            }
-            while o + 8 <= self.c_out {
-                self.block::<8>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
-                o += 8;
-            }
-            while o + 4 <= self.c_out {
-                self.block::<4>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
-                o += 4;
-            }
-            while o < self.c_out {
-                self.block::<1>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
-                o += 1;
-            }
+            o += nc;
         }
         Ok(())
     }
 
-    /// Output row `r` of output channels `o0 .. o0 + N`. Accumulators are interleaved,
-    /// `acc[c * N + n]`, so the `N` channels of one column form one vector.
+    /// Every grid position of output channels `o0 .. o0 + N`, in as few tiles of at most
+    /// `V` vectors as cover them, balanced (5 vectors at `V = 4`: tiles of 3 and 2, not 4
+    /// and 1, whose lone vector would pay a tile's overhead for `L` positions).
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
-    fn block<const N: usize>(
+    fn tiles<const L: usize, const N: usize, const V: usize>(
         &self,
         o0: usize,
-        r: usize,
-        wo: usize,
         packed: &[f32],
         planes: &[f32],
-        ph: usize,
-        acc: &mut [f32],
-        relu: bool,
-        plane_out: usize,
-        out: &mut [f32],
+        g: &ConvGrid,
+        taps: &[usize; 9],
+        stage: &mut [f32],
     ) {
-        let pw = planes.len() / (ph * self.c_in);
-        let acc = &mut acc[..N * wo];
-        let mut b = [0.0f32; N];
-        for (n, bn) in b.iter_mut().enumerate() {
-            *bn = self.bias.at(o0 + n);
-        }
-        for col in acc.chunks_exact_mut(N) {
-            col.copy_from_slice(&b);
-        }
-        for ci in 0..self.c_in {
-            // w[k][n]: tap k (row-major over the 3×3 window) of output channel o0 + n.
-            let mut w = [[0.0f32; N]; 9];
-            for (k, wk) in w.iter_mut().enumerate() {
-                wk.copy_from_slice(&packed[(ci * 9 + k) * self.c_out + o0..][..N]);
+        let vectors = g.positions().div_ceil(L);
+        let n = vectors.div_ceil(V);
+        let (base, extra) = (vectors / n, vectors % n);
+        let mut q = 0;
+        for t in 0..n {
+            let v = base + usize::from(t < extra);
+            match v {
+                1 => self.tile::<L, N, 1>(o0, q, packed, planes, g, taps, stage),
+                2 if V >= 2 => self.tile::<L, N, 2>(o0, q, packed, planes, g, taps, stage),
+                3 if V >= 3 => self.tile::<L, N, 3>(o0, q, packed, planes, g, taps, stage),
+                _ => self.tile::<L, N, V>(o0, q, packed, planes, g, taps, stage),
             }
-            let row = |kr: usize| &planes[(ci * ph + self.stride * r + kr) * pw..][..pw];
-            let (r0, r1, r2) = (row(0), row(1), row(2));
-            let [t0, t1, t2] = taps(r0, self.stride, wo);
-            let [t3, t4, t5] = taps(r1, self.stride, wo);
-            let [t6, t7, t8] = taps(r2, self.stride, wo);
-            for (c, a) in acc.chunks_exact_mut(N).enumerate() {
-                let x = [
-                    t0[c], t1[c], t2[c], t3[c], t4[c], t5[c], t6[c], t7[c], t8[c],
-                ];
-                let mut s = [0.0f32; N];
-                s.copy_from_slice(a);
-                for k in 0..9 {
-                    for n in 0..N {
-                        s[n] += w[k][n] * x[k];
+            q += v * L;
+        }
+    }
+
+    /// Output channels `o0 .. o0 + N` at grid positions `q0 .. q0 + V·L`, accumulated in
+    /// registers (`acc[n][v]` is one vector) and written to the stage.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn tile<const L: usize, const N: usize, const V: usize>(
+        &self,
+        o0: usize,
+        q0: usize,
+        packed: &[f32],
+        planes: &[f32],
+        g: &ConvGrid,
+        taps: &[usize; 9],
+        stage: &mut [f32],
+    ) {
+        let mut acc = [[[0.0f32; L]; V]; N];
+        for (n, a) in acc.iter_mut().enumerate() {
+            *a = [[self.bias.at(o0 + n); L]; V];
+        }
+        let channel = g.phases_len();
+        for ci in 0..self.c_in {
+            let base = ci * channel + q0;
+            let w = &packed[ci * 9 * self.c_out + o0..];
+            for (k, &tap) in taps.iter().enumerate() {
+                let src = &planes[base + tap..][..V * L];
+                let mut x = [[0.0f32; L]; V];
+                for (xv, sv) in x.iter_mut().zip(src.chunks_exact(L)) {
+                    xv.copy_from_slice(sv);
+                }
+                let mut wk = [0.0f32; N];
+                wk.copy_from_slice(&w[k * self.c_out..][..N]);
+                for n in 0..N {
+                    for v in 0..V {
+                        for l in 0..L {
+                            acc[n][v][l] += wk[n] * x[v][l];
+                        }
                     }
                 }
-                a.copy_from_slice(&s);
             }
         }
-        if relu {
-            for v in acc.iter_mut() {
-                if *v < 0.0 {
-                    *v = 0.0;
-                }
-            }
-        }
-        for n in 0..N {
-            let dst = &mut out[(o0 + n) * plane_out + r * wo..][..wo];
-            for (d, a) in dst.iter_mut().zip(acc.chunks_exact(N)) {
-                *d = a[n];
+        for (n, a) in acc.iter().enumerate() {
+            let dst = &mut stage[n * g.stage_len() + q0..][..V * L];
+            for (d, av) in dst.chunks_exact_mut(L).zip(a) {
+                d.copy_from_slice(av);
             }
         }
     }
 }
 
-/// The three horizontal taps of one padded input row, each `wo` long: columns
-/// `c, c+1, c+2` of the padded row for stride 1; for stride 2 the row is stored as its
-/// even then its odd columns and the taps are `even[c], odd[c], even[c+1]`.
-#[inline(always)]
-fn taps(p: &[f32], stride: usize, wo: usize) -> [&[f32]; 3] {
-    if stride == 1 {
-        [&p[..wo], &p[1..wo + 1], &p[2..wo + 2]]
-    } else {
-        let (even, odd) = p.split_at(p.len().div_ceil(2));
-        [&even[..wo], &odd[..wo], &even[1..wo + 1]]
+/// Where a 3×3 convolution with padding 1 reads its taps: the input zero-padded to
+/// `(height + 2) × (width + 2)`, split into `stride²` phase planes (phase `(a, b)` holds
+/// padded rows `a, a + s, …` and columns `b, b + s, …`), each `rows × cols`. Output
+/// `(r, c)` is position `q = r · cols + c` of an output grid `ho × cols` (`cols >= wo`;
+/// the extra columns are computed and dropped), and tap `(kr, kc)` of every position is
+/// the same offset from `q` in phase `(kr mod s, kc mod s)`: contiguous runs of positions
+/// read contiguous runs of input, at every stride and across output rows.
+#[derive(Debug, Clone, Copy)]
+pub struct ConvGrid {
+    stride: usize,
+    /// Rows of a phase plane.
+    rows: usize,
+    /// Columns of a phase plane and of the output grid.
+    cols: usize,
+    /// Output rows.
+    out_rows: usize,
+}
+
+impl ConvGrid {
+    /// The grid of a stride-`stride` (1 or 2) convolution on `height × width` inputs.
+    pub fn new(stride: usize, height: usize, width: usize) -> Self {
+        let s = stride.max(1);
+        Self {
+            stride: s,
+            rows: height.saturating_add(2).div_ceil(s),
+            cols: width.saturating_add(2).div_ceil(s),
+            out_rows: if height == 0 { 0 } else { (height - 1) / s + 1 },
+        }
+    }
+
+    /// Values of one input channel's phase planes.
+    pub fn phases_len(&self) -> usize {
+        self.stride
+            .saturating_mul(self.stride)
+            .saturating_mul(self.rows)
+            .saturating_mul(self.cols)
+    }
+
+    /// Positions of the output grid (`ho × cols`).
+    pub fn positions(&self) -> usize {
+        self.out_rows.saturating_mul(self.cols)
+    }
+
+    /// Values of one output channel's stage: the grid and a tile's slack.
+    pub fn stage_len(&self) -> usize {
+        self.positions().saturating_add(MAX_CONV_TILE)
+    }
+
+    /// Offsets of taps `k = 3 kr + kc` from a position, within one channel's phases.
+    fn taps(&self) -> [usize; 9] {
+        let s = self.stride;
+        let plane = self.rows * self.cols;
+        core::array::from_fn(|k| {
+            let (kr, kc) = (k / 3, k % 3);
+            ((kr % s) * s + kc % s) * plane + (kr / s) * self.cols + kc / s
+        })
+    }
+
+    /// Writes the phase planes of `c_in` CHW input planes of `height × width` into
+    /// `planes` (`c_in · phases_len()` values, then the tile slack, which is zeroed):
+    /// every phase row is the copied (stride 1) or de-interleaved (stride 2) input row it
+    /// holds, with zeros only where it holds padding.
+    #[inline(always)]
+    fn fill(&self, input: &[f32], c_in: usize, height: usize, width: usize, planes: &mut [f32]) {
+        let (s, cols) = (self.stride, self.cols);
+        let plane = self.rows * cols;
+        let phases_len = self.phases_len();
+        let (planes, slack) = planes.split_at_mut(c_in * phases_len);
+        slack.fill(0.0);
+        for ci in 0..c_in {
+            let phases = &mut planes[ci * phases_len..][..phases_len];
+            let src_plane = &input[ci * height * width..][..height * width];
+            for a in 0..s {
+                for i in 0..self.rows {
+                    // Phase row i of phases (a, ·) holds padded row y = s·i + a, which is
+                    // input row y - 1 when 1 <= y <= height.
+                    let y = s * i + a;
+                    if y == 0 || y > height {
+                        for b in 0..s {
+                            phases[(a * s + b) * plane + i * cols..][..cols].fill(0.0);
+                        }
+                        continue;
+                    }
+                    let src = &src_plane[(y - 1) * width..][..width];
+                    if s == 1 {
+                        let dst = &mut phases[i * cols..][..cols];
+                        dst[0] = 0.0;
+                        dst[1..=width].copy_from_slice(src);
+                        dst[width + 1..].fill(0.0);
+                    } else {
+                        // Padded column x + 1 of input column x: phase b = (x + 1) mod 2,
+                        // column (x + 1) / 2. So even[j + 1] = src[2j + 1], odd[j] = src[2j].
+                        let (even_at, odd_at) =
+                            (a * 2 * plane + i * cols, (a * 2 + 1) * plane + i * cols);
+                        let (lo, hi) = phases.split_at_mut(odd_at);
+                        let even = &mut lo[even_at..][..cols];
+                        let odd = &mut hi[..cols];
+                        let pairs = width / 2;
+                        even[0] = 0.0;
+                        for ((e, o), p) in even[1..=pairs]
+                            .iter_mut()
+                            .zip(odd[..pairs].iter_mut())
+                            .zip(src.chunks_exact(2))
+                        {
+                            *o = p[0];
+                            *e = p[1];
+                        }
+                        even[pairs + 1..].fill(0.0);
+                        if width % 2 == 1 {
+                            odd[pairs] = src[width - 1];
+                            odd[pairs + 1..].fill(0.0);
+                        } else {
+                            odd[pairs..].fill(0.0);
+                        }
+                    }
+                }
+            }
+        }
     }
 }
 
@@ -855,7 +984,10 @@ mod tests {
         ) -> Result<()>;
         let mut paths: Vec<(&str, Path)> = vec![
             ("portable", |c, p, x, h, w, r, wk, y| {
-                c.forward_with::<CONV_BLOCK>(p, x, h, w, r, wk, y)
+                c.forward_portable(p, x, h, w, r, wk, y)
+            }),
+            ("4 lanes x 2", |c, p, x, h, w, r, wk, y| {
+                c.forward_with::<4, 2>(p, x, h, w, r, wk, y)
             }),
             // What `forward` dispatches to on this host (it packs the weights itself).
             ("dispatched", |c, _, x, h, w, r, _, y| {
@@ -886,6 +1018,15 @@ mod tests {
             (5, 12, 6, 5, 1),
             (4, 8, 9, 7, 1),
             (1, 1, 1, 1, 1),
+            // Grids of several tiles, with remainders of every width (positions 8·10,
+            // 33·35, 17·18, 64·65, …).
+            (4, 8, 64, 64, 2),
+            (8, 12, 32, 32, 1),
+            (3, 9, 33, 17, 2),
+            (16, 16, 8, 8, 1),
+            (12, 16, 16, 16, 2),
+            (2, 5, 1, 40, 1),
+            (2, 6, 40, 1, 2),
         ] {
             let x = pseudo(ci * h * w, 11);
             let wt = pseudo(co * ci * 9, 12);

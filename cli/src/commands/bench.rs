@@ -9,6 +9,9 @@
 //!   over the cached keys and values); for `window` models, and for tract (the ONNX
 //!   contract has no cache), a full re-encode of the `T` frames;
 //! - policy step, and whole-clip prediction (encode plus a rollout of `P` steps);
+//! - onnxruntime on the same graphs and the frames the native runtime encodes, when the
+//!   training venv has it (`models/train/bench_ort.py`, run as a child process);
+//! - with `--layers`, every convolution alone: GFLOP/s and the fraction of the peak;
 //! - native convolution throughput: `2 × MACs` of the CNN over the time of one frame's
 //!   CNN features (`Model::frame_features`, which also repacks the weights, a cost a
 //!   stream pays once — so the figure is a slight underestimate), against this core's
@@ -38,6 +41,10 @@ pub struct Options {
     pub predict: usize,
     /// Timed runs per figure (the median is reported).
     pub repeats: usize,
+    /// Also time every convolution alone.
+    pub layers: bool,
+    /// Also time onnxruntime (through the training venv).
+    pub onnxruntime: bool,
 }
 
 /// Streamed per-frame cost at two clip lengths (causal models only).
@@ -49,6 +56,76 @@ pub struct StreamScaling {
     pub ms_per_frame_at_256: f64,
     /// `ms_per_frame_at_256 / ms_per_frame_at_8`.
     pub ratio: f64,
+}
+
+/// One convolution of the CNN, timed alone (`bench --layers`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct LayerTiming {
+    /// Its index in the CNN.
+    pub index: usize,
+    /// Input channels.
+    pub c_in: usize,
+    /// Output channels.
+    pub c_out: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Side of its square input.
+    pub input: usize,
+    /// Side of its square output.
+    pub output: usize,
+    /// Multiply-adds.
+    pub macs: u64,
+    /// Median ms of one `forward_packed` (repacking excluded: a stream packs once).
+    pub ms: f64,
+    /// `2 · macs / ms`, GFLOP/s.
+    pub gflops: f64,
+    /// `gflops / peak_gflops`.
+    pub fraction_of_peak: f64,
+}
+
+/// Times every convolution of `model` alone on deterministic inputs: median of `repeats`
+/// batches of calls (each batch at least ~0.5 ms), against `peak` GFLOP/s.
+pub fn layer_timings(
+    model: &Model<'_>,
+    repeats: usize,
+    peak: f64,
+) -> Result<Vec<LayerTiming>, sutureformer_core::Error> {
+    let mut out = Vec::new();
+    for index in 0..model.architecture().n_convs() {
+        let (conv, side) = model.conv_layer(index)?;
+        let o = conv.out_size(side);
+        let mut packed = vec![0.0; conv.packed_len()];
+        conv.pack(&mut packed)?;
+        let input: Vec<f32> = (0..conv.c_in() * side * side)
+            .map(|i| ((i * 7919) % 1000) as f32 / 1000.0 - 0.5)
+            .collect();
+        let mut work = vec![0.0; conv.packed_work_len(side, side)];
+        let mut y = vec![0.0; conv.c_out() * o * o];
+        let macs = (o * o * conv.c_in() * conv.c_out() * 9) as u64;
+        // Calls per timed batch: about 0.5 ms at 20 GFLOP/s.
+        let batch = (1e7 / (2.0 * macs as f64)).ceil().max(1.0) as usize;
+        let ms = median_ms(repeats, || {
+            for _ in 0..batch {
+                conv.forward_packed(&packed, &input, side, side, true, &mut work, &mut y)?;
+            }
+            black_box(&mut y);
+            Ok::<(), sutureformer_core::Error>(())
+        })? / batch as f64;
+        let gflops = 2.0 * macs as f64 / (ms * 1e-3) / 1e9;
+        out.push(LayerTiming {
+            index,
+            c_in: conv.c_in(),
+            c_out: conv.c_out(),
+            stride: conv.stride(),
+            input: side,
+            output: o,
+            macs,
+            ms,
+            gflops,
+            fraction_of_peak: gflops / peak,
+        });
+    }
+    Ok(out)
 }
 
 /// What `bench` measured.
@@ -94,6 +171,81 @@ pub struct Report {
     pub conv_fraction_of_peak: f64,
     /// Streamed per-frame scaling with clip length (causal models).
     pub stream: Option<StreamScaling>,
+    /// Every convolution timed alone (`--layers`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub layers: Vec<LayerTiming>,
+    /// onnxruntime on the same bundle, when the training venv has it.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub onnxruntime: Option<OrtTiming>,
+}
+
+/// onnxruntime's timing of the bundle's graphs (`models/train/bench_ort.py`, one thread,
+/// on the frames the native runtime encodes).
+#[derive(Debug, Clone, PartialEq, serde::Deserialize, Serialize)]
+pub struct OrtTiming {
+    /// Its version.
+    pub onnxruntime: String,
+    /// Frames it encoded (the kept frames of `T` under the bundle's stride).
+    pub frames_encoded: usize,
+    /// Median ms per clip.
+    pub ms_per_clip: f64,
+    /// Median ms per policy step.
+    pub ms_per_step: f64,
+}
+
+/// The venv Python and the script that time onnxruntime: `SUTUREFORMER_VENV` (default
+/// `~/.cache/sutureformer/venv`) and `models/train/bench_ort.py` of this source tree.
+fn ort_command() -> Option<(PathBuf, PathBuf)> {
+    let venv = std::env::var_os("SUTUREFORMER_VENV")
+        .map(PathBuf::from)
+        .or_else(|| {
+            std::env::var_os("HOME").map(|h| PathBuf::from(h).join(".cache/sutureformer/venv"))
+        })?;
+    let python = venv.join("bin/python");
+    let script = PathBuf::from(env!("CARGO_MANIFEST_DIR")).join("../models/train/bench_ort.py");
+    (python.is_file() && script.is_file()).then_some((python, script))
+}
+
+/// Runs `bench_ort.py` on `dir`; `None` (with the reason on stderr) when it cannot.
+fn time_onnxruntime(dir: &std::path::Path, frames: usize, repeats: usize) -> Option<OrtTiming> {
+    let Some((python, script)) = ort_command() else {
+        eprintln!(
+            "bench: no training venv, so no onnxruntime column (models/train/setup-venv.sh, then ~/.cache/sutureformer/venv/bin/python models/train/bench_ort.py --model DIR)"
+        );
+        return None;
+    };
+    let out = std::process::Command::new(&python)
+        .arg(&script)
+        .arg("--model")
+        .arg(dir)
+        .args([
+            "--frames",
+            &frames.to_string(),
+            "--repeats",
+            &repeats.to_string(),
+        ])
+        .output();
+    match out {
+        Ok(o) if o.status.success() => match serde_json::from_slice(&o.stdout) {
+            Ok(t) => Some(t),
+            Err(e) => {
+                eprintln!("bench: {}: unreadable output: {e}", script.display());
+                None
+            }
+        },
+        Ok(o) => {
+            eprintln!(
+                "bench: {} failed: {}",
+                script.display(),
+                String::from_utf8_lossy(&o.stderr).trim()
+            );
+            None
+        }
+        Err(e) => {
+            eprintln!("bench: {}: {e}", python.display());
+            None
+        }
+    }
 }
 
 /// Median wall time in ms of `repeats` runs of `f`, after warming up (caches, page
@@ -301,6 +453,11 @@ pub fn measure(bundle: &Bundle, options: Options) -> Result<Report, BundleError>
     .map_err(core_err)?;
     let conv_gflops = 2.0 * model.conv_macs() as f64 / (cnn * 1e-3) / 1e9;
     let peak = peak_gflops();
+    let layers = if options.layers {
+        layer_timings(&model, n, peak).map_err(core_err)?
+    } else {
+        Vec::new()
+    };
     Ok(Report {
         model: bundle.manifest().name.clone(),
         guidance: bundle.guidance().to_string(),
@@ -322,6 +479,12 @@ pub fn measure(bundle: &Bundle, options: Options) -> Result<Report, BundleError>
         peak_gflops: peak,
         conv_fraction_of_peak: conv_gflops / peak,
         stream,
+        layers,
+        onnxruntime: if options.onnxruntime {
+            time_onnxruntime(bundle.dir(), t, n)
+        } else {
+            None
+        },
     })
 }
 
@@ -357,6 +520,19 @@ impl Report {
         ] {
             out.push_str(&format!("| {name} | {a:.3} | {b:.3} | {:.2} |\n", b / a));
         }
+        if let Some(o) = &self.onnxruntime {
+            out.push_str(&format!(
+                "| encode clip, onnxruntime {} ({} frames encoded) | {:.3} | {:.3} | {:.2} (onnxruntime / native) |\n| policy step, onnxruntime | {:.3} | {:.3} | {:.2} |\n",
+                o.onnxruntime,
+                o.frames_encoded,
+                self.native_ms_per_clip,
+                o.ms_per_clip,
+                o.ms_per_clip / self.native_ms_per_clip,
+                self.native_ms_per_step,
+                o.ms_per_step,
+                o.ms_per_step / self.native_ms_per_step
+            ));
+        }
         out.push_str(&format!(
             "\nnative CNN: {:.3} ms per frame, {:.1} GFLOP/s = {:.0} % of the measured mul+add peak {:.1} GFLOP/s\n",
             self.native_cnn_ms_per_frame,
@@ -369,6 +545,26 @@ impl Report {
                 "streamed frame: {:.3} ms at T = 8, {:.3} ms at T = 256 (x{:.2})\n",
                 s.ms_per_frame_at_8, s.ms_per_frame_at_256, s.ratio
             ));
+        }
+        if !self.layers.is_empty() {
+            out.push_str(
+                "\n| conv | c_in → c_out | stride | input → output | MMAC | µs | GFLOP/s | % of peak |\n|---:|---|---:|---|---:|---:|---:|---:|\n",
+            );
+            for l in &self.layers {
+                out.push_str(&format!(
+                    "| {} | {} → {} | {} | {}² → {}² | {:.3} | {:.1} | {:.1} | {:.0} |\n",
+                    l.index,
+                    l.c_in,
+                    l.c_out,
+                    l.stride,
+                    l.input,
+                    l.output,
+                    l.macs as f64 / 1e6,
+                    l.ms * 1e3,
+                    l.gflops,
+                    100.0 * l.fraction_of_peak
+                ));
+            }
         }
         out
     }
@@ -401,6 +597,13 @@ pub struct Args {
     /// Output format.
     #[arg(long, value_enum, default_value_t = BenchFormat::Table)]
     pub format: BenchFormat,
+    /// Also time every convolution alone and print a per-layer table.
+    #[arg(long)]
+    pub layers: bool,
+    /// Skip onnxruntime (timed by default when the training venv,
+    /// ~/.cache/sutureformer/venv or $SUTUREFORMER_VENV, exists).
+    #[arg(long)]
+    pub no_onnxruntime: bool,
 }
 
 /// Opens the bundle, measures and prints the report.
@@ -412,6 +615,8 @@ pub fn run(args: &Args) -> Result<(), Error> {
             frames: args.frames,
             predict: args.predict,
             repeats: args.repeats,
+            layers: args.layers,
+            onnxruntime: !args.no_onnxruntime,
         },
     )?;
     match args.format {

@@ -85,10 +85,19 @@ fn take<'b>(
 }
 
 fn check_finite(what: &'static str, v: &[f32]) -> Result<()> {
-    match v.iter().position(|x| !x.is_finite()) {
-        Some(index) => Err(Error::NonFinite { what, index }),
-        None => Ok(()),
+    // Blocks of 64 without an early exit inside (the compiler vectorises the bit test: a
+    // value is finite when its exponent bits are not all ones); the first bad block is
+    // then searched for the index.
+    const BLOCK: usize = 64;
+    let finite =
+        |b: &[f32]| b.iter().fold(0u32, |m, x| m.max(x.to_bits() & 0x7fff_ffff)) < 0x7f80_0000;
+    for (k, b) in v.chunks(BLOCK).enumerate() {
+        if !finite(b) {
+            let index = k * BLOCK + b.iter().position(|x| !x.is_finite()).unwrap_or(0);
+            return Err(Error::NonFinite { what, index });
+        }
     }
+    Ok(())
 }
 
 fn check_stride(stride: usize, offset: usize) -> Result<()> {
@@ -437,6 +446,20 @@ impl<'a> Model<'a> {
     /// Values of one observed frame, `4 S²`.
     pub fn frame_len(&self) -> usize {
         4 * self.crop * self.crop
+    }
+
+    /// Convolution `i` of the CNN (`0 .. n_convs`) with the side of its square input, as
+    /// the encoder runs it (for per-layer benchmarks and reports).
+    pub fn conv_layer(&self, i: usize) -> Result<(Conv3x3<'a>, usize)> {
+        if i >= self.arch.n_convs() {
+            return Err(Error::Unsupported {
+                what: "convolution index past the CNN",
+            });
+        }
+        let side = self.arch.cnn_strides.as_slice()[..i]
+            .iter()
+            .fold(self.crop, |h, &s| (h - 1) / s + 1);
+        Ok((self.conv(i)?, side))
     }
 
     /// Multiply-accumulates of the convolutions of one frame.
@@ -952,5 +975,35 @@ impl Policy for Runtime<'_, '_, '_> {
         step_ratio: f32,
     ) -> Result<PolicyOutput> {
         self.model.step(z_ctx, pos, goal, step_ratio, self.scratch)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn check_finite_finds_the_first_bad_value_at_any_index() {
+        let mut v = [1.0f32; 200];
+        v[7] = f32::MAX;
+        v[8] = -f32::MAX;
+        v[9] = f32::MIN_POSITIVE / 2.0; // subnormal
+        assert!(check_finite("v", &v).is_ok());
+        assert!(check_finite("v", &[]).is_ok());
+        for bad in [f32::NAN, f32::INFINITY, f32::NEG_INFINITY, -f32::NAN] {
+            for at in [0, 63, 64, 65, 130, 199] {
+                let mut w = v;
+                w[at] = bad;
+                if at < 199 {
+                    w[199] = f32::NAN; // a later bad value does not hide the first
+                }
+                match check_finite("v", &w) {
+                    Err(Error::NonFinite { what, index }) => {
+                        assert_eq!((what, index), ("v", at), "{bad} at {at}")
+                    }
+                    other => panic!("{bad} at {at}: {other:?}"),
+                }
+            }
+        }
     }
 }

@@ -55,6 +55,31 @@ pub struct Report {
     pub push: [u64; FRAMES],
     /// Instructions of the rollout.
     pub rollout: u64,
+    /// Each convolution timed alone on its own input size (`forward_packed`, weights
+    /// packed beforehand, as a stream does): the first [`Report::n_convs`] entries.
+    pub layers: [Layer; MAX_CONVS],
+    /// Convolutions of the CNN.
+    pub n_convs: usize,
+}
+
+/// The most convolutions a benched CNN may have.
+pub const MAX_CONVS: usize = 8;
+
+/// One convolution's instruction count.
+#[derive(Clone, Copy, Default)]
+pub struct Layer {
+    /// Input channels.
+    pub c_in: usize,
+    /// Output channels.
+    pub c_out: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Side of its square input.
+    pub input: usize,
+    /// Multiply-adds.
+    pub macs: u64,
+    /// Instructions of one call.
+    pub instructions: u64,
 }
 
 /// A deterministic frame `t` in `[0, 1]` (its content does not change the work done).
@@ -109,6 +134,8 @@ pub fn bench(work: &mut [f32], clock: &mut dyn FnMut() -> u64) -> Result<Report,
         step,
         push: [0; FRAMES],
         rollout: 0,
+        layers: [Layer::default(); MAX_CONVS],
+        n_convs: 0,
     };
     let mut stream = Stream::new(&model, FRAMES, memory).map_err(core("opening the stream"))?;
     for (t, &c) in coords.iter().enumerate() {
@@ -139,5 +166,36 @@ pub fn bench(work: &mut [f32], clock: &mut dyn FnMut() -> u64) -> Result<Report,
     )
     .map_err(core("rollout"))?;
     report.rollout = clock() - start;
+    // The convolutions one by one, in the stream's memory (no longer needed) with the
+    // last synthetic frame as the input (each layer reads its first c_in · side² values).
+    let n = model.architecture().n_convs().min(MAX_CONVS);
+    for i in 0..n {
+        let (conv, side) = model.conv_layer(i).map_err(core("convolution layer"))?;
+        let o = conv.out_size(side);
+        let (packed, rest) = memory.split_at_mut(conv.packed_len());
+        let (cw, rest) = rest.split_at_mut(conv.packed_work_len(side, side));
+        let out_len = conv.c_out() * o * o;
+        if rest.len() < out_len {
+            return Err(Error::WorkTooSmall {
+                bundle: "bench",
+                needed: conv.packed_len() + cw.len() + out_len,
+                available: packed.len() + cw.len() + rest.len(),
+            });
+        }
+        conv.pack(packed).map_err(core("packing a convolution"))?;
+        let input = &frame[..conv.c_in() * side * side];
+        let start = clock();
+        conv.forward_packed(packed, input, side, side, true, cw, &mut rest[..out_len])
+            .map_err(core("convolution layer"))?;
+        report.layers[i] = Layer {
+            c_in: conv.c_in(),
+            c_out: conv.c_out(),
+            stride: conv.stride(),
+            input: side,
+            macs: (o * o * conv.c_in() * conv.c_out() * 9) as u64,
+            instructions: clock() - start,
+        };
+    }
+    report.n_convs = n;
     Ok(report)
 }

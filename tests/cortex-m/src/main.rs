@@ -195,6 +195,23 @@ fn report_bench(r: &bench::Report, stack: usize) {
         n,
         r.push[n - 1] + r.rollout
     );
+    let mut conv_total = 0;
+    for (i, l) in r.layers[..r.n_convs].iter().enumerate() {
+        conv_total += l.instructions;
+        hprintln!(
+            "# bench: conv {}: {} -> {} channels, stride {}, input {}x{}: {} MAC, {} instructions ({:.2} per MAC)",
+            i,
+            l.c_in,
+            l.c_out,
+            l.stride,
+            l.input,
+            l.input,
+            l.macs,
+            l.instructions,
+            l.instructions as f64 / l.macs as f64
+        );
+    }
+    hprintln!("# bench: convolutions alone {} instructions", conv_total);
 }
 
 #[entry]
