@@ -365,8 +365,8 @@ impl<'a> Conv3x3<'a> {
     /// summing its bias, then input channels in order, then the 9 taps row-major, with
     /// separate multiplies and adds (no FMA). Under `std` on x86-64 the same code is also
     /// compiled for AVX2 (4 channels × up to 2 vectors of 8) and AVX-512F (4 × up to 4
-    /// vectors of 16) and chosen at run time; elsewhere tiles are 4 channels × 4 lanes (two vectors of SIMD128 on wasm32
-    /// built with `simd128`). The tile shapes change only which elements are computed
+    /// vectors of 16) and chosen at run time; elsewhere tiles are 4 channels × 4 lanes (up
+    /// to four vectors of SIMD128 on wasm32 built with `simd128`). The tile shapes change only which elements are computed
     /// together, never an element's order, so every path gives the same bits (the golden
     /// hash tests compare them across targets).
     pub fn forward(
@@ -420,7 +420,8 @@ impl<'a> Conv3x3<'a> {
     }
 
     /// [`forward`](Self::forward) with 4-lane tiles: SIMD128 on wasm32 built with
-    /// `simd128` (two vectors a tile), scalar registers elsewhere (one).
+    /// `simd128` (up to four vectors a tile: 1.9 ms a frame of the browser bench under
+    /// Node with two, 1.0 with four), scalar registers elsewhere (one).
     #[allow(clippy::too_many_arguments)]
     fn forward_portable(
         &self,
@@ -433,7 +434,7 @@ impl<'a> Conv3x3<'a> {
         out: &mut [f32],
     ) -> Result<()> {
         #[cfg(target_arch = "wasm32")]
-        return self.forward_with::<4, 2>(packed, input, height, width, relu, work, out);
+        return self.forward_with::<4, 4>(packed, input, height, width, relu, work, out);
         #[cfg(not(target_arch = "wasm32"))]
         return self.forward_with::<4, 1>(packed, input, height, width, relu, work, out);
     }
@@ -986,8 +987,8 @@ mod tests {
             ("portable", |c, p, x, h, w, r, wk, y| {
                 c.forward_portable(p, x, h, w, r, wk, y)
             }),
-            ("4 lanes x 2", |c, p, x, h, w, r, wk, y| {
-                c.forward_with::<4, 2>(p, x, h, w, r, wk, y)
+            ("4 lanes x 4 (wasm32)", |c, p, x, h, w, r, wk, y| {
+                c.forward_with::<4, 4>(p, x, h, w, r, wk, y)
             }),
             // What `forward` dispatches to on this host (it packs the weights itself).
             ("dispatched", |c, _, x, h, w, r, _, y| {
