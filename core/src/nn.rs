@@ -37,6 +37,11 @@ pub const NORM_EPS: f32 = 1e-5;
 const CONV_CHANNELS: usize = 4;
 /// The most output positions one convolution tile covers (AVX-512: 4 vectors of 16).
 const MAX_CONV_TILE: usize = 64;
+/// The widest block of output channels [`Conv3x3::forward_channels`] computes at once.
+const CHANNEL_BLOCK_MAX: usize = 16;
+/// Grid positions a convolution computes before copying them out (its stage holds this
+/// many per output channel of a tile, about 16 KB for 4 channels).
+pub const STAGE_POSITIONS: usize = 1024;
 
 /// A borrowed row-major tensor of little-endian `f32` values (zero-copy view of weight
 /// bytes; any alignment).
@@ -330,9 +335,25 @@ impl<'a> Conv3x3<'a> {
     /// grid of one block of output channels.
     pub fn packed_work_len_for(c_in: usize, stride: usize, height: usize, width: usize) -> usize {
         let g = ConvGrid::new(stride.clamp(1, 2), height, width);
-        c_in.saturating_mul(g.phases_len())
+        let tiles = c_in
+            .saturating_mul(g.phases_len())
             .saturating_add(MAX_CONV_TILE)
-            .saturating_add(CONV_CHANNELS.saturating_mul(g.stage_len()))
+            .saturating_add(CONV_CHANNELS.saturating_mul(g.stage_len()));
+        // forward_channels: the padded planes and one block's accumulators of a row.
+        let wo = if width == 0 {
+            0
+        } else {
+            (width - 1) / stride.max(1) + 1
+        };
+        let channels = c_in
+            .saturating_mul(height.saturating_add(2))
+            .saturating_mul(width.saturating_add(2))
+            .saturating_add(CHANNEL_BLOCK_MAX.saturating_mul(wo));
+        if cfg!(target_arch = "arm") {
+            channels
+        } else {
+            tiles.max(channels)
+        }
     }
 
     /// Writes the weights with output channels innermost, `packed[(ci · 9 + k) · c_out + o]
@@ -435,7 +456,9 @@ impl<'a> Conv3x3<'a> {
     ) -> Result<()> {
         #[cfg(target_arch = "wasm32")]
         return self.forward_with::<4, 4>(packed, input, height, width, relu, work, out);
-        #[cfg(not(target_arch = "wasm32"))]
+        #[cfg(target_arch = "arm")]
+        return self.forward_channels::<8>(packed, input, height, width, relu, work, out);
+        #[cfg(not(any(target_arch = "wasm32", target_arch = "arm")))]
         return self.forward_with::<4, 1>(packed, input, height, width, relu, work, out);
     }
 
@@ -479,6 +502,7 @@ impl<'a> Conv3x3<'a> {
     /// vectors of `L` lanes of positions; inlined into each target-specific wrapper.
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
+    #[cfg_attr(target_arch = "arm", allow(dead_code))]
     fn forward_with<const L: usize, const V: usize>(
         &self,
         packed: &[f32],
@@ -516,68 +540,251 @@ impl<'a> Conv3x3<'a> {
         let planes = &*planes;
         let stage = &mut stage[..CONV_CHANNELS * g.stage_len()];
         let taps = g.taps();
+        // Output rows in chunks of about STAGE_POSITIONS grid positions: the stage holds one
+        // chunk of one channel block, then its outputs are copied out.
+        let chunk = g.chunk_rows();
         let mut o = 0;
         while o < self.c_out {
             let nc = if o + CONV_CHANNELS <= self.c_out {
-                self.tiles::<L, CONV_CHANNELS, V>(o, packed, planes, &g, &taps, stage);
                 CONV_CHANNELS
             } else {
-                self.tiles::<L, 1, V>(o, packed, planes, &g, &taps, stage);
                 1
             };
-            // The grid's rows hold `g.cols >= wo` positions; the first `wo` are outputs.
-            for c in 0..nc {
-                let grid = &stage[c * g.stage_len()..][..ho * g.cols];
-                let dst = &mut out[(o + c) * plane_out..][..plane_out];
-                for (d, s) in dst.chunks_exact_mut(wo).zip(grid.chunks_exact(g.cols)) {
-                    for (d, &v) in d.iter_mut().zip(&s[..wo]) {
-                        *d = if relu && v < 0.0 { 0.0 } else { v };
+            let mut r0 = 0;
+            while r0 < ho {
+                let rows = chunk.min(ho - r0);
+                let (q0, n) = (r0 * g.cols, rows * g.cols);
+                if nc == CONV_CHANNELS {
+                    self.tiles::<L, CONV_CHANNELS, V>(o, q0, n, packed, planes, &g, &taps, stage);
+                } else {
+                    self.tiles::<L, 1, V>(o, q0, n, packed, planes, &g, &taps, stage);
+                }
+                // The grid's rows hold `g.cols >= wo` positions; the first `wo` are outputs.
+                for c in 0..nc {
+                    let grid = &stage[c * g.stage_len()..][..n];
+                    let dst = &mut out[(o + c) * plane_out + r0 * wo..][..rows * wo];
+                    for (d, s) in dst.chunks_exact_mut(wo).zip(grid.chunks_exact(g.cols)) {
+                        for (d, &v) in d.iter_mut().zip(&s[..wo]) {
+                            *d = if relu && v < 0.0 { 0.0 } else { v };
+                        }
                     }
                 }
+                r0 += rows;
             }
             o += nc;
         }
         Ok(())
     }
 
-    /// Every grid position of output channels `o0 .. o0 + N`, in as few tiles of at most
-    /// `V` vectors as cover them, balanced (5 vectors at `V = 4`: tiles of 3 and 2, not 4
+    /// The convolution vectorised over output channels instead (the kernel before
+    /// [`ConvGrid`]): per output row, blocks of `BLOCK` output channels (then of 16, 8, 4
+    /// and one) accumulate every column in turn, with the same order per element. The
+    /// Cortex-M7 runs it: on its scalar FPU it executes 13 % fewer instructions than the
+    /// position tiles (QEMU: 6.30 M against 7.23 M for the kf6 student's convolutions),
+    /// whose bounds and stage overheads cost more there than the vector lanes gain.
+    #[allow(clippy::too_many_arguments)]
+    #[cfg_attr(not(any(target_arch = "arm", test)), allow(dead_code))]
+    fn forward_channels<const BLOCK: usize>(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        check_eq(
+            "convolution input (c_in * height * width)",
+            self.c_in.saturating_mul(height).saturating_mul(width),
+            input.len(),
+        )?;
+        let (ho, wo) = (self.out_size(height), self.out_size(width));
+        let plane_out = ho * wo;
+        check_room(
+            "convolution output",
+            self.c_out.saturating_mul(plane_out),
+            out.len(),
+        )?;
+        check_room(
+            "convolution work",
+            self.packed_work_len(height, width),
+            work.len(),
+        )?;
+        if plane_out == 0 {
+            return Ok(());
+        }
+        let pw = width + 2;
+        let packed = &packed[..self.packed_len()];
+        // Every input plane once, zero-padded to (height + 2) × (width + 2); for stride 2
+        // each padded row is stored as its even then its odd columns, so that every tap
+        // of every output row reads a contiguous run.
+        let ph = height + 2;
+        let (planes, acc) = work.split_at_mut(self.c_in * ph * pw);
+        let acc = &mut acc[..CHANNEL_BLOCK_MAX * wo];
+        let plane_in = height * width;
+        for ci in 0..self.c_in {
+            for ir in 0..ph {
+                let dst = &mut planes[(ci * ph + ir) * pw..][..pw];
+                dst.fill(0.0);
+                if ir == 0 || ir > height {
+                    continue;
+                }
+                let src = &input[ci * plane_in + (ir - 1) * width..][..width];
+                if self.stride == 1 {
+                    dst[1..=width].copy_from_slice(src);
+                } else {
+                    // Padded column j holds src[j - 1] (zero at 0 and width + 1):
+                    // even[i] = src[2i - 1] for i >= 1, odd[i] = src[2i].
+                    let (even, odd) = dst.split_at_mut(pw.div_ceil(2));
+                    for (e, v) in even[1..].iter_mut().zip(src[1..].iter().step_by(2)) {
+                        *e = *v;
+                    }
+                    for (o, v) in odd.iter_mut().zip(src.iter().step_by(2)) {
+                        *o = *v;
+                    }
+                }
+            }
+        }
+        let planes = &*planes;
+        for r in 0..ho {
+            let mut o = 0;
+            while o + BLOCK <= self.c_out {
+                self.channel_block::<BLOCK>(
+                    o, r, wo, packed, planes, ph, acc, relu, plane_out, out,
+                );
+                o += BLOCK;
+            }
+            while o + 16 <= self.c_out {
+                self.channel_block::<16>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
+                o += 16;
+            }
+            while o + 8 <= self.c_out {
+                self.channel_block::<8>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
+                o += 8;
+            }
+            while o + 4 <= self.c_out {
+                self.channel_block::<4>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
+                o += 4;
+            }
+            while o < self.c_out {
+                self.channel_block::<1>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
+                o += 1;
+            }
+        }
+        Ok(())
+    }
+
+    /// Output row `r` of output channels `o0 .. o0 + N` ([`Self::forward_channels`]).
+    /// Accumulators are interleaved, `acc[c * N + n]`, so the `N` channels of one column
+    /// form one vector.
+    #[allow(clippy::too_many_arguments)]
+    #[inline(always)]
+    fn channel_block<const N: usize>(
+        &self,
+        o0: usize,
+        r: usize,
+        wo: usize,
+        packed: &[f32],
+        planes: &[f32],
+        ph: usize,
+        acc: &mut [f32],
+        relu: bool,
+        plane_out: usize,
+        out: &mut [f32],
+    ) {
+        let pw = planes.len() / (ph * self.c_in);
+        let acc = &mut acc[..N * wo];
+        let mut b = [0.0f32; N];
+        for (n, bn) in b.iter_mut().enumerate() {
+            *bn = self.bias.at(o0 + n);
+        }
+        for col in acc.chunks_exact_mut(N) {
+            col.copy_from_slice(&b);
+        }
+        for ci in 0..self.c_in {
+            // w[k][n]: tap k (row-major over the 3×3 window) of output channel o0 + n.
+            let mut w = [[0.0f32; N]; 9];
+            for (k, wk) in w.iter_mut().enumerate() {
+                wk.copy_from_slice(&packed[(ci * 9 + k) * self.c_out + o0..][..N]);
+            }
+            let row = |kr: usize| &planes[(ci * ph + self.stride * r + kr) * pw..][..pw];
+            let (r0, r1, r2) = (row(0), row(1), row(2));
+            let [t0, t1, t2] = row_taps(r0, self.stride, wo);
+            let [t3, t4, t5] = row_taps(r1, self.stride, wo);
+            let [t6, t7, t8] = row_taps(r2, self.stride, wo);
+            for (c, a) in acc.chunks_exact_mut(N).enumerate() {
+                let x = [
+                    t0[c], t1[c], t2[c], t3[c], t4[c], t5[c], t6[c], t7[c], t8[c],
+                ];
+                let mut s = [0.0f32; N];
+                s.copy_from_slice(a);
+                for k in 0..9 {
+                    for n in 0..N {
+                        s[n] += w[k][n] * x[k];
+                    }
+                }
+                a.copy_from_slice(&s);
+            }
+        }
+        if relu {
+            for v in acc.iter_mut() {
+                if *v < 0.0 {
+                    *v = 0.0;
+                }
+            }
+        }
+        for n in 0..N {
+            let dst = &mut out[(o0 + n) * plane_out + r * wo..][..wo];
+            for (d, a) in dst.iter_mut().zip(acc.chunks_exact(N)) {
+                *d = a[n];
+            }
+        }
+    }
+
+    /// Grid positions `q0 .. q0 + positions` of output channels `o0 .. o0 + N` (written to
+    /// the stage from its start), in as few tiles of at most `V` vectors as cover them,
+    /// balanced (5 vectors at `V = 4`: tiles of 3 and 2, not 4
     /// and 1, whose lone vector would pay a tile's overhead for `L` positions).
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
+    #[cfg_attr(target_arch = "arm", allow(dead_code))]
     fn tiles<const L: usize, const N: usize, const V: usize>(
         &self,
         o0: usize,
+        q0: usize,
+        positions: usize,
         packed: &[f32],
         planes: &[f32],
         g: &ConvGrid,
         taps: &[usize; 9],
         stage: &mut [f32],
     ) {
-        let vectors = g.positions().div_ceil(L);
+        let vectors = positions.div_ceil(L);
         let n = vectors.div_ceil(V);
         let (base, extra) = (vectors / n, vectors % n);
         let mut q = 0;
         for t in 0..n {
             let v = base + usize::from(t < extra);
+            let at = (o0, q0 + q, q);
             match v {
-                1 => self.tile::<L, N, 1>(o0, q, packed, planes, g, taps, stage),
-                2 if V >= 2 => self.tile::<L, N, 2>(o0, q, packed, planes, g, taps, stage),
-                3 if V >= 3 => self.tile::<L, N, 3>(o0, q, packed, planes, g, taps, stage),
-                _ => self.tile::<L, N, V>(o0, q, packed, planes, g, taps, stage),
+                1 => self.tile::<L, N, 1>(at, packed, planes, g, taps, stage),
+                2 if V >= 2 => self.tile::<L, N, 2>(at, packed, planes, g, taps, stage),
+                3 if V >= 3 => self.tile::<L, N, 3>(at, packed, planes, g, taps, stage),
+                _ => self.tile::<L, N, V>(at, packed, planes, g, taps, stage),
             }
             q += v * L;
         }
     }
 
     /// Output channels `o0 .. o0 + N` at grid positions `q0 .. q0 + V·L`, accumulated in
-    /// registers (`acc[n][v]` is one vector) and written to the stage.
+    /// registers (`acc[n][v]` is one vector) and written to the stage at `at`.
     #[allow(clippy::too_many_arguments)]
     #[inline(always)]
+    #[cfg_attr(target_arch = "arm", allow(dead_code))]
     fn tile<const L: usize, const N: usize, const V: usize>(
         &self,
-        o0: usize,
-        q0: usize,
+        (o0, q0, at): (usize, usize, usize),
         packed: &[f32],
         planes: &[f32],
         g: &ConvGrid,
@@ -610,11 +817,26 @@ impl<'a> Conv3x3<'a> {
             }
         }
         for (n, a) in acc.iter().enumerate() {
-            let dst = &mut stage[n * g.stage_len() + q0..][..V * L];
+            let dst = &mut stage[n * g.stage_len() + at..][..V * L];
             for (d, av) in dst.chunks_exact_mut(L).zip(a) {
                 d.copy_from_slice(av);
             }
         }
+    }
+}
+
+/// The three horizontal taps of one padded input row of [`Conv3x3::forward_channels`],
+/// each `wo` long: columns
+/// `c, c+1, c+2` of the padded row for stride 1; for stride 2 the row is stored as its
+/// even then its odd columns and the taps are `even[c], odd[c], even[c+1]`.
+#[inline(always)]
+#[cfg_attr(not(any(target_arch = "arm", test)), allow(dead_code))]
+fn row_taps(p: &[f32], stride: usize, wo: usize) -> [&[f32]; 3] {
+    if stride == 1 {
+        [&p[..wo], &p[1..wo + 1], &p[2..wo + 2]]
+    } else {
+        let (even, odd) = p.split_at(p.len().div_ceil(2));
+        [&even[..wo], &odd[..wo], &even[1..wo + 1]]
     }
 }
 
@@ -661,9 +883,17 @@ impl ConvGrid {
         self.out_rows.saturating_mul(self.cols)
     }
 
-    /// Values of one output channel's stage: the grid and a tile's slack.
+    /// Output rows of one chunk: about [`STAGE_POSITIONS`] grid positions, at least one row.
+    pub fn chunk_rows(&self) -> usize {
+        (STAGE_POSITIONS / self.cols.max(1)).max(1)
+    }
+
+    /// Values of one output channel's stage: a chunk of rows and a tile's slack.
     pub fn stage_len(&self) -> usize {
-        self.positions().saturating_add(MAX_CONV_TILE)
+        self.chunk_rows()
+            .min(self.out_rows)
+            .saturating_mul(self.cols)
+            .saturating_add(MAX_CONV_TILE)
     }
 
     /// Offsets of taps `k = 3 kr + kc` from a position, within one channel's phases.
@@ -990,6 +1220,9 @@ mod tests {
             ("4 lanes x 4 (wasm32)", |c, p, x, h, w, r, wk, y| {
                 c.forward_with::<4, 4>(p, x, h, w, r, wk, y)
             }),
+            ("channel blocks (Cortex-M)", |c, p, x, h, w, r, wk, y| {
+                c.forward_channels::<8>(p, x, h, w, r, wk, y)
+            }),
             // What `forward` dispatches to on this host (it packs the weights itself).
             ("dispatched", |c, _, x, h, w, r, _, y| {
                 let mut work = vec![0.0; c.work_len(h, w)];
@@ -1028,6 +1261,8 @@ mod tests {
             (12, 16, 16, 16, 2),
             (2, 5, 1, 40, 1),
             (2, 6, 40, 1, 2),
+            // A row wider than a stage chunk (one row a chunk).
+            (1, 4, 3, 1100, 1),
         ] {
             let x = pseudo(ci * h * w, 11);
             let wt = pseudo(co * ci * 9, 12);

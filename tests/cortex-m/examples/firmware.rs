@@ -70,7 +70,7 @@ const CROP: usize = 128;
 use sutureformer_golden::firmware::{self as clip, HEIGHT, MAX_T, N_PRED, WIDTH};
 
 /// Buffer sizes for this model (start-up checks them against the model's own numbers).
-const MEMORY_LEN: usize = 124_000;
+const MEMORY_LEN: usize = 110_000;
 const FRAME_LEN: usize = 4 * CROP * CROP;
 const STEP_LEN: usize = 1_024;
 
