@@ -440,6 +440,35 @@ impl<'a> Conv3x3<'a> {
         self.forward_portable(packed, input, height, width, relu, work, out)
     }
 
+    /// Checks the buffer lengths of a convolution of `height × width` inputs; returns
+    /// the output size `(ho, wo)`.
+    fn check_lengths(
+        &self,
+        input: usize,
+        height: usize,
+        width: usize,
+        work: usize,
+        out: usize,
+    ) -> Result<(usize, usize)> {
+        check_eq(
+            "convolution input (c_in * height * width)",
+            self.c_in.saturating_mul(height).saturating_mul(width),
+            input,
+        )?;
+        let (ho, wo) = (self.out_size(height), self.out_size(width));
+        check_room(
+            "convolution output",
+            self.c_out.saturating_mul(ho).saturating_mul(wo),
+            out,
+        )?;
+        check_room(
+            "convolution work",
+            self.packed_work_len(height, width),
+            work,
+        )?;
+        Ok((ho, wo))
+    }
+
     /// [`forward`](Self::forward) with 4-lane tiles: SIMD128 on wasm32 built with
     /// `simd128` (up to four vectors a tile: 1.9 ms a frame of the browser bench under
     /// Node with two, 1.0 with four), scalar registers elsewhere (one).
@@ -513,23 +542,8 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
-        check_eq(
-            "convolution input (c_in * height * width)",
-            self.c_in.saturating_mul(height).saturating_mul(width),
-            input.len(),
-        )?;
-        let (ho, wo) = (self.out_size(height), self.out_size(width));
+        let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
         let plane_out = ho * wo;
-        check_room(
-            "convolution output",
-            self.c_out.saturating_mul(plane_out),
-            out.len(),
-        )?;
-        check_room(
-            "convolution work",
-            self.packed_work_len(height, width),
-            work.len(),
-        )?;
         if plane_out == 0 {
             return Ok(());
         }
@@ -594,23 +608,8 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
-        check_eq(
-            "convolution input (c_in * height * width)",
-            self.c_in.saturating_mul(height).saturating_mul(width),
-            input.len(),
-        )?;
-        let (ho, wo) = (self.out_size(height), self.out_size(width));
+        let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
         let plane_out = ho * wo;
-        check_room(
-            "convolution output",
-            self.c_out.saturating_mul(plane_out),
-            out.len(),
-        )?;
-        check_room(
-            "convolution work",
-            self.packed_work_len(height, width),
-            work.len(),
-        )?;
         if plane_out == 0 {
             return Ok(());
         }

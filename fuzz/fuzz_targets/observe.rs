@@ -16,7 +16,7 @@ use sutureformer_core::observe::{
     GuidanceMode, MAX_CROP, Track, crop_rgb, guidance, guidance_u8, observation, observation_u8,
     window_to_chw,
 };
-use sutureformer_fuzz::Input;
+use sutureformer_fuzz::{Input, ObserveCase};
 
 const MAX_FRAME_BYTES: u64 = 4 << 20;
 
@@ -41,26 +41,15 @@ fn pattern() -> &'static [u8] {
 
 fuzz_target!(|data: &[u8]| {
     let mut r = Input::new(data);
-    let (w, h) = (r.u32(), r.u32());
-    let crop = r.u32() as usize;
-    let (cx, cy) = (r.i64(), r.i64());
-    let t = usize::from(r.u16());
-    let mode = if r.u8() & 1 == 0 {
-        GuidanceMode::Window
-    } else {
+    let case = ObserveCase::read(&mut r);
+    let ((w, h), crop, (cx, cy), t, short) =
+        (case.size, case.crop, case.centre, case.t, case.short);
+    let mode = if case.causal {
         GuidanceMode::Causal
+    } else {
+        GuidanceMode::Window
     };
-    let short = usize::from(r.u8());
-    let n = usize::from(r.u8() % 64);
-    let mut points = Vec::with_capacity(n);
-    let mut conf = Vec::with_capacity(n);
-    for _ in 0..n {
-        points.push((r.i64(), r.i64()));
-        conf.push(r.f32());
-    }
-    if r.u8() & 1 == 1 {
-        conf.pop(); // a length mismatch
-    }
+    let (points, conf) = (case.points, case.confidence);
     let track = Track {
         points: &points,
         confidence: &conf,

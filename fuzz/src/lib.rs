@@ -160,3 +160,59 @@ mod tests {
         assert_eq!(r.section(16), &[] as &[u8]);
     }
 }
+
+/// The front of an `observe` target input: the frame and crop asked for, the time step,
+/// the guidance mode, how much shorter the output buffers are, and the track (read with
+/// [`Input`]; a set bit 0 of the byte after the track drops the last confidence, a
+/// length mismatch).
+#[derive(Debug, Clone)]
+pub struct ObserveCase {
+    /// Frame width and height.
+    pub size: (u32, u32),
+    /// Crop size.
+    pub crop: usize,
+    /// Crop centre.
+    pub centre: (i64, i64),
+    /// Time step of the guidance.
+    pub t: usize,
+    /// Causal (else window) guidance.
+    pub causal: bool,
+    /// Values the output buffers are short by.
+    pub short: usize,
+    /// Track points.
+    pub points: Vec<(i64, i64)>,
+    /// Their confidences (one fewer when the input says so).
+    pub confidence: Vec<f32>,
+}
+
+impl ObserveCase {
+    /// Reads a case from the front of `r`.
+    pub fn read(r: &mut Input<'_>) -> Self {
+        let size = (r.u32(), r.u32());
+        let crop = r.u32() as usize;
+        let centre = (r.i64(), r.i64());
+        let t = usize::from(r.u16());
+        let causal = r.u8() & 1 == 1;
+        let short = usize::from(r.u8());
+        let n = usize::from(r.u8() % 64);
+        let mut points = Vec::with_capacity(n);
+        let mut confidence = Vec::with_capacity(n);
+        for _ in 0..n {
+            points.push((r.i64(), r.i64()));
+            confidence.push(r.f32());
+        }
+        if r.u8() & 1 == 1 {
+            confidence.pop();
+        }
+        Self {
+            size,
+            crop,
+            centre,
+            t,
+            causal,
+            short,
+            points,
+            confidence,
+        }
+    }
+}

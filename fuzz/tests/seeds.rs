@@ -165,25 +165,15 @@ fn observe_seed(name: &str) -> (bool, bool) {
     use sutureformer_core::observe::{GuidanceMode, Track, crop_rgb, guidance};
     let s = seed("observe", name);
     let mut r = Input::new(&s);
-    let (w, h) = (r.u32(), r.u32());
-    let crop = r.u32() as usize;
-    let (cx, cy) = (r.i64(), r.i64());
-    let t = usize::from(r.u16());
-    let mode = if r.u8() & 1 == 0 {
-        GuidanceMode::Window
-    } else {
+    let case = sutureformer_fuzz::ObserveCase::read(&mut r);
+    let ((w, h), crop, (cx, cy), t, short) =
+        (case.size, case.crop, case.centre, case.t, case.short);
+    let mode = if case.causal {
         GuidanceMode::Causal
+    } else {
+        GuidanceMode::Window
     };
-    let short = usize::from(r.u8());
-    let n = usize::from(r.u8() % 64);
-    let (mut points, mut conf) = (Vec::new(), Vec::new());
-    for _ in 0..n {
-        points.push((r.i64(), r.i64()));
-        conf.push(r.f32());
-    }
-    if r.u8() & 1 == 1 {
-        conf.pop();
-    }
+    let (points, conf) = (case.points, case.confidence);
     let c = if crop <= sutureformer_core::observe::MAX_CROP {
         crop
     } else {
