@@ -877,11 +877,6 @@ impl ConvGrid {
             .saturating_mul(self.cols)
     }
 
-    /// Positions of the output grid (`ho × cols`).
-    pub fn positions(&self) -> usize {
-        self.out_rows.saturating_mul(self.cols)
-    }
-
     /// Output rows of one chunk: about [`STAGE_POSITIONS`] grid positions, at least one row.
     pub fn chunk_rows(&self) -> usize {
         (STAGE_POSITIONS / self.cols.max(1)).max(1)

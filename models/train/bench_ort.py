@@ -64,10 +64,7 @@ def main(argv=None) -> int:
     coords = coords.astype(np.float32)[None]
     mask = np.ones((1, n), dtype=np.float32)
     enc = session(args.model / "encoder.onnx")
-    names = [i.name for i in enc.get_inputs()]
-    feed = dict(zip(names, [images, coords, mask]))
-    if "mask" in names:
-        feed = {"images": images, "coords": coords, "mask": mask}
+    feed = {"images": images, "coords": coords, "mask": mask}  # the ONNX contract's names
     clip = median_ms(args.repeats, lambda: enc.run(None, feed))
     pol = session(args.model / "policy.onnx")
     z = enc.run(None, feed)[0].astype(np.float32).reshape(1, d_model)
