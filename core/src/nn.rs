@@ -37,8 +37,10 @@ pub const NORM_EPS: f32 = 1e-5;
 const CONV_CHANNELS: usize = 4;
 /// The most output positions one convolution tile covers (AVX-512: 4 vectors of 16).
 const MAX_CONV_TILE: usize = 64;
-/// The widest block of output channels [`Conv3x3::forward_channels`] computes at once.
-const CHANNEL_BLOCK_MAX: usize = 16;
+/// The columns of one output row a register tile of [`Conv3x3::forward_registers`] covers
+/// (4 channels × 4 columns: 16 sums, 4 weights and 6 inputs fill 26 of the Cortex-M7's 32
+/// single-precision registers).
+const ROW_TILE: usize = 4;
 /// Grid positions a convolution computes before copying them out (its stage holds this
 /// many per output channel of a tile, about 16 KB for 4 channels).
 pub const STAGE_POSITIONS: usize = 1024;
@@ -339,27 +341,27 @@ impl<'a> Conv3x3<'a> {
             .saturating_mul(g.phases_len())
             .saturating_add(MAX_CONV_TILE)
             .saturating_add(CONV_CHANNELS.saturating_mul(g.stage_len()));
-        // forward_channels: the padded planes and one block's accumulators of a row.
-        let wo = if width == 0 {
-            0
-        } else {
-            (width - 1) / stride.max(1) + 1
-        };
-        let channels = c_in
+        // forward_registers: the padded planes.
+        let registers = c_in
             .saturating_mul(height.saturating_add(2))
-            .saturating_mul(width.saturating_add(2))
-            .saturating_add(CHANNEL_BLOCK_MAX.saturating_mul(wo));
+            .saturating_mul(width.saturating_add(2));
         if cfg!(target_arch = "arm") {
-            channels
+            registers
         } else {
-            tiles.max(channels)
+            tiles.max(registers)
         }
     }
 
-    /// Writes the weights with output channels innermost, `packed[(ci · 9 + k) · c_out + o]
-    /// = w[o, ci, k]`, so that a block of output channels reads each tap's weights as one
-    /// contiguous run. `packed` holds at least [`packed_len`](Self::packed_len) values.
+    /// Writes the weights in the layout this build's kernel reads; `packed` holds at least
+    /// [`packed_len`](Self::packed_len) values, and is meant only for
+    /// [`forward_packed`](Self::forward_packed) of the same build. Everywhere but the
+    /// Cortex-M (`target_arch = "arm"`) output channels are innermost, `packed[(ci · 9 +
+    /// k) · c_out + o] = w[o, ci, k]`, so that a tile of output channels reads each tap's
+    /// weights as one contiguous run; on the Cortex-M, [`pack_blocks`](Self::pack_blocks).
     pub fn pack(&self, packed: &mut [f32]) -> Result<()> {
+        if cfg!(target_arch = "arm") {
+            return self.pack_blocks(packed);
+        }
         check_room(
             "packed convolution weights",
             self.packed_len(),
@@ -372,6 +374,29 @@ impl<'a> Conv3x3<'a> {
                         self.weight.at((o * self.c_in + ci) * 9 + k);
                 }
             }
+        }
+        Ok(())
+    }
+
+    /// The Cortex-M kernel's layout ([`Self::forward_registers`]): output channels in
+    /// blocks of [`CONV_CHANNELS`] (the last `c_out mod 4` channels in blocks of one),
+    /// block `o0 .. o0 + n` at `o0 · c_in · 9` holding `[ci][k][n]`, so that one register
+    /// tile reads the `9 n` weights of one input channel as one contiguous run.
+    pub fn pack_blocks(&self, packed: &mut [f32]) -> Result<()> {
+        check_room(
+            "packed convolution weights",
+            self.packed_len(),
+            packed.len(),
+        )?;
+        let mut o0 = 0;
+        while o0 < self.c_out {
+            let n = block_channels(o0, self.c_out);
+            let block = &mut packed[o0 * self.c_in * 9..][..n * self.c_in * 9];
+            for (at, v) in block.iter_mut().enumerate() {
+                let (ci, k, c) = (at / (9 * n), at / n % 9, at % n);
+                *v = self.weight.at(((o0 + c) * self.c_in + ci) * 9 + k);
+            }
+            o0 += n;
         }
         Ok(())
     }
@@ -486,7 +511,7 @@ impl<'a> Conv3x3<'a> {
         #[cfg(target_arch = "wasm32")]
         return self.forward_with::<4, 4>(packed, input, height, width, relu, work, out);
         #[cfg(target_arch = "arm")]
-        return self.forward_channels::<8>(packed, input, height, width, relu, work, out);
+        return self.forward_registers(packed, input, height, width, relu, work, out);
         #[cfg(not(any(target_arch = "wasm32", target_arch = "arm")))]
         return self.forward_with::<4, 1>(packed, input, height, width, relu, work, out);
     }
@@ -590,15 +615,26 @@ impl<'a> Conv3x3<'a> {
         Ok(())
     }
 
-    /// The convolution vectorised over output channels instead (the kernel before
-    /// [`ConvGrid`]): per output row, blocks of `BLOCK` output channels (then of 16, 8, 4
-    /// and one) accumulate every column in turn, with the same order per element. The
-    /// Cortex-M7 runs it: on its scalar FPU it executes 13 % fewer instructions than the
-    /// position tiles (QEMU: 6.30 M against 7.23 M for the kf6 student's convolutions),
-    /// whose bounds and stage overheads cost more there than the vector lanes gain.
+    /// The convolution for a scalar FPU (the Cortex-M7, whose 32 single-precision
+    /// registers it is sized for), on weights packed by [`pack_blocks`](Self::pack_blocks):
+    /// register tiles of up to [`CONV_CHANNELS`] output channels × [`ROW_TILE`]
+    /// consecutive columns of one output row ([`Self::register_tile`]). A tile's sums stay
+    /// in registers over every input channel and tap; per input row it loads the
+    /// `stride · (ROW_TILE - 1) + 3` consecutive values its taps read, and per tap the
+    /// tile's 4 weights, for 16 multiply-adds (`vmla.f32` on the Cortex-M, which rounds
+    /// the product before the add: not a fused multiply-add).
+    ///
+    /// The tiles read either every input plane copied once into a zero-padded
+    /// `(height + 2) × (width + 2)` plane, or, where that copy would cost more than
+    /// staging the border tiles' inputs one by one ([`direct_reads`]: a wide first
+    /// layer, few output channels over many pixels), the input itself, a tile on the
+    /// border staging its rows with the zeros of the padding. Both give the same sums in
+    /// the same order. On QEMU the kf6 student's convolutions cost 6.28 M instructions
+    /// with the kernel before this one (blocks of 8 channels, one column at a time, whose
+    /// 72 weights spilled to the stack), 7.23 M with [`ConvGrid`]'s position tiles.
     #[allow(clippy::too_many_arguments)]
     #[cfg_attr(not(any(target_arch = "arm", test)), allow(dead_code))]
-    fn forward_channels<const BLOCK: usize>(
+    fn forward_registers(
         &self,
         packed: &[f32],
         input: &[f32],
@@ -608,135 +644,201 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
+        let direct = direct_reads(self.stride, height, width, self.c_out);
+        self.forward_registers_reading(direct, packed, input, height, width, relu, work, out)
+    }
+
+    /// [`Self::forward_registers`] reading the input directly (`direct`) or a padded copy.
+    #[allow(clippy::too_many_arguments)]
+    #[cfg_attr(not(any(target_arch = "arm", test)), allow(dead_code))]
+    fn forward_registers_reading(
+        &self,
+        direct: bool,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
         let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
-        let plane_out = ho * wo;
-        if plane_out == 0 {
+        if ho * wo == 0 {
             return Ok(());
         }
-        let pw = width + 2;
-        let packed = &packed[..self.packed_len()];
-        // Every input plane once, zero-padded to (height + 2) × (width + 2); for stride 2
-        // each padded row is stored as its even then its odd columns, so that every tap
-        // of every output row reads a contiguous run.
-        let ph = height + 2;
-        let (planes, acc) = work.split_at_mut(self.c_in * ph * pw);
-        let acc = &mut acc[..CHANNEL_BLOCK_MAX * wo];
-        let plane_in = height * width;
-        for ci in 0..self.c_in {
-            for ir in 0..ph {
-                let dst = &mut planes[(ci * ph + ir) * pw..][..pw];
-                dst.fill(0.0);
-                if ir == 0 || ir > height {
-                    continue;
-                }
-                let src = &input[ci * plane_in + (ir - 1) * width..][..width];
-                if self.stride == 1 {
+        let (ph, pw) = (height + 2, width + 2);
+        let src: &[f32] = if direct {
+            input
+        } else {
+            let planes = &mut work[..self.c_in * ph * pw];
+            for (plane, src) in planes
+                .chunks_exact_mut(ph * pw)
+                .zip(input.chunks_exact(height * width))
+            {
+                // The padding rows, then each input row between its two padding columns.
+                let (top, rest) = plane.split_at_mut(pw);
+                let (body, bottom) = rest.split_at_mut(height * pw);
+                top.fill(0.0);
+                bottom.fill(0.0);
+                for (dst, src) in body.chunks_exact_mut(pw).zip(src.chunks_exact(width)) {
+                    dst[0] = 0.0;
+                    dst[pw - 1] = 0.0;
                     dst[1..=width].copy_from_slice(src);
-                } else {
-                    // Padded column j holds src[j - 1] (zero at 0 and width + 1):
-                    // even[i] = src[2i - 1] for i >= 1, odd[i] = src[2i].
-                    let (even, odd) = dst.split_at_mut(pw.div_ceil(2));
-                    for (e, v) in even[1..].iter_mut().zip(src[1..].iter().step_by(2)) {
-                        *e = *v;
-                    }
-                    for (o, v) in odd.iter_mut().zip(src.iter().step_by(2)) {
-                        *o = *v;
-                    }
                 }
             }
-        }
-        let planes = &*planes;
-        for r in 0..ho {
-            let mut o = 0;
-            while o + BLOCK <= self.c_out {
-                self.channel_block::<BLOCK>(
-                    o, r, wo, packed, planes, ph, acc, relu, plane_out, out,
-                );
-                o += BLOCK;
+            planes
+        };
+        // The planes the tiles read: the input's (a tile's first tap one row above and
+        // one column left of its output), or the padded copies.
+        let g = if direct {
+            RowGeometry {
+                rows: height,
+                cols: width,
+                shift: 1,
+                ho,
+                wo,
+                relu,
             }
-            while o + 16 <= self.c_out {
-                self.channel_block::<16>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
-                o += 16;
+        } else {
+            RowGeometry {
+                rows: ph,
+                cols: pw,
+                shift: 0,
+                ho,
+                wo,
+                relu,
             }
-            while o + 8 <= self.c_out {
-                self.channel_block::<8>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
-                o += 8;
+        };
+        let mut o0 = 0;
+        while o0 < self.c_out {
+            let n = block_channels(o0, self.c_out);
+            let weights = &packed[o0 * self.c_in * 9..][..n * self.c_in * 9];
+            let mut bias = [0.0f32; CONV_CHANNELS];
+            for (c, b) in bias.iter_mut().take(n).enumerate() {
+                *b = self.bias.at(o0 + c);
             }
-            while o + 4 <= self.c_out {
-                self.channel_block::<4>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
-                o += 4;
+            let t = Tile { o0, weights, bias };
+            for r in 0..ho {
+                match (n, self.stride) {
+                    (CONV_CHANNELS, 1) => self.row_tiles::<CONV_CHANNELS, 1>(&t, r, src, &g, out),
+                    (CONV_CHANNELS, _) => self.row_tiles::<CONV_CHANNELS, 2>(&t, r, src, &g, out),
+                    (_, 1) => self.row_tiles::<1, 1>(&t, r, src, &g, out),
+                    _ => self.row_tiles::<1, 2>(&t, r, src, &g, out),
+                }
             }
-            while o < self.c_out {
-                self.channel_block::<1>(o, r, wo, packed, planes, ph, acc, relu, plane_out, out);
-                o += 1;
-            }
+            o0 += n;
         }
         Ok(())
     }
 
-    /// Output row `r` of output channels `o0 .. o0 + N` ([`Self::forward_channels`]).
-    /// Accumulators are interleaved, `acc[c * N + n]`, so the `N` channels of one column
-    /// form one vector.
-    #[allow(clippy::too_many_arguments)]
+    /// Output row `r` of the output channels of `t` (`NC` of them) at stride `S`
+    /// ([`Self::forward_registers`]), in register tiles of [`ROW_TILE`] columns, then of
+    /// 2 and 1 for the rest of the row. The last const argument of each tile is the run
+    /// of columns it reads, `S · (NP - 1) + 3`.
     #[inline(always)]
-    fn channel_block<const N: usize>(
+    fn row_tiles<const NC: usize, const S: usize>(
         &self,
-        o0: usize,
+        t: &Tile<'_>,
         r: usize,
-        wo: usize,
-        packed: &[f32],
-        planes: &[f32],
-        ph: usize,
-        acc: &mut [f32],
-        relu: bool,
-        plane_out: usize,
+        src: &[f32],
+        g: &RowGeometry,
         out: &mut [f32],
     ) {
-        let pw = planes.len() / (ph * self.c_in);
-        let acc = &mut acc[..N * wo];
-        let mut b = [0.0f32; N];
-        for (n, bn) in b.iter_mut().enumerate() {
-            *bn = self.bias.at(o0 + n);
-        }
-        for col in acc.chunks_exact_mut(N) {
-            col.copy_from_slice(&b);
-        }
-        for ci in 0..self.c_in {
-            // w[k][n]: tap k (row-major over the 3×3 window) of output channel o0 + n.
-            let mut w = [[0.0f32; N]; 9];
-            for (k, wk) in w.iter_mut().enumerate() {
-                wk.copy_from_slice(&packed[(ci * 9 + k) * self.c_out + o0..][..N]);
+        let mut c = 0;
+        if S == 1 {
+            while c + ROW_TILE <= g.wo {
+                self.register_tile::<NC, ROW_TILE, 1, 6>(t, r, c, src, g, out);
+                c += ROW_TILE;
             }
-            let row = |kr: usize| &planes[(ci * ph + self.stride * r + kr) * pw..][..pw];
-            let (r0, r1, r2) = (row(0), row(1), row(2));
-            let [t0, t1, t2] = row_taps(r0, self.stride, wo);
-            let [t3, t4, t5] = row_taps(r1, self.stride, wo);
-            let [t6, t7, t8] = row_taps(r2, self.stride, wo);
-            for (c, a) in acc.chunks_exact_mut(N).enumerate() {
-                let x = [
-                    t0[c], t1[c], t2[c], t3[c], t4[c], t5[c], t6[c], t7[c], t8[c],
-                ];
-                let mut s = [0.0f32; N];
-                s.copy_from_slice(a);
-                for k in 0..9 {
-                    for n in 0..N {
-                        s[n] += w[k][n] * x[k];
+            while c + 2 <= g.wo {
+                self.register_tile::<NC, 2, 1, 4>(t, r, c, src, g, out);
+                c += 2;
+            }
+            if c < g.wo {
+                self.register_tile::<NC, 1, 1, 3>(t, r, c, src, g, out);
+            }
+        } else {
+            while c + ROW_TILE <= g.wo {
+                self.register_tile::<NC, ROW_TILE, 2, 9>(t, r, c, src, g, out);
+                c += ROW_TILE;
+            }
+            while c + 2 <= g.wo {
+                self.register_tile::<NC, 2, 2, 5>(t, r, c, src, g, out);
+                c += 2;
+            }
+            if c < g.wo {
+                self.register_tile::<NC, 1, 2, 3>(t, r, c, src, g, out);
+            }
+        }
+    }
+
+    /// The output channels of `t` (`NC` of them) at columns `c0 .. c0 + NP` of output row
+    /// `r` at stride `S`, reading runs of `RUN = S · (NP - 1) + 3` columns of `src`'s
+    /// planes: each sum starts at its bias and adds the input channels in order, each
+    /// one's 9 taps row-major, with separate multiplies and adds. A tile whose runs leave
+    /// the planes (the input's border, read directly) stages them with zeros outside.
+    #[inline(always)]
+    fn register_tile<const NC: usize, const NP: usize, const S: usize, const RUN: usize>(
+        &self,
+        t: &Tile<'_>,
+        r: usize,
+        c0: usize,
+        src: &[f32],
+        g: &RowGeometry,
+        out: &mut [f32],
+    ) {
+        const { assert!(RUN == S * (NP - 1) + 3) };
+        let mut s = [[0.0f32; NP]; NC];
+        for (sn, &b) in s.iter_mut().zip(&t.bias) {
+            *sn = [b; NP];
+        }
+        let plane = g.rows * g.cols;
+        let weights = t.weights.chunks_exact(9 * NC);
+        // The tile's first row and column in the planes (may be -1 when reading directly).
+        let (row0, col0) = ((S * r) as isize - g.shift, (S * c0) as isize - g.shift);
+        let inside =
+            row0 >= 0 && row0 as usize + 3 <= g.rows && col0 >= 0 && col0 as usize + RUN <= g.cols;
+        if inside {
+            let first = row0 as usize * g.cols + col0 as usize;
+            let rows = [first, first + g.cols, first + 2 * g.cols];
+            if rows[2] + RUN > plane {
+                // Cannot happen (inside); keeps the loop below free of checks.
+                return;
+            }
+            for (p, w) in src.chunks_exact(plane).zip(weights) {
+                let (w0, w12) = w.split_at(3 * NC);
+                let (w1, w2) = w12.split_at(3 * NC);
+                // The three rows written out: LLVM keeps a loop over them rolled, which
+                // costs a sixth more instructions on the Cortex-M.
+                tile_row::<NC, NP, S>(&mut s, &p[rows[0]..][..RUN], w0);
+                tile_row::<NC, NP, S>(&mut s, &p[rows[1]..][..RUN], w1);
+                tile_row::<NC, NP, S>(&mut s, &p[rows[2]..][..RUN], w2);
+            }
+        } else {
+            for (p, w) in src.chunks_exact(plane).zip(weights) {
+                let mut x = [[0.0f32; RUN]; 3];
+                for (k, xk) in x.iter_mut().enumerate() {
+                    let ir = row0 + k as isize;
+                    if ir < 0 || ir as usize >= g.rows {
+                        continue;
+                    }
+                    let row = &p[ir as usize * g.cols..][..g.cols];
+                    for (j, v) in xk.iter_mut().enumerate() {
+                        let ic = col0 + j as isize;
+                        if ic >= 0 && (ic as usize) < g.cols {
+                            *v = row[ic as usize];
+                        }
                     }
                 }
-                a.copy_from_slice(&s);
-            }
-        }
-        if relu {
-            for v in acc.iter_mut() {
-                if *v < 0.0 {
-                    *v = 0.0;
+                for (xk, wk) in x.iter().zip(w.chunks_exact(3 * NC)) {
+                    tile_row::<NC, NP, S>(&mut s, xk, wk);
                 }
             }
         }
-        for n in 0..N {
-            let dst = &mut out[(o0 + n) * plane_out + r * wo..][..wo];
-            for (d, a) in dst.iter_mut().zip(acc.chunks_exact(N)) {
-                *d = a[n];
+        for (n, sn) in s.iter().enumerate() {
+            let dst = &mut out[(t.o0 + n) * g.ho * g.wo + r * g.wo + c0..][..NP];
+            for (d, &v) in dst.iter_mut().zip(sn) {
+                *d = if g.relu && v < 0.0 { 0.0 } else { v };
             }
         }
     }
@@ -824,19 +926,94 @@ impl<'a> Conv3x3<'a> {
     }
 }
 
-/// The three horizontal taps of one padded input row of [`Conv3x3::forward_channels`],
-/// each `wo` long: columns
-/// `c, c+1, c+2` of the padded row for stride 1; for stride 2 the row is stored as its
-/// even then its odd columns and the taps are `even[c], odd[c], even[c+1]`.
+/// One padded input row's three taps of a register tile ([`Conv3x3::register_tile`]):
+/// `v` is the run of padded columns the tile's `NP` outputs read at stride `S` (output
+/// `p`'s tap `kc` is `v[S · p + kc]`), `w` the row's 3 taps × `NC` weights.
 #[inline(always)]
-#[cfg_attr(not(any(target_arch = "arm", test)), allow(dead_code))]
-fn row_taps(p: &[f32], stride: usize, wo: usize) -> [&[f32]; 3] {
-    if stride == 1 {
-        [&p[..wo], &p[1..wo + 1], &p[2..wo + 2]]
-    } else {
-        let (even, odd) = p.split_at(p.len().div_ceil(2));
-        [&even[..wo], &odd[..wo], &even[1..wo + 1]]
+fn tile_row<const NC: usize, const NP: usize, const S: usize>(
+    s: &mut [[f32; NP]; NC],
+    v: &[f32],
+    w: &[f32],
+) {
+    for (kc, wk) in w.chunks_exact(NC).enumerate() {
+        for (sn, &wn) in s.iter_mut().zip(wk) {
+            for (p, sp) in sn.iter_mut().enumerate() {
+                *sp += wn * v[S * p + kc];
+            }
+        }
     }
+}
+
+/// The channels of the weight block of [`Conv3x3::pack_blocks`] that starts at output
+/// channel `o0` of `c_out`: [`CONV_CHANNELS`] while that many remain, then one.
+fn block_channels(o0: usize, c_out: usize) -> usize {
+    if o0 + CONV_CHANNELS <= c_out {
+        CONV_CHANNELS
+    } else {
+        1
+    }
+}
+
+/// The planes that the tiles of [`Conv3x3::forward_registers`] read, and the output's
+/// shape.
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(not(any(target_arch = "arm", test)), allow(dead_code))]
+struct RowGeometry {
+    /// Rows of a plane.
+    rows: usize,
+    /// Columns of a plane.
+    cols: usize,
+    /// 1 when the planes are the unpadded input (a tile's first tap is one row up and one
+    /// column left of its output), 0 when they are padded copies.
+    shift: isize,
+    /// Output rows.
+    ho: usize,
+    /// Output columns.
+    wo: usize,
+    /// Whether ReLU follows.
+    relu: bool,
+}
+
+/// One block of output channels of [`Conv3x3::forward_registers`]: its first channel,
+/// its weights (of [`Conv3x3::pack_blocks`]) and its biases (the first `NC` used).
+#[derive(Debug, Clone, Copy)]
+#[cfg_attr(not(any(target_arch = "arm", test)), allow(dead_code))]
+struct Tile<'w> {
+    o0: usize,
+    weights: &'w [f32],
+    bias: [f32; CONV_CHANNELS],
+}
+
+/// What staging one value of a border tile costs against copying one into a padded
+/// plane, for [`direct_reads`], measured on QEMU: the kf6 student's second layer (8 × 31
+/// border tiles of 27 values a channel block, 66 × 66 planes) costs 660 k instructions
+/// read directly and 632 k on padded copies, its first 1.22 M and 1.36 M.
+const STAGE_COST: usize = 3;
+
+/// Whether [`Conv3x3::forward_registers`] reads the input directly (staging the border
+/// tiles) rather than a zero-padded copy: when the values the border tiles stage, per
+/// input channel (tiles × channel blocks × 3 rows × their run), are fewer than a padded
+/// plane's, weighted by [`STAGE_COST`]. True for the kf6 student's first layer (4
+/// channels in and out on 128 × 128 pixels), false from the second on.
+#[cfg_attr(not(any(target_arch = "arm", test)), allow(dead_code))]
+fn direct_reads(stride: usize, height: usize, width: usize, c_out: usize) -> bool {
+    let out = |n: usize| (n.saturating_sub(1)) / stride + 1;
+    let (ho, wo) = (out(height), out(width));
+    let tiles_per_row = wo.div_ceil(ROW_TILE);
+    // Rows whose taps leave the input: the first, and the last when it reads row `height`.
+    let edge_rows = 1 + usize::from(ho > 1 && stride * (ho - 1) + 2 > height);
+    // Tiles of an inner row on the border: the first, and the last when it reads column
+    // `width`.
+    let edge_cols = (1 + usize::from(stride * (wo - 1) + 2 > width)).min(tiles_per_row);
+    let edge_tiles = (edge_rows.min(ho).saturating_mul(tiles_per_row))
+        .saturating_add(ho.saturating_sub(edge_rows).saturating_mul(edge_cols));
+    let staged = edge_tiles
+        .saturating_mul(c_out.div_ceil(CONV_CHANNELS))
+        .saturating_mul(3 * (stride * (ROW_TILE - 1) + 3));
+    staged.saturating_mul(STAGE_COST)
+        < height
+            .saturating_add(2)
+            .saturating_mul(width.saturating_add(2))
 }
 
 /// Where a 3×3 convolution with padding 1 reads its taps: the input zero-padded to
@@ -1214,9 +1391,30 @@ mod tests {
             ("4 lanes x 4 (wasm32)", |c, p, x, h, w, r, wk, y| {
                 c.forward_with::<4, 4>(p, x, h, w, r, wk, y)
             }),
-            ("channel blocks (Cortex-M)", |c, p, x, h, w, r, wk, y| {
-                c.forward_channels::<8>(p, x, h, w, r, wk, y)
-            }),
+            (
+                "register tiles on padded planes (Cortex-M)",
+                |c, _, x, h, w, r, wk, y| {
+                    let mut blocks = vec![0.0; c.packed_len()];
+                    c.pack_blocks(&mut blocks).unwrap();
+                    c.forward_registers_reading(false, &blocks, x, h, w, r, wk, y)
+                },
+            ),
+            (
+                "register tiles on the input (Cortex-M)",
+                |c, _, x, h, w, r, wk, y| {
+                    let mut blocks = vec![0.0; c.packed_len()];
+                    c.pack_blocks(&mut blocks).unwrap();
+                    c.forward_registers_reading(true, &blocks, x, h, w, r, wk, y)
+                },
+            ),
+            (
+                "register tiles as chosen (Cortex-M)",
+                |c, _, x, h, w, r, wk, y| {
+                    let mut blocks = vec![0.0; c.packed_len()];
+                    c.pack_blocks(&mut blocks).unwrap();
+                    c.forward_registers(&blocks, x, h, w, r, wk, y)
+                },
+            ),
             // What `forward` dispatches to on this host (it packs the weights itself).
             ("dispatched", |c, _, x, h, w, r, _, y| {
                 let mut work = vec![0.0; c.work_len(h, w)];
@@ -1293,6 +1491,31 @@ mod tests {
             "convolution paths checked: {:?}",
             paths.iter().map(|p| p.0).collect::<Vec<_>>()
         );
+    }
+
+    #[test]
+    fn the_cortex_m_kernel_reads_the_wide_first_layers_directly() {
+        // The kf6 student's layers (stride, input edge, c_out). conv 0: 16 tiles of the
+        // first row + 63 first-column tiles, 1 block, 3 rows of 9: 2,133 staged values at
+        // 3 each against a 130 x 130 padded plane (16,900); conv 1: (8 + 31) x 2 x 27 =
+        // 2,106 (x 3 = 6,318) against 4,356.
+        let layers = [
+            (2, 128, 4),
+            (2, 64, 8),
+            (2, 32, 12),
+            (1, 16, 16),
+            (2, 16, 16),
+            (1, 8, 16),
+        ];
+        let direct: Vec<bool> = layers
+            .iter()
+            .map(|&(s, n, c)| direct_reads(s, n, n, c))
+            .collect();
+        assert_eq!(direct, [true, false, false, false, false, false]);
+        // One pixel: 1 tile staging 3 rows of 6 (18) against a 3 x 3 plane. Huge sizes
+        // decide without overflow.
+        assert!(!direct_reads(1, 1, 1, 1));
+        assert!(!direct_reads(2, 1, 1 << 20, usize::MAX / 64));
     }
 
     #[test]

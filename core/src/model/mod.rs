@@ -85,12 +85,25 @@ fn take<'b>(
 }
 
 fn check_finite(what: &'static str, v: &[f32]) -> Result<()> {
-    // Blocks of 64 without an early exit inside (the compiler vectorises the bit test: a
-    // value is finite when its exponent bits are not all ones); the first bad block is
-    // then searched for the index.
+    // Blocks of 64 without an early exit inside; the first bad block is then searched for
+    // the index. A block is finite when the sum of `x · 0` over it is 0: the product is
+    // ±0 for a finite `x` and NaN for an infinity or a NaN, and NaN stays NaN through the
+    // sum. Four partial sums (vectorised on x86-64 and wasm32; two instructions a value on
+    // the Cortex-M7, against five for the bit test it replaced).
     const BLOCK: usize = 64;
-    let finite =
-        |b: &[f32]| b.iter().fold(0u32, |m, x| m.max(x.to_bits() & 0x7fff_ffff)) < 0x7f80_0000;
+    let finite = |b: &[f32]| {
+        let mut s = [0.0f32; 4];
+        let quads = b.chunks_exact(4);
+        for x in quads.remainder() {
+            s[0] += x * 0.0;
+        }
+        for q in quads {
+            for (s, x) in s.iter_mut().zip(q) {
+                *s += x * 0.0;
+            }
+        }
+        (s[0] + s[1]) + (s[2] + s[3]) == 0.0
+    };
     for (k, b) in v.chunks(BLOCK).enumerate() {
         if !finite(b) {
             let index = k * BLOCK + b.iter().position(|x| !x.is_finite()).unwrap_or(0);

@@ -26,29 +26,26 @@ MAX_FRAME_MACS_RATIO = 1.0 / 8.0
 #: The clip length at which the streaming memory and the attention cost are counted.
 BUDGET_FRAMES = 256
 #: core's nn constants behind a convolution's work buffer: CONV_CHANNELS (output channels
-#: of a position tile), MAX_CONV_TILE (positions of one tile), STAGE_POSITIONS (grid
-#: positions staged at once) and CHANNEL_BLOCK_MAX (the channel kernel's widest block).
+#: of a position tile), MAX_CONV_TILE (positions of one tile) and STAGE_POSITIONS (grid
+#: positions staged at once).
 CONV_CHANNELS = 4
 MAX_CONV_TILE = 64
 STAGE_POSITIONS = 1024
-CHANNEL_BLOCK_MAX = 16
 
 
 def conv_work_values(c_in: int, stride: int, h: int, w: int) -> int:
     """core's ``Conv3x3::packed_work_len_for`` on x86-64 and wasm32 (the Cortex-M build
-    sizes only the channel kernel's part, so its figure is smaller): the larger of the
+    sizes only the register kernel's part, so its figure is smaller): the larger of the
     position tiles' buffer (``ConvGrid``'s phase planes, a tile's slack and the stage of
-    one chunk of rows) and the channel kernel's (padded planes and a block's accumulators
-    of one row)."""
+    one chunk of rows) and the register kernel's zero-padded planes."""
     s = max(stride, 1)
     rows, cols = -(-(h + 2) // s), -(-(w + 2) // s)
     out_rows = (h - 1) // s + 1 if h else 0
-    wo = (w - 1) // s + 1 if w else 0
     chunk = max(1, STAGE_POSITIONS // max(cols, 1))
     stage = min(chunk, out_rows) * cols + MAX_CONV_TILE
     tiles = c_in * s * s * rows * cols + MAX_CONV_TILE + CONV_CHANNELS * stage
-    channels = c_in * (h + 2) * (w + 2) + CHANNEL_BLOCK_MAX * wo
-    return max(tiles, channels)
+    padded = c_in * (h + 2) * (w + 2)
+    return max(tiles, padded)
 
 
 def conv_sizes(arch: Architecture, crop: int = CROP_SIZE) -> list[tuple[int, int, int, int]]:
