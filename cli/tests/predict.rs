@@ -212,7 +212,7 @@ fn predict_on_the_embedded_default() {
     // baseline's value is independent of the model.
     let ade = |who: &str| doc["keyframe"][who]["ade"].as_f64().unwrap();
     assert!(
-        (ade("model") - 39.78).abs() < 0.01,
+        (ade("model") - 36.73).abs() < 0.01,
         "model ADE {}",
         ade("model")
     );

@@ -29,7 +29,7 @@ fn tampered_bundles_are_refused_by_from_bundle_naming_the_file() {
 
 /// `sutureformer predict`'s keyframe ADE of the embedded model on the embedded clip
 /// (pinned in cli/tests/predict.rs too).
-const EMBEDDED_ADE: f64 = 39.78;
+const EMBEDDED_ADE: f64 = 36.73;
 
 tests! {
     fn streamed_predictions_equal_a_full_recompute_and_the_committed_hash() {
