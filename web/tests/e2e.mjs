@@ -337,18 +337,22 @@ try {
     'a labels file in the reference format drives the prediction');
 
   // 3. A live MediaStream (as from a camera or a capture card): a bright tip moving at a
-  // known velocity (liveTipAt, pixels at a time in ms), which the test follows with clicks
-  // as a user (or a tracker) would.
+  // known velocity (+40, -20 px/s at 30 frames a second), which the test follows with
+  // clicks as a user (or a tracker) would. The tip moves one frame's step at a time, and the
+  // test lets exactly one frame go to the model after each click (demo.paused), so the
+  // observed path is the same straight line whatever the machine's load (moving the tip in
+  // wall-clock time made the pushes, and so the prediction, depend on how busy it was).
   await page.evaluate(() => {
     const c = document.createElement('canvas');
     c.width = 320;
     c.height = 240;
     const x = c.getContext('2d');
-    const t0 = performance.now();
+    window.__liveStep = 0;
     window.__liveTip = () => {
-      const s = (performance.now() - t0) / 1000;
+      const s = window.__liveStep / 30;
       return [70 + 40 * s, 170 - 20 * s];
     };
+    window.__demo.paused = true;
     const draw = () => {
       x.fillStyle = '#a04050';
       x.fillRect(0, 0, 320, 240);
@@ -369,11 +373,29 @@ try {
     const [x, y] = await page.evaluate(() => window.__liveTip());
     await page.mouse.click(lbox.x + (x * lbox.width) / lsize[0], lbox.y + (y * lbox.height) / lsize[1]);
   };
-  for (let i = 0; i < 200 && (await page.evaluate(() => window.__demo.live.pushed)) < 20; i++) {
+  for (let i = 0; i < 20; i++) {
+    // The next frame's tip, drawn (two animation frames), clicked, then one push.
+    await page.evaluate(() => new Promise((r) => {
+      window.__liveStep += 1;
+      requestAnimationFrame(() => requestAnimationFrame(r));
+    }));
     await clickTip();
-    await page.waitForTimeout(50);
+    await page.evaluate(() => new Promise((resolve, reject) => {
+      const pushed = window.__demo.live.pushed;
+      const t0 = performance.now();
+      window.__demo.paused = false;
+      const poll = () => {
+        if (window.__demo.live.pushed > pushed) {
+          window.__demo.paused = true;
+          resolve();
+        } else if (performance.now() - t0 > 20000) {
+          window.__demo.paused = true;
+          reject(new Error('no live frame reached the model within 20 s of a click'));
+        } else setTimeout(poll, 0);
+      };
+      poll();
+    }));
   }
-  await page.evaluate(() => { window.__demo.paused = true; });
   await page.waitForTimeout(300);
   const lpaths = await page.evaluate(() => {
     const p = window.__demo.lastPaths;
