@@ -719,11 +719,16 @@ impl<'a> Conv3x3<'a> {
             }
             let t = Tile { o0, weights, bias };
             for r in 0..ho {
+                // Each tile's run of columns, S · (NP - 1) + 3, is a const argument.
                 match (n, self.stride) {
-                    (CONV_CHANNELS, 1) => self.row_tiles::<CONV_CHANNELS, 1>(&t, r, src, &g, out),
-                    (CONV_CHANNELS, _) => self.row_tiles::<CONV_CHANNELS, 2>(&t, r, src, &g, out),
-                    (_, 1) => self.row_tiles::<1, 1>(&t, r, src, &g, out),
-                    _ => self.row_tiles::<1, 2>(&t, r, src, &g, out),
+                    (CONV_CHANNELS, 1) => {
+                        self.row_tiles::<CONV_CHANNELS, 1, 6, 4, 3>(&t, r, src, &g, out)
+                    }
+                    (CONV_CHANNELS, _) => {
+                        self.row_tiles::<CONV_CHANNELS, 2, 9, 5, 3>(&t, r, src, &g, out)
+                    }
+                    (_, 1) => self.row_tiles::<1, 1, 6, 4, 3>(&t, r, src, &g, out),
+                    _ => self.row_tiles::<1, 2, 9, 5, 3>(&t, r, src, &g, out),
                 }
             }
             o0 += n;
@@ -733,10 +738,16 @@ impl<'a> Conv3x3<'a> {
 
     /// Output row `r` of the output channels of `t` (`NC` of them) at stride `S`
     /// ([`Self::forward_registers`]), in register tiles of [`ROW_TILE`] columns, then of
-    /// 2 and 1 for the rest of the row. The last const argument of each tile is the run
-    /// of columns it reads, `S · (NP - 1) + 3`.
+    /// 2 and 1 for the rest of the row; `RUN4`, `RUN2` and `RUN1` are those tiles' runs of
+    /// columns, `S · (NP - 1) + 3` (checked by [`Self::register_tile`]).
     #[inline(always)]
-    fn row_tiles<const NC: usize, const S: usize>(
+    fn row_tiles<
+        const NC: usize,
+        const S: usize,
+        const RUN4: usize,
+        const RUN2: usize,
+        const RUN1: usize,
+    >(
         &self,
         t: &Tile<'_>,
         r: usize,
@@ -745,30 +756,16 @@ impl<'a> Conv3x3<'a> {
         out: &mut [f32],
     ) {
         let mut c = 0;
-        if S == 1 {
-            while c + ROW_TILE <= g.wo {
-                self.register_tile::<NC, ROW_TILE, 1, 6>(t, r, c, src, g, out);
-                c += ROW_TILE;
-            }
-            while c + 2 <= g.wo {
-                self.register_tile::<NC, 2, 1, 4>(t, r, c, src, g, out);
-                c += 2;
-            }
-            if c < g.wo {
-                self.register_tile::<NC, 1, 1, 3>(t, r, c, src, g, out);
-            }
-        } else {
-            while c + ROW_TILE <= g.wo {
-                self.register_tile::<NC, ROW_TILE, 2, 9>(t, r, c, src, g, out);
-                c += ROW_TILE;
-            }
-            while c + 2 <= g.wo {
-                self.register_tile::<NC, 2, 2, 5>(t, r, c, src, g, out);
-                c += 2;
-            }
-            if c < g.wo {
-                self.register_tile::<NC, 1, 2, 3>(t, r, c, src, g, out);
-            }
+        while c + ROW_TILE <= g.wo {
+            self.register_tile::<NC, ROW_TILE, S, RUN4>(t, r, c, src, g, out);
+            c += ROW_TILE;
+        }
+        while c + 2 <= g.wo {
+            self.register_tile::<NC, 2, S, RUN2>(t, r, c, src, g, out);
+            c += 2;
+        }
+        if c < g.wo {
+            self.register_tile::<NC, 1, S, RUN1>(t, r, c, src, g, out);
         }
     }
 
