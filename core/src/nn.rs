@@ -37,10 +37,34 @@ pub const NORM_EPS: f32 = 1e-5;
 const CONV_CHANNELS: usize = 4;
 /// The most output positions one convolution tile covers (AVX-512: 4 vectors of 16).
 const MAX_CONV_TILE: usize = 64;
-/// The columns of one output row a register tile of [`Conv3x3::forward_registers`] covers
-/// (4 channels × 4 columns: 16 sums, 4 weights and 6 inputs fill 26 of the Cortex-M7's 32
-/// single-precision registers).
-const ROW_TILE: usize = 4;
+/// The columns of one output row the wide register tiles of
+/// [`Conv3x3::forward_registers`] cover, at stride 1 and 2: 4 channels × 6 or 5 columns,
+/// whose 24 or 20 sums, 4 weights and the inputs in flight fit the Cortex-M7's 32
+/// single-precision registers (6 columns at stride 2 spilled to the stack: 2.52
+/// instructions a multiply-add on the kf6 student's first layer against 2.07 with 4).
+const WIDE_TILE: [usize; 2] = [6, 5];
+
+/// The register tiles of one output row of `wo` columns, with tiles of `wide` columns
+/// first or not: the wide ones, then at most one each of 4 (any number without the wide
+/// ones), 2 and 1 columns.
+fn row_tile_count(wo: usize, wide: Option<usize>) -> usize {
+    let (full, rest) = match wide {
+        Some(w) => (wo / w, wo % w),
+        None => (0, wo),
+    };
+    full + rest / 4 + rest % 4 / 2 + rest % 2
+}
+
+/// Whether a row of `wo` output columns at `stride` starts with wide tiles
+/// ([`WIDE_TILE`]): where that takes fewer tiles than 4-column ones (a tile's bias,
+/// ReLU and stores cost the same for fewer columns). On the kf6 student: its 64- and
+/// 32-column rows at stride 2 and 16-column rows at stride 1 (6 + 6 + 4), not its
+/// 16-column rows at stride 2 (5 + 5 + 5 + 1 is no fewer than 4 × 4) nor its 8-column
+/// ones (5 + 2 + 1, 6 + 2: measured slower than 4 + 4).
+fn wide_tiles(stride: usize, wo: usize) -> bool {
+    let w = WIDE_TILE[usize::from(stride != 1)];
+    row_tile_count(wo, Some(w)) < row_tile_count(wo, None)
+}
 /// Grid positions a convolution computes before copying them out (its stage holds this
 /// many per output channel of a tile, about 16 KB for 4 channels).
 pub const STAGE_POSITIONS: usize = 1024;
@@ -617,12 +641,13 @@ impl<'a> Conv3x3<'a> {
 
     /// The convolution for a scalar FPU (the Cortex-M7, whose 32 single-precision
     /// registers it is sized for), on weights packed by [`pack_blocks`](Self::pack_blocks):
-    /// register tiles of up to [`CONV_CHANNELS`] output channels × [`ROW_TILE`]
-    /// consecutive columns of one output row ([`Self::register_tile`]). A tile's sums stay
-    /// in registers over every input channel and tap; per input row it loads the
-    /// `stride · (ROW_TILE - 1) + 3` consecutive values its taps read, and per tap the
-    /// tile's 4 weights, for 16 multiply-adds (`vmla.f32` on the Cortex-M, which rounds
-    /// the product before the add: not a fused multiply-add).
+    /// register tiles of up to [`CONV_CHANNELS`] output channels × `NP` consecutive
+    /// columns of one output row ([`Self::register_tile`]; `NP` is [`WIDE_TILE`] where
+    /// [`wide_tiles`] says so, then 4, 2 and 1). A tile's sums stay in registers over
+    /// every input channel and tap; per input row it loads the `stride · (NP - 1) + 3`
+    /// consecutive values its taps read, and per tap the tile's 4 weights, for `4 NP`
+    /// multiply-adds (`vmla.f32` on the Cortex-M, which rounds the product before the
+    /// add: not a fused multiply-add).
     ///
     /// The tiles read either every input plane copied once into a zero-padded
     /// `(height + 2) × (width + 2)` plane, or, where that copy would cost more than
@@ -644,16 +669,29 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
-        let direct = direct_reads(self.stride, height, width, self.c_out);
-        self.forward_registers_reading(direct, packed, input, height, width, relu, work, out)
+        let read = if direct_reads(self.stride, height, width, self.c_out) {
+            PlaneRead::Direct
+        } else {
+            PlaneRead::Copy
+        };
+        let layout = PlaneLayout {
+            read,
+            pad_out: false,
+        };
+        self.forward_registers_into(layout, packed, input, height, width, relu, work, out)
     }
 
-    /// [`Self::forward_registers`] reading the input directly (`direct`) or a padded copy.
+    /// [`Self::forward_registers`] with its planes laid out as `layout` says: the input
+    /// is `c_in × height × width` ([`PlaneRead::Direct`], [`PlaneRead::Copy`]) or already
+    /// zero-padded, `c_in × (height + 2) × (width + 2)` ([`PlaneRead::Padded`]); the
+    /// output is `c_out × ho × wo`, or with `pad_out` each plane `(ho + 2) × (wo + 2)`
+    /// with its border zeroed, the next layer's padded input (so a chain of layers copies
+    /// no plane: [`Model`](crate::model::Model)'s CNN on the Cortex-M). `work` holds the
+    /// padded copy under [`PlaneRead::Copy`] and is not read otherwise.
     #[allow(clippy::too_many_arguments)]
-    #[cfg_attr(not(any(target_arch = "arm", test)), allow(dead_code))]
-    fn forward_registers_reading(
+    pub fn forward_registers_into(
         &self,
-        direct: bool,
+        layout: PlaneLayout,
         packed: &[f32],
         input: &[f32],
         height: usize,
@@ -662,12 +700,61 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
-        let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
+        let (ph, pw) = (height.saturating_add(2), width.saturating_add(2));
+        let (ho, wo) = (self.out_size(height), self.out_size(width));
+        let c = self.c_in;
+        check_room(
+            "packed convolution weights",
+            self.packed_len(),
+            packed.len(),
+        )?;
+        match layout.read {
+            PlaneRead::Padded => check_eq(
+                "padded convolution input (c_in * (height + 2) * (width + 2))",
+                c.saturating_mul(ph).saturating_mul(pw),
+                input.len(),
+            )?,
+            _ => check_eq(
+                "convolution input (c_in * height * width)",
+                c.saturating_mul(height).saturating_mul(width),
+                input.len(),
+            )?,
+        }
+        let (oh, ow) = if layout.pad_out {
+            (ho.saturating_add(2), wo.saturating_add(2))
+        } else {
+            (ho, wo)
+        };
+        check_room(
+            "convolution output",
+            self.c_out.saturating_mul(oh).saturating_mul(ow),
+            out.len(),
+        )?;
+        if layout.read == PlaneRead::Copy {
+            check_room(
+                "convolution work",
+                c.saturating_mul(ph).saturating_mul(pw),
+                work.len(),
+            )?;
+        }
         if ho * wo == 0 {
             return Ok(());
         }
-        let (ph, pw) = (height + 2, width + 2);
-        let src: &[f32] = if direct {
+        if layout.pad_out {
+            // The border the next layer reads as zeros: the first and last rows, and the
+            // first and last columns between them (the tiles write the rest).
+            for plane in out[..self.c_out * oh * ow].chunks_exact_mut(oh * ow) {
+                let (top, rest) = plane.split_at_mut(ow);
+                let (body, bottom) = rest.split_at_mut(ho * ow);
+                top.fill(0.0);
+                bottom.fill(0.0);
+                for row in body.chunks_exact_mut(ow) {
+                    row[0] = 0.0;
+                    row[ow - 1] = 0.0;
+                }
+            }
+        }
+        let src: &[f32] = if layout.read != PlaneRead::Copy {
             input
         } else {
             let planes = &mut work[..self.c_in * ph * pw];
@@ -690,24 +777,26 @@ impl<'a> Conv3x3<'a> {
         };
         // The planes the tiles read: the input's (a tile's first tap one row above and
         // one column left of its output), or the padded copies.
-        let g = if direct {
-            RowGeometry {
-                rows: height,
-                cols: width,
-                shift: 1,
-                ho,
-                wo,
-                relu,
-            }
+        let (rows, cols, shift) = if layout.read == PlaneRead::Direct {
+            (height, width, 1)
         } else {
-            RowGeometry {
-                rows: ph,
-                cols: pw,
-                shift: 0,
-                ho,
-                wo,
-                relu,
-            }
+            (ph, pw, 0)
+        };
+        // What the tiles' unchecked reads and writes rely on (true by the checks above:
+        // `src` is the input or the padded copy, `out` was checked for room).
+        check_room("convolution planes", c * rows * cols, src.len())?;
+        check_room("convolution output", self.c_out * oh * ow, out.len())?;
+        let g = RowGeometry {
+            rows,
+            cols,
+            shift,
+            ho,
+            wo,
+            wide: wide_tiles(self.stride, wo),
+            out_cols: ow,
+            out_plane: oh * ow,
+            out_first: if layout.pad_out { ow + 1 } else { 0 },
+            relu,
         };
         let mut o0 = 0;
         while o0 < self.c_out {
@@ -722,13 +811,13 @@ impl<'a> Conv3x3<'a> {
                 // Each tile's run of columns, S · (NP - 1) + 3, is a const argument.
                 match (n, self.stride) {
                     (CONV_CHANNELS, 1) => {
-                        self.row_tiles::<CONV_CHANNELS, 1, 6, 4, 3>(&t, r, src, &g, out)
+                        self.row_tiles::<CONV_CHANNELS, 1, { WIDE_TILE[0] }, { WIDE_TILE[0] + 2 }, 6, 4, 3>(&t, r, src, &g, out)
                     }
                     (CONV_CHANNELS, _) => {
-                        self.row_tiles::<CONV_CHANNELS, 2, 9, 5, 3>(&t, r, src, &g, out)
+                        self.row_tiles::<CONV_CHANNELS, 2, { WIDE_TILE[1] }, { 2 * WIDE_TILE[1] + 1 }, 9, 5, 3>(&t, r, src, &g, out)
                     }
-                    (_, 1) => self.row_tiles::<1, 1, 6, 4, 3>(&t, r, src, &g, out),
-                    _ => self.row_tiles::<1, 2, 9, 5, 3>(&t, r, src, &g, out),
+                    (_, 1) => self.row_tiles::<1, 1, { WIDE_TILE[0] }, { WIDE_TILE[0] + 2 }, 6, 4, 3>(&t, r, src, &g, out),
+                    _ => self.row_tiles::<1, 2, { WIDE_TILE[1] }, { 2 * WIDE_TILE[1] + 1 }, 9, 5, 3>(&t, r, src, &g, out),
                 }
             }
             o0 += n;
@@ -737,13 +826,16 @@ impl<'a> Conv3x3<'a> {
     }
 
     /// Output row `r` of the output channels of `t` (`NC` of them) at stride `S`
-    /// ([`Self::forward_registers`]), in register tiles of [`ROW_TILE`] columns, then of
-    /// 2 and 1 for the rest of the row; `RUN4`, `RUN2` and `RUN1` are those tiles' runs of
-    /// columns, `S · (NP - 1) + 3` (checked by [`Self::register_tile`]).
+    /// ([`Self::forward_registers`]), in register tiles of `W` columns where
+    /// [`RowGeometry::wide`] says so, then of 4, 2 and 1 for the rest of the row; `RUNW`,
+    /// `RUN4`, `RUN2` and `RUN1` are those tiles' runs of columns, `S · (NP - 1) + 3`
+    /// (checked by [`Self::register_tile`]).
     #[inline(always)]
     fn row_tiles<
         const NC: usize,
         const S: usize,
+        const W: usize,
+        const RUNW: usize,
         const RUN4: usize,
         const RUN2: usize,
         const RUN1: usize,
@@ -756,9 +848,13 @@ impl<'a> Conv3x3<'a> {
         out: &mut [f32],
     ) {
         let mut c = 0;
-        while c + ROW_TILE <= g.wo {
-            self.register_tile::<NC, ROW_TILE, S, RUN4>(t, r, c, src, g, out);
-            c += ROW_TILE;
+        while g.wide && c + W <= g.wo {
+            self.register_tile::<NC, W, S, RUNW>(t, r, c, src, g, out);
+            c += W;
+        }
+        while c + 4 <= g.wo {
+            self.register_tile::<NC, 4, S, RUN4>(t, r, c, src, g, out);
+            c += 4;
         }
         while c + 2 <= g.wo {
             self.register_tile::<NC, 2, S, RUN2>(t, r, c, src, g, out);
@@ -790,28 +886,36 @@ impl<'a> Conv3x3<'a> {
             *sn = [b; NP];
         }
         let plane = g.rows * g.cols;
-        let weights = t.weights.chunks_exact(9 * NC);
         // The tile's first row and column in the planes (may be -1 when reading directly).
         let (row0, col0) = ((S * r) as isize - g.shift, (S * c0) as isize - g.shift);
         let inside =
             row0 >= 0 && row0 as usize + 3 <= g.rows && col0 >= 0 && col0 as usize + RUN <= g.cols;
+        debug_assert!(src.len() >= self.c_in * plane && t.weights.len() == self.c_in * 9 * NC);
         if inside {
             let first = row0 as usize * g.cols + col0 as usize;
-            let rows = [first, first + g.cols, first + 2 * g.cols];
-            if rows[2] + RUN > plane {
-                // Cannot happen (inside); keeps the loop below free of checks.
-                return;
-            }
-            for (p, w) in src.chunks_exact(plane).zip(weights) {
-                let (w0, w12) = w.split_at(3 * NC);
-                let (w1, w2) = w12.split_at(3 * NC);
-                // The three rows written out: LLVM keeps a loop over them rolled, which
-                // costs a sixth more instructions on the Cortex-M.
-                tile_row::<NC, NP, S>(&mut s, &p[rows[0]..][..RUN], w0);
-                tile_row::<NC, NP, S>(&mut s, &p[rows[1]..][..RUN], w1);
-                tile_row::<NC, NP, S>(&mut s, &p[rows[2]..][..RUN], w2);
+            let (mut x, mut w) = (src.as_ptr(), t.weights.as_ptr());
+            for _ in 0..self.c_in {
+                // SAFETY: `inside` puts the three runs, `first + k · cols .. + RUN` for k <
+                // 3, inside rows `row0 .. row0 + 3` of a plane (`(row0 + 3) · cols <=
+                // plane`); `x` starts plane `ci < c_in` of `src`, which holds `c_in`
+                // planes, and `w` the `9 NC` weights of channel `ci` of the block's
+                // `c_in · 9 · NC` ([`RowGeometry::check`], [`Tile`]). The pointers move by
+                // one plane and one channel's weights a channel, never past the end of
+                // their buffers but for the last step, which is not read.
+                unsafe {
+                    let row = |k: usize| &*x.add(first + k * g.cols).cast::<[f32; RUN]>();
+                    let taps = |k: usize| core::slice::from_raw_parts(w.add(3 * NC * k), 3 * NC);
+                    // The three rows written out: LLVM keeps a loop over them rolled, which
+                    // costs a sixth more instructions on the Cortex-M.
+                    tile_row::<NC, NP, S, RUN>(&mut s, row(0), taps(0));
+                    tile_row::<NC, NP, S, RUN>(&mut s, row(1), taps(1));
+                    tile_row::<NC, NP, S, RUN>(&mut s, row(2), taps(2));
+                    x = x.wrapping_add(plane);
+                    w = w.wrapping_add(9 * NC);
+                }
             }
         } else {
+            let weights = t.weights.chunks_exact(9 * NC);
             for (p, w) in src.chunks_exact(plane).zip(weights) {
                 let mut x = [[0.0f32; RUN]; 3];
                 for (k, xk) in x.iter_mut().enumerate() {
@@ -828,14 +932,22 @@ impl<'a> Conv3x3<'a> {
                     }
                 }
                 for (xk, wk) in x.iter().zip(w.chunks_exact(3 * NC)) {
-                    tile_row::<NC, NP, S>(&mut s, xk, wk);
+                    tile_row::<NC, NP, S, RUN>(&mut s, xk, wk);
                 }
             }
         }
+        let at = t.o0 * g.out_plane + g.out_first + r * g.out_cols + c0;
+        debug_assert!(r < g.ho && c0 + NP <= g.wo && t.o0 + NC <= self.c_out);
+        debug_assert!(out.len() >= self.c_out * g.out_plane);
+        let dst = out.as_mut_ptr();
         for (n, sn) in s.iter().enumerate() {
-            let dst = &mut out[(t.o0 + n) * g.ho * g.wo + r * g.wo + c0..][..NP];
-            for (d, &v) in dst.iter_mut().zip(sn) {
-                *d = if g.relu && v < 0.0 { 0.0 } else { v };
+            for (p, &v) in sn.iter().enumerate() {
+                // SAFETY: output `(r, c0 + p)` of channel `o0 + n` lies in that channel's
+                // plane (`r < ho`, `c0 + p < wo`: `out_first + (ho - 1) · out_cols + wo <=
+                // out_plane`), and `out` holds all `c_out` planes (`RowGeometry::check`).
+                unsafe {
+                    *dst.add(at + n * g.out_plane + p) = if g.relu && v < 0.0 { 0.0 } else { v };
+                }
             }
         }
     }
@@ -927,9 +1039,9 @@ impl<'a> Conv3x3<'a> {
 /// `v` is the run of padded columns the tile's `NP` outputs read at stride `S` (output
 /// `p`'s tap `kc` is `v[S · p + kc]`), `w` the row's 3 taps × `NC` weights.
 #[inline(always)]
-fn tile_row<const NC: usize, const NP: usize, const S: usize>(
+fn tile_row<const NC: usize, const NP: usize, const S: usize, const RUN: usize>(
     s: &mut [[f32; NP]; NC],
-    v: &[f32],
+    v: &[f32; RUN],
     w: &[f32],
 ) {
     for (kc, wk) in w.chunks_exact(NC).enumerate() {
@@ -967,8 +1079,38 @@ struct RowGeometry {
     ho: usize,
     /// Output columns.
     wo: usize,
+    /// Whether a row starts with wide tiles ([`wide_tiles`]).
+    wide: bool,
+    /// Columns of an output plane (`wo`, or `wo + 2` when the output is padded).
+    out_cols: usize,
+    /// Values of an output plane.
+    out_plane: usize,
+    /// Where output `(0, 0)` lies in its plane (past the padding row and column).
+    out_first: usize,
     /// Whether ReLU follows.
     relu: bool,
+}
+
+/// How [`Conv3x3::forward_registers_into`] reads its input planes.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PlaneRead {
+    /// The input itself, `c_in × height × width`: tiles on the border stage their rows
+    /// with the padding's zeros.
+    Direct,
+    /// A zero-padded copy of each input plane, made in the work buffer.
+    Copy,
+    /// The input already zero-padded, `c_in × (height + 2) × (width + 2)` (the output of
+    /// a layer run with [`PlaneLayout::pad_out`]).
+    Padded,
+}
+
+/// The plane layout of one [`Conv3x3::forward_registers_into`] call.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PlaneLayout {
+    /// How the input planes are read.
+    pub read: PlaneRead,
+    /// Whether the output planes are written zero-padded, `(ho + 2) × (wo + 2)`.
+    pub pad_out: bool,
 }
 
 /// One block of output channels of [`Conv3x3::forward_registers`]: its first channel,
@@ -992,11 +1134,14 @@ const STAGE_COST: usize = 3;
 /// input channel (tiles × channel blocks × 3 rows × their run), are fewer than a padded
 /// plane's, weighted by [`STAGE_COST`]. True for the kf6 student's first layer (4
 /// channels in and out on 128 × 128 pixels), false from the second on.
-#[cfg_attr(not(any(target_arch = "arm", test)), allow(dead_code))]
-fn direct_reads(stride: usize, height: usize, width: usize, c_out: usize) -> bool {
+pub fn direct_reads(stride: usize, height: usize, width: usize, c_out: usize) -> bool {
     let out = |n: usize| (n.saturating_sub(1)) / stride + 1;
     let (ho, wo) = (out(height), out(width));
-    let tiles_per_row = wo.div_ceil(ROW_TILE);
+    let wide = wide_tiles(stride, wo);
+    let w = WIDE_TILE[usize::from(stride != 1)];
+    let tiles_per_row = row_tile_count(wo, wide.then_some(w));
+    // Each staged tile counted at the widest tile's run.
+    let run = stride * (if wide { w } else { 4 } - 1) + 3;
     // Rows whose taps leave the input: the first, and the last when it reads row `height`.
     let edge_rows = 1 + usize::from(ho > 1 && stride * (ho - 1) + 2 > height);
     // Tiles of an inner row on the border: the first, and the last when it reads column
@@ -1006,7 +1151,7 @@ fn direct_reads(stride: usize, height: usize, width: usize, c_out: usize) -> boo
         .saturating_add(ho.saturating_sub(edge_rows).saturating_mul(edge_cols));
     let staged = edge_tiles
         .saturating_mul(c_out.div_ceil(CONV_CHANNELS))
-        .saturating_mul(3 * (stride * (ROW_TILE - 1) + 3));
+        .saturating_mul(3 * run);
     staged.saturating_mul(STAGE_COST)
         < height
             .saturating_add(2)
@@ -1393,7 +1538,11 @@ mod tests {
                 |c, _, x, h, w, r, wk, y| {
                     let mut blocks = vec![0.0; c.packed_len()];
                     c.pack_blocks(&mut blocks).unwrap();
-                    c.forward_registers_reading(false, &blocks, x, h, w, r, wk, y)
+                    let layout = PlaneLayout {
+                        read: PlaneRead::Copy,
+                        pad_out: false,
+                    };
+                    c.forward_registers_into(layout, &blocks, x, h, w, r, wk, y)
                 },
             ),
             (
@@ -1401,7 +1550,44 @@ mod tests {
                 |c, _, x, h, w, r, wk, y| {
                     let mut blocks = vec![0.0; c.packed_len()];
                     c.pack_blocks(&mut blocks).unwrap();
-                    c.forward_registers_reading(true, &blocks, x, h, w, r, wk, y)
+                    let layout = PlaneLayout {
+                        read: PlaneRead::Direct,
+                        pad_out: false,
+                    };
+                    c.forward_registers_into(layout, &blocks, x, h, w, r, wk, y)
+                },
+            ),
+            (
+                "register tiles from and into padded planes (Cortex-M's CNN)",
+                |c, _, x, h, w, r, _, y| {
+                    let mut blocks = vec![0.0; c.packed_len()];
+                    c.pack_blocks(&mut blocks).unwrap();
+                    // The input as a previous padded layer leaves it: zero border.
+                    let (ph, pw) = (h + 2, w + 2);
+                    let mut padded = vec![0.0; c.c_in * ph * pw];
+                    for (i, v) in x.iter().enumerate() {
+                        let (ci, rc) = (i / (h * w), i % (h * w));
+                        padded[ci * ph * pw + (rc / w + 1) * pw + rc % w + 1] = *v;
+                    }
+                    let (ho, wo) = (c.out_size(h), c.out_size(w));
+                    let (oh, ow) = (ho + 2, wo + 2);
+                    // A dirty output buffer: the border must come out zero.
+                    let mut out = vec![f32::NAN; c.c_out * oh * ow];
+                    let layout = PlaneLayout {
+                        read: PlaneRead::Padded,
+                        pad_out: true,
+                    };
+                    c.forward_registers_into(layout, &blocks, &padded, h, w, r, &mut [], &mut out)?;
+                    for (i, v) in out.iter().enumerate() {
+                        let (o, rc) = (i / (oh * ow), i % (oh * ow));
+                        let (pr, pc) = (rc / ow, rc % ow);
+                        if pr == 0 || pc == 0 || pr == oh - 1 || pc == ow - 1 {
+                            assert_eq!(v.to_bits(), 0, "border value {i} of a padded output");
+                        } else {
+                            y[o * ho * wo + (pr - 1) * wo + pc - 1] = *v;
+                        }
+                    }
+                    Ok(())
                 },
             ),
             (
@@ -1491,11 +1677,30 @@ mod tests {
     }
 
     #[test]
+    fn wide_register_tiles_only_where_they_take_fewer_tiles() {
+        // 64 columns: 12 of 5 + one of 4 = 13 against 16 of 4; 32: 6 of 5 + one of 2 = 7
+        // against 8; 16 at stride 2: 3 of 5 + one of 1 = 4, no fewer than 4 of 4; 16 at
+        // stride 1: 6 + 6 + 4 = 3; 8: 5 + 2 + 1 = 3 or 6 + 2 = 2 against 4 + 4 = 2.
+        assert_eq!(row_tile_count(64, Some(5)), 13);
+        assert_eq!(row_tile_count(64, None), 16);
+        assert_eq!(row_tile_count(32, Some(5)), 7);
+        assert_eq!(row_tile_count(16, Some(5)), 4);
+        assert_eq!(row_tile_count(16, Some(6)), 3);
+        assert_eq!(row_tile_count(8, Some(5)), 3);
+        assert_eq!(row_tile_count(8, Some(6)), 2);
+        assert_eq!(row_tile_count(7, None), 3);
+        assert_eq!(row_tile_count(0, Some(5)), 0);
+        let wide = [(2, 64), (2, 32), (2, 16), (1, 16), (2, 8), (1, 8), (1, 0)]
+            .map(|(s, wo)| wide_tiles(s, wo));
+        assert_eq!(wide, [true, true, false, true, false, false, false]);
+    }
+
+    #[test]
     fn the_cortex_m_kernel_reads_the_wide_first_layers_directly() {
-        // The kf6 student's layers (stride, input edge, c_out). conv 0: 16 tiles of the
-        // first row + 63 first-column tiles, 1 block, 3 rows of 9: 2,133 staged values at
-        // 3 each against a 130 x 130 padded plane (16,900); conv 1: (8 + 31) x 2 x 27 =
-        // 2,106 (x 3 = 6,318) against 4,356.
+        // The kf6 student's layers (stride, input edge, c_out). conv 0: 13 tiles of the
+        // first row (12 of 5 columns, 1 of 4) + 63 first-column tiles, 1 block, 3 rows of
+        // 11: 2,508 staged values at 3 each against a 130 x 130 padded plane (16,900);
+        // conv 1: (7 + 31) x 2 x 33 = 2,508 (x 3 = 7,524) against 4,356.
         let layers = [
             (2, 128, 4),
             (2, 64, 8),

@@ -135,6 +135,11 @@ fn check_point(what: &'static str, p: Point) -> Result<()> {
 /// arithmetic trivially in range).
 pub const MAX_OBS_STRIDE: usize = 512;
 
+/// Whether the CNN chains its layers through zero-padded planes ([`Model::cnn_padded`]):
+/// on the Cortex-M, whose register kernel reads padded planes; elsewhere the position
+/// kernels read dense ones.
+const PADDED_CHAIN: bool = cfg!(target_arch = "arm");
+
 /// Whether observed frame `t` of an observation of `n_obs` frames enters the model under
 /// observation stride `stride` (data-format.md §4): frames `0, S, 2S, …` and always the
 /// last observed frame. A stride of 0 is treated as 1.
@@ -475,6 +480,25 @@ impl<'a> Model<'a> {
         Ok((self.conv(i)?, side))
     }
 
+    /// How the Cortex-M's CNN ([`Self::cnn_padded`]) lays out the planes of convolution
+    /// `i` of `n_convs` with `side × side` inputs: the first reads the frame
+    /// ([`nn::direct_reads`] chooses directly or through a padded copy), the others the
+    /// previous layer's padded output; every layer but the last writes padded planes.
+    pub fn padded_chain_layout(&self, i: usize, side: usize) -> nn::PlaneLayout {
+        let ch = self.arch.cnn_channels.as_slice();
+        let read = if i > 0 {
+            nn::PlaneRead::Padded
+        } else if nn::direct_reads(self.arch.cnn_strides.as_slice()[0], side, side, ch[1]) {
+            nn::PlaneRead::Direct
+        } else {
+            nn::PlaneRead::Copy
+        };
+        nn::PlaneLayout {
+            read,
+            pad_out: i + 1 < self.arch.n_convs(),
+        }
+    }
+
     /// Multiply-accumulates of the convolutions of one frame.
     pub fn conv_macs(&self) -> u64 {
         let ch = self.arch.cnn_channels.as_slice();
@@ -590,14 +614,26 @@ impl<'a> Model<'a> {
         Ok(())
     }
 
-    /// CNN sizes: (largest activation, largest convolution work buffer).
+    /// CNN sizes: (largest activation, largest convolution work buffer). With
+    /// [`PADDED_CHAIN`] the activations between layers are zero-padded planes and only
+    /// the first layer may need work (its padded copy of the frame).
     fn cnn_sizes(&self) -> (usize, usize) {
         let ch = self.arch.cnn_channels.as_slice();
+        let n = self.arch.n_convs();
         let (mut h, mut act, mut work) = (self.crop, 0usize, 0usize);
         for (i, &s) in self.arch.cnn_strides.as_slice().iter().enumerate() {
             let ho = (h - 1) / s + 1;
-            act = act.max(ch[i + 1].saturating_mul(ho).saturating_mul(ho));
-            work = work.max(nn::Conv3x3::packed_work_len_for(ch[i], s, h, h));
+            if PADDED_CHAIN {
+                let edge = if i + 1 < n { ho.saturating_add(2) } else { ho };
+                act = act.max(ch[i + 1].saturating_mul(edge).saturating_mul(edge));
+                if i == 0 && self.padded_chain_layout(0, h).read == nn::PlaneRead::Copy {
+                    let padded = h.saturating_add(2);
+                    work = ch[0].saturating_mul(padded).saturating_mul(padded);
+                }
+            } else {
+                act = act.max(ch[i + 1].saturating_mul(ho).saturating_mul(ho));
+                work = work.max(nn::Conv3x3::packed_work_len_for(ch[i], s, h, h));
+            }
             h = ho;
         }
         (act, work)
@@ -664,6 +700,9 @@ impl<'a> Model<'a> {
 
     /// The CNN on a checked frame.
     fn cnn(&self, image: &[f32], packed: &[f32], work: &mut [f32], out: &mut [f32]) -> Result<()> {
+        if PADDED_CHAIN {
+            return self.cnn_padded(image, packed, work, out);
+        }
         let ch = self.arch.cnn_channels.as_slice();
         let [a, b, cw, pooled] = self.cnn_regions().split(work, "CNN work")?;
         let n = self.arch.n_convs();
@@ -688,6 +727,59 @@ impl<'a> Model<'a> {
                         available: packed.len(),
                     })?;
             conv.forward_packed(weights, src, h, h, true, cw, dst)?;
+            offset += conv.packed_len();
+            h = conv.out_size(h);
+        }
+        let last = if n % 2 == 1 { &*a } else { &*b };
+        nn::mean_pool(&last[..ch[n] * h * h], ch[n], h * h, pooled)?;
+        let proj = self.arch.after_convs() + slot::PROJ;
+        self.linear(proj, ch[n], self.arch.cnn_feat)?
+            .forward(pooled, out)
+    }
+
+    /// [`Self::cnn`] on the Cortex-M ([`PADDED_CHAIN`]): every layer but the last writes
+    /// zero-padded planes ([`nn::PlaneLayout::pad_out`]) that the next reads as they are,
+    /// so no layer copies its input into padded planes (37 k values a frame of the kf6
+    /// student, ~4.6 instructions each through `memcpy`); the first reads the frame
+    /// directly or through a padded copy, as [`nn::direct_reads`] chooses. The same sums
+    /// in the same order as the other chain: the same bits.
+    #[cfg_attr(not(target_arch = "arm"), allow(dead_code))]
+    fn cnn_padded(
+        &self,
+        image: &[f32],
+        packed: &[f32],
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        let ch = self.arch.cnn_channels.as_slice();
+        let [a, b, cw, pooled] = self.cnn_regions().split(work, "CNN work")?;
+        let n = self.arch.n_convs();
+        let mut h = self.crop;
+        let mut offset = 0;
+        for (i, &c_in) in ch[..n].iter().enumerate() {
+            let conv = self.conv(i)?;
+            let layout = self.padded_chain_layout(i, h);
+            let len_in = if layout.read == nn::PlaneRead::Padded {
+                c_in * (h + 2) * (h + 2)
+            } else {
+                c_in * h * h
+            };
+            let (src, dst): (&[f32], &mut [f32]) = if i == 0 {
+                (image, &mut *a)
+            } else if i % 2 == 1 {
+                (&a[..len_in], &mut *b)
+            } else {
+                (&b[..len_in], &mut *a)
+            };
+            let weights =
+                packed
+                    .get(offset..offset + conv.packed_len())
+                    .ok_or(Error::BufferTooSmall {
+                        what: "packed convolution weights",
+                        needed: offset + conv.packed_len(),
+                        available: packed.len(),
+                    })?;
+            conv.forward_registers_into(layout, weights, src, h, h, true, cw, dst)?;
             offset += conv.packed_len();
             h = conv.out_size(h);
         }

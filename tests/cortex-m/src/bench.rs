@@ -8,6 +8,7 @@
 
 use sutureformer_core::geometry::{FrameSize, Point};
 use sutureformer_core::model::{Runtime, Stream};
+use sutureformer_core::nn::PlaneRead;
 use sutureformer_core::rollout::rollout;
 use sutureformer_golden::run::{self, Bundle, Error};
 
@@ -172,21 +173,46 @@ pub fn bench(work: &mut [f32], clock: &mut dyn FnMut() -> u64) -> Result<Report,
     for i in 0..n {
         let (conv, side) = model.conv_layer(i).map_err(core("convolution layer"))?;
         let o = conv.out_size(side);
-        let (packed, rest) = memory.split_at_mut(conv.packed_len());
-        let (cw, rest) = rest.split_at_mut(conv.packed_work_len(side, side));
-        let out_len = conv.c_out() * o * o;
-        if rest.len() < out_len {
+        // The planes as the encoder's CNN lays them out: padded between layers.
+        let layout = model.padded_chain_layout(i, side);
+        let (in_side, out_side) = (
+            if layout.read == PlaneRead::Padded {
+                side + 2
+            } else {
+                side
+            },
+            if layout.pad_out { o + 2 } else { o },
+        );
+        let work_len = if layout.read == PlaneRead::Copy {
+            conv.c_in() * (side + 2) * (side + 2)
+        } else {
+            0
+        };
+        let out_len = conv.c_out() * out_side * out_side;
+        let needed = conv.packed_len() + work_len + out_len;
+        if memory.len() < needed {
             return Err(Error::WorkTooSmall {
                 bundle: "bench",
-                needed: conv.packed_len() + cw.len() + out_len,
-                available: packed.len() + cw.len() + rest.len(),
+                needed,
+                available: memory.len(),
             });
         }
+        let (packed, rest) = memory.split_at_mut(conv.packed_len());
+        let (cw, rest) = rest.split_at_mut(work_len);
         conv.pack(packed).map_err(core("packing a convolution"))?;
-        let input = &frame[..conv.c_in() * side * side];
+        let input = &frame[..conv.c_in() * in_side * in_side];
         let start = clock();
-        conv.forward_packed(packed, input, side, side, true, cw, &mut rest[..out_len])
-            .map_err(core("convolution layer"))?;
+        conv.forward_registers_into(
+            layout,
+            packed,
+            input,
+            side,
+            side,
+            true,
+            cw,
+            &mut rest[..out_len],
+        )
+        .map_err(core("convolution layer"))?;
         report.layers[i] = Layer {
             c_in: conv.c_in(),
             c_out: conv.c_out(),
