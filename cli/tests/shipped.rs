@@ -24,6 +24,7 @@ use sutureformer_bundle::Bundle;
 use sutureformer_core::geometry::{self, Point};
 use sutureformer_core::model::Runtime;
 use sutureformer_core::rollout::{Encode, Policy};
+use sutureformer_core::step_input::StepIndex;
 use sutureformer_data::source::Source;
 use sutureformer_eval::driver::{ModelInputs, model_inputs};
 
@@ -182,7 +183,7 @@ where
             Point::new(want[2 * k - 2], want[2 * k - 1])
         };
         let out = backend
-            .step(&z, p, inputs.goals[k], k as f32 / n as f32)
+            .step(&z, p, inputs.goals[k], StepIndex::new(k, n).unwrap())
             .unwrap();
         let probs = geometry::softmax(&out.logits).unwrap();
         let q = geometry::step(p, &probs, out.magnitude).unwrap();

@@ -32,6 +32,7 @@ fn reference_student() -> Architecture {
         n_layers: 2,
         max_len: 512,
         step_dim: 16,
+        step_inputs: 1,
         dir_hidden: Dims::new(&[128, 64]).unwrap(),
         mag_hidden: Dims::new(&[64, 32]).unwrap(),
     }
@@ -105,7 +106,7 @@ fn bench_model(c: &mut Criterion, label: &str, bytes: &[u8], heavy: bool) {
     g.bench_function("policy step", |b| {
         b.iter(|| {
             model
-                .step(black_box(&z), pos, goal, 3.0 / 7.0, &mut scratch)
+                .step(black_box(&z), pos, goal, &[3.0 / 7.0], &mut scratch)
                 .unwrap()
         })
     });

@@ -52,5 +52,6 @@ pub mod rollout;
 #[cfg(feature = "alloc")]
 pub mod session;
 pub mod split;
+pub mod step_input;
 
 pub use error::{Error, Result};

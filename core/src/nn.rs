@@ -130,7 +130,7 @@ impl<'a> Tensor<'a> {
 
     /// Value `i` (crate-internal: callers have validated the shape).
     #[inline(always)]
-    fn at(self, i: usize) -> f32 {
+    pub(crate) fn at(self, i: usize) -> f32 {
         let b = &self.bytes[4 * i..4 * i + 4];
         f32::from_le_bytes([b[0], b[1], b[2], b[3]])
     }

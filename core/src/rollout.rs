@@ -9,7 +9,8 @@
 //! 2. goals `g_0..g_{P-1}` from the model's test-time guidance source, a [`Guide`] (an
 //!    extrapolator or a fitted kinematic predictor; the model's manifest names it);
 //! 3. `p_0` = the last observed coordinate;
-//! 4. for `k = 0..P-1`: `(logits, m_k) = policy(z_ctx, p_k, g_k, k / P)`,
+//! 4. for `k = 0..P-1`: `(logits, m_k) = policy(z_ctx, p_k, g_k, step k of P)` (the step
+//!    input `k / P`, or with the horizon `[k / P, (k + 1) / P, P / ν]`: [`crate::step_input`]),
 //!    `π = softmax(logits)`, `p_{k+1} = clamp(p_k + m_k Σ_a π_a u_a, 0, 1)`; the
 //!    prediction for frame `s+1+k` is `p_{k+1}`.
 //!
@@ -18,12 +19,13 @@
 //! use sutureformer_core::geometry::{FrameSize, Point};
 //! use sutureformer_core::guide::Guide;
 //! use sutureformer_core::rollout::{Policy, PolicyOutput, rollout};
+//! use sutureformer_core::step_input::StepIndex;
 //!
 //! /// A policy that always moves right by 0.01.
 //! struct Right;
 //! impl Policy for Right {
 //!     type Error = sutureformer_core::Error;
-//!     fn step(&mut self, _: &[f32], _: Point, _: Point, _: f32) -> Result<PolicyOutput, Self::Error> {
+//!     fn step(&mut self, _: &[f32], _: Point, _: Point, _: StepIndex) -> Result<PolicyOutput, Self::Error> {
 //!         let mut logits = [-100.0; 9];
 //!         logits[2] = 100.0;
 //!         Ok(PolicyOutput { logits, magnitude: 0.01 })
@@ -41,6 +43,7 @@
 use crate::Error;
 use crate::geometry::{self, FrameSize, N_ACTIONS, Point};
 use crate::guide::Guide;
+use crate::step_input::StepIndex;
 
 /// What one policy step returns.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -75,13 +78,14 @@ pub trait Policy {
     /// The backend's error; core errors (bad inputs) convert into it.
     type Error: From<Error>;
 
-    /// Logits and magnitude for state `(z_ctx, pos, goal, step_ratio)`.
+    /// Logits and magnitude for state `(z_ctx, pos, goal, step)`: the backend turns
+    /// `step` into its model's step input ([`StepIndex::input`] of its width).
     fn step(
         &mut self,
         z_ctx: &[f32],
         pos: Point,
         goal: Point,
-        step_ratio: f32,
+        step: StepIndex,
     ) -> core::result::Result<PolicyOutput, Self::Error>;
 }
 
@@ -149,9 +153,8 @@ pub fn rollout_with_goals<P: Policy + ?Sized>(
         .into());
     }
     let mut p = start;
-    let n_pred = n as f32;
     for (k, (out, &goal)) in positions.iter_mut().zip(goals.iter()).enumerate() {
-        let step = policy.step(z_ctx, p, goal, k as f32 / n_pred)?;
+        let step = policy.step(z_ctx, p, goal, StepIndex::new(k, n)?)?;
         let probs = geometry::softmax(&step.logits)?;
         p = geometry::step(p, &probs, step.magnitude)?;
         *out = p;

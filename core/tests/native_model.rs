@@ -518,16 +518,20 @@ fn limits_and_bad_inputs_are_errors() {
         })
     ));
     let p = Point::new(0.5, 0.5);
-    assert!(model.step(&z[1..], p, p, 0.0, &mut scratch).is_err());
+    assert!(model.step(&z[1..], p, p, &[0.0], &mut scratch).is_err());
     assert!(
         model
-            .step(&z, Point::new(f32::NAN, 0.0), p, 0.0, &mut scratch)
+            .step(&z, Point::new(f32::NAN, 0.0), p, &[0.0], &mut scratch)
             .is_err()
     );
-    assert!(model.step(&z, p, p, f32::INFINITY, &mut scratch).is_err());
+    assert!(
+        model
+            .step(&z, p, p, &[f32::INFINITY], &mut scratch)
+            .is_err()
+    );
     let mut tiny_scratch = vec![0.0; 10];
-    assert!(model.step(&z, p, p, 0.0, &mut tiny_scratch).is_err());
-    let out = model.step(&z, p, p, 0.0, &mut scratch).unwrap();
+    assert!(model.step(&z, p, p, &[0.0], &mut tiny_scratch).is_err());
+    let out = model.step(&z, p, p, &[0.0], &mut scratch).unwrap();
     assert!(out.magnitude > 0.0 && out.magnitude < 0.05);
 }
 
@@ -593,14 +597,14 @@ fn step_needs_only_step_scratch_len() {
     let z: Vec<f32> = (0..model.d_model()).map(|_| rng.uniform() - 0.5).collect();
     let (pos, goal) = (Point::new(0.3, 0.6), Point::new(0.5, 0.4));
     let mut big = vec![0.0; model.scratch_len(4)];
-    let want = model.step(&z, pos, goal, 0.25, &mut big).unwrap();
+    let want = model.step(&z, pos, goal, &[0.25], &mut big).unwrap();
     let mut exact = vec![0.0; n];
-    let got = model.step(&z, pos, goal, 0.25, &mut exact).unwrap();
+    let got = model.step(&z, pos, goal, &[0.25], &mut exact).unwrap();
     assert_eq!(got.logits.map(f32::to_bits), want.logits.map(f32::to_bits));
     assert_eq!(got.magnitude.to_bits(), want.magnitude.to_bits());
     let mut short = vec![0.0; n - 1];
     assert!(matches!(
-        model.step(&z, pos, goal, 0.25, &mut short),
+        model.step(&z, pos, goal, &[0.25], &mut short),
         Err(Error::BufferTooSmall { .. })
     ));
 }
@@ -639,7 +643,8 @@ fn a_layout_reopens_the_same_model_over_the_same_bytes() {
         .encode(&images, &coords, &mut scratch, &mut z2)
         .unwrap();
     assert_eq!(z1, z2);
-    let step = |m: &Model<'_>, s: &mut [f32]| m.step(&z1, coords[0], Point::new(0.5, 0.5), 0.25, s);
+    let step =
+        |m: &Model<'_>, s: &mut [f32]| m.step(&z1, coords[0], Point::new(0.5, 0.5), &[0.25], s);
     assert_eq!(step(&model, &mut scratch), step(&again, &mut scratch));
     // Bytes of another length are refused, and so is a layout taken against bytes that
     // do not hold the tensors.

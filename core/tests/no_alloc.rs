@@ -103,7 +103,7 @@ fn inference_never_allocates() {
         .encode(&images, &coords, &mut scratch, &mut z)
         .unwrap();
     let out = model
-        .step(&z, coords[2], Point::new(0.5, 0.5), 0.5, &mut scratch)
+        .step(&z, coords[2], Point::new(0.5, 0.5), &[0.5], &mut scratch)
         .unwrap();
     let mut stream = Stream::new(&model, t, &mut memory).unwrap();
     for (k, &c) in coords.iter().enumerate() {

@@ -20,6 +20,7 @@ use std::sync::Arc;
 use sutureformer_core::geometry::{N_ACTIONS, Point};
 use sutureformer_core::model::{MAX_OBS_STRIDE, kept_frame};
 use sutureformer_core::rollout::{Encode, Policy, PolicyOutput};
+use sutureformer_core::step_input::{STEP_INPUT_WIDTHS, StepIndex};
 use tract_onnx::prelude::*;
 use tract_onnx::tract_core::dims;
 use tract_onnx::tract_hir::infer::Factoid;
@@ -50,6 +51,7 @@ pub struct OnnxBackend {
     policy: Plan,
     crop: usize,
     z_len: usize,
+    step_inputs: usize,
     obs_stride: usize,
 }
 
@@ -84,14 +86,14 @@ fn load(
         .map_err(&err)
 }
 
-/// The fixed width of the policy's `z_ctx` input, as the graph declares it.
-fn declared_width(model: &InferenceModel) -> TractResult<i64> {
-    let fact = model.input_fact(0)?;
+/// The fixed width of the policy's input `index` (`name`), as the graph declares it.
+fn declared_width(model: &InferenceModel, index: usize, name: &str) -> TractResult<i64> {
+    let fact = model.input_fact(index)?;
     let dim = fact.shape.dims().nth(1).and_then(|d| d.concretize());
     match dim.map(|d| d.to_i64()) {
         Some(Ok(d)) if d > 0 => Ok(d),
         _ => Err(TractError::msg(format!(
-            "z_ctx input has no fixed width (declared {:?})",
+            "{name} input has no fixed width (declared {:?})",
             fact.shape
         ))),
     }
@@ -108,15 +110,22 @@ impl OnnxBackend {
                 f32::fact(dims!(b, t)).into(),
             ])
         })?;
-        let mut z_len = 0;
+        let (mut z_len, mut step_inputs) = (0, 0);
         let policy = load("policy", policy, |b, _, model| {
-            let d = declared_width(model)?;
-            z_len = d as usize;
+            let d = declared_width(model, 0, "z_ctx")?;
+            // 1, or 3 with the horizon in the state (core's step_input module).
+            let s = declared_width(model, 3, "step_ratio")?;
+            if !STEP_INPUT_WIDTHS.contains(&(s as usize)) {
+                return Err(TractError::msg(format!(
+                    "step_ratio input is {s} wide; a policy reads 1 or 3 step inputs"
+                )));
+            }
+            (z_len, step_inputs) = (d as usize, s as usize);
             Ok(vec![
                 f32::fact(dims!(b, d)).into(),
                 f32::fact(dims!(b, 2)).into(),
                 f32::fact(dims!(b, 2)).into(),
-                f32::fact(dims!(b, 1)).into(),
+                f32::fact(dims!(b, s)).into(),
             ])
         })?;
         Ok(Self {
@@ -124,6 +133,7 @@ impl OnnxBackend {
             policy,
             crop,
             z_len,
+            step_inputs,
             obs_stride: 1,
         })
     }
@@ -173,6 +183,11 @@ impl OnnxBackend {
         self.z_len
     }
 
+    /// The width of the policy's step input (`step_ratio`): 1, or 3 with the horizon.
+    pub fn step_inputs(&self) -> usize {
+        self.step_inputs
+    }
+
     /// Runs the encoder on a batch: `images [B,T,4,S,S]`, `coords [B,T,2]`,
     /// `mask [B,T]` (1 valid, 0 padding; valid frames first) → `z_ctx [B,D]`.
     pub fn encode_batch(
@@ -200,7 +215,8 @@ impl OnnxBackend {
     }
 
     /// Runs the policy on a batch: `z_ctx [B,D]`, `pos`, `goal [B,2]`,
-    /// `step_ratio [B,1]` → (`logits [B,9]`, `magnitude [B,1]`).
+    /// `step_ratio [B,S]` (`S` = [`step_inputs`](Self::step_inputs)) → (`logits [B,9]`,
+    /// `magnitude [B,1]`).
     pub fn policy_batch(
         &self,
         z_ctx: &[f32],
@@ -208,7 +224,15 @@ impl OnnxBackend {
         goal: &[f32],
         step_ratio: &[f32],
     ) -> Result<(Vec<f32>, Vec<f32>), OnnxError> {
-        let b = step_ratio.len();
+        if !step_ratio.len().is_multiple_of(self.step_inputs) {
+            return Err(sutureformer_core::Error::LengthMismatch {
+                what: "step_ratio values (a multiple of the step input width)",
+                expected: step_ratio.len().next_multiple_of(self.step_inputs),
+                found: step_ratio.len(),
+            }
+            .into());
+        }
+        let b = step_ratio.len() / self.step_inputs;
         check("z_ctx", b * self.z_len, z_ctx.len())?;
         check("pos", 2 * b, pos.len())?;
         check("goal", 2 * b, goal.len())?;
@@ -217,7 +241,7 @@ impl OnnxBackend {
             tensor(&[b, self.z_len], z_ctx).map_err(&err)?,
             tensor(&[b, 2], pos).map_err(&err)?,
             tensor(&[b, 2], goal).map_err(&err)?,
-            tensor(&[b, 1], step_ratio).map_err(&err)?,
+            tensor(&[b, self.step_inputs], step_ratio).map_err(&err)?,
         );
         let out = self.policy.run(inputs).map_err(&err)?;
         let (logits, magnitude) = (flat(&out[0]).map_err(&err)?, flat(&out[1]).map_err(&err)?);
@@ -280,10 +304,11 @@ impl Policy for OnnxBackend {
         z_ctx: &[f32],
         pos: Point,
         goal: Point,
-        step_ratio: f32,
+        step: StepIndex,
     ) -> Result<PolicyOutput, OnnxError> {
+        let input = step.input(self.step_inputs)?;
         let (logits, magnitude) =
-            self.policy_batch(z_ctx, &[pos.x, pos.y], &[goal.x, goal.y], &[step_ratio])?;
+            self.policy_batch(z_ctx, &[pos.x, pos.y], &[goal.x, goal.y], input.as_slice())?;
         let mut out = PolicyOutput {
             logits: [0.0; N_ACTIONS],
             magnitude: magnitude[0],

@@ -30,6 +30,7 @@ use sutureformer_core::model::{JsonCursor, Model, Runtime, Stream};
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::rollout::rollout;
 use sutureformer_core::split::Setting;
+use sutureformer_core::step_input::MAX_STEP_INPUTS;
 
 use crate::fnv1a;
 
@@ -104,6 +105,7 @@ macro_rules! golden_folders {
             "student-causal-s3" extrapolator,
             "student-window-circle" extrapolator,
             "student-causal-kinematic" kinematic,
+            "student-causal-horizon" kinematic,
         )
     };
 }
@@ -524,7 +526,8 @@ struct Inputs<'a> {
     policy_z: &'a [u8],
     policy_pos: [Point; P],
     policy_goal: [Point; P],
-    policy_ratio: [f32; P],
+    /// `[P, S]` step inputs (`S` = the model's `step_inputs`), each row's first `S` used.
+    policy_ratio: [[f32; MAX_STEP_INPUTS]; P],
 }
 
 fn f32_at(data: &[u8], i: usize) -> f32 {
@@ -537,7 +540,7 @@ fn i64_at(data: &[u8], i: usize) -> i64 {
     i64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]])
 }
 
-fn inputs<'a>(b: &'a Bundle, crop: usize, d: usize) -> Result<Inputs<'a>> {
+fn inputs<'a>(b: &'a Bundle, crop: usize, d: usize, step_inputs: usize) -> Result<Inputs<'a>> {
     let bad = |name, what| Error::Input {
         bundle: b.name,
         file: "inputs.safetensors",
@@ -606,14 +609,17 @@ fn inputs<'a>(b: &'a Bundle, crop: usize, d: usize) -> Result<Inputs<'a>> {
         policy_z: get("policy_z_ctx", b"F32", P * d)?,
         policy_pos: [Point::default(); P],
         policy_goal: [Point::default(); P],
-        policy_ratio: [0.0; P],
+        policy_ratio: [[0.0; MAX_STEP_INPUTS]; P],
     };
     points("coords", &mut inp.coords)?;
     points("policy_pos", &mut inp.policy_pos)?;
     points("policy_goal", &mut inp.policy_goal)?;
-    let ratio = get("policy_step_ratio", b"F32", P)?;
+    let width = step_inputs.min(MAX_STEP_INPUTS);
+    let ratio = get("policy_step_ratio", b"F32", P * width)?;
     for (i, r) in inp.policy_ratio.iter_mut().enumerate() {
-        *r = f32_at(ratio, i);
+        for (j, v) in r[..width].iter_mut().enumerate() {
+            *v = f32_at(ratio, i * width + j);
+        }
     }
     Ok(inp)
 }
@@ -726,7 +732,7 @@ pub fn model(b: &Bundle) -> Result<(Manifest, Model<'static>)> {
 /// The buffer sizes of a run on `b`.
 pub fn sizes(b: &Bundle) -> Result<Sizes> {
     let (m, model) = model(b)?;
-    let inp = inputs(b, m.crop, model.d_model())?;
+    let inp = inputs(b, m.crop, model.d_model(), model.architecture().step_inputs)?;
     Ok(sizes_of(&model, inp.n_pred))
 }
 
@@ -776,7 +782,8 @@ pub fn run<'w>(
     let guide = guide(b, &m)?;
     let (d, f) = (model.d_model(), model.architecture().cnn_feat);
     let fl = model.frame_len();
-    let inp = inputs(b, m.crop, d)?;
+    let step_inputs = model.architecture().step_inputs;
+    let inp = inputs(b, m.crop, d, step_inputs)?;
     if matches!(guide, Guide::Kinematic(_)) && !inp.has_keyframes {
         return Err(Error::Input {
             bundle: b.name,
@@ -879,7 +886,7 @@ pub fn run<'w>(
                 &*z,
                 inp.policy_pos[i],
                 inp.policy_goal[i],
-                inp.policy_ratio[i],
+                &inp.policy_ratio[i][..step_inputs],
                 scratch,
             )
             .during(b.name, "policy step")?;

@@ -25,6 +25,7 @@ use sutureformer_core::geometry::{FrameSize, Point};
 use sutureformer_core::model::{Model, Runtime, Stream};
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::rollout::{Encode, Policy, predict};
+use sutureformer_core::step_input::StepIndex;
 
 use std::path::PathBuf;
 
@@ -414,9 +415,18 @@ pub fn measure(bundle: &Bundle, options: Options) -> Result<Report, BundleError>
     model
         .encode(&images, &coords, &mut scratch, &mut z)
         .map_err(core_err)?;
-    let native_step = median_ms(n, || model.step(&z, pos, goal, 0.5, &mut scratch).map(drop))
+    // Step 1 of 2 (the step input k / P = 0.5, and the horizon where the model reads it).
+    let step = StepIndex::new(1, 2).map_err(core_err)?;
+    let input = step
+        .input(model.architecture().step_inputs)
         .map_err(core_err)?;
-    let onnx_step = median_ms(n, || onnx.step(&z, pos, goal, 0.5).map(drop))?;
+    let native_step = median_ms(n, || {
+        model
+            .step(&z, pos, goal, input.as_slice(), &mut scratch)
+            .map(drop)
+    })
+    .map_err(core_err)?;
+    let onnx_step = median_ms(n, || onnx.step(&z, pos, goal, step).map(drop))?;
 
     let guide = bundle.guide()?;
     // Keyframe flags of the synthetic observation (read by kinematic guidance only).

@@ -255,6 +255,7 @@ mod tests {
             "student-causal",
             "student-causal-s3",
             "student-causal-kinematic",
+            "student-causal-horizon",
         ] {
             let b = Bundle::open(&golden(name)).unwrap();
             let crop = b.native().unwrap().crop();

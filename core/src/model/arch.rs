@@ -93,6 +93,10 @@ pub struct Architecture {
     pub max_len: usize,
     /// Width `S` of the step-ratio embedding.
     pub step_dim: usize,
+    /// Width of the step input the embedding reads ([`crate::step_input`]): 1, the
+    /// method's `k / P` (the default, absent from `model.json`), or 3 with the horizon in
+    /// the state, `[k / P, (k + 1) / P, P / ν]` (method.md §8.3).
+    pub step_inputs: usize,
     /// Hidden widths of the direction head.
     pub dir_hidden: Dims<MAX_HIDDEN>,
     /// Hidden widths of the magnitude head.
@@ -146,8 +150,8 @@ enum Dim {
     MaxLen,
     /// `step_dim`.
     Step,
-    /// 1.
-    One,
+    /// `step_inputs`.
+    StepIn,
 }
 
 use Dim::*;
@@ -203,7 +207,7 @@ const TAIL: [Entry; slot::HEADS] = [
     ("coord_rel.l0.bias", &[CoordHidden]),
     ("coord_rel.l1.weight", &[CoordOut, CoordHidden]),
     ("coord_rel.l1.bias", &[CoordOut]),
-    ("step.weight", &[Step, One]),
+    ("step.weight", &[Step, StepIn]),
     ("step.bias", &[Step]),
 ];
 
@@ -283,6 +287,7 @@ impl Architecture {
             n_layers: 4,
             max_len: 512,
             step_dim: 32,
+            step_inputs: 1,
             dir_hidden: dims(&[256, 128]),
             mag_hidden: dims(&[128, 64]),
         }
@@ -395,6 +400,13 @@ impl Architecture {
                 requested: self.n_layers,
             });
         }
+        if !crate::step_input::STEP_INPUT_WIDTHS.contains(&self.step_inputs) {
+            return Err(Error::OutOfRange {
+                what: "step_inputs (1 or 3)",
+                index: 0,
+                value: self.step_inputs as f64,
+            });
+        }
         if self.coord_freqs > MAX_FREQS {
             return Err(Error::CapacityExceeded {
                 what: "coordinate frequencies",
@@ -461,7 +473,7 @@ impl Architecture {
             FeatCoord => self.cnn_feat + self.coord_out,
             MaxLen => self.max_len,
             Step => self.step_dim,
-            One => 1,
+            StepIn => self.step_inputs,
         }
     }
 
@@ -581,7 +593,8 @@ impl Architecture {
     }
 
     /// Parses the `architecture` JSON object (the unescaped text of the metadata value;
-    /// `base` is its offset in the file, for errors). Sizes are required; the fixed
+    /// `base` is its offset in the file, for errors). Sizes are required (but
+    /// `step_inputs`, 1 when absent: the bundles made before it have none); the fixed
     /// choices and the derived sizes, when present, must have the family's values;
     /// `critic_hidden` (training only) is ignored; any other key is an error.
     pub fn from_json(text: &[u8], base: usize) -> Result<Self> {
@@ -590,6 +603,7 @@ impl Architecture {
         let mut lists: [Option<([usize; MAX_CONVS + 1], usize)>; LIST_KEYS.len()] =
             [None; LIST_KEYS.len()];
         let mut derived: [Option<usize>; DERIVED_KEYS.len()] = [None; DERIVED_KEYS.len()];
+        let mut optional: [Option<usize>; OPTIONAL_KEYS.len()] = [None; OPTIONAL_KEYS.len()];
         let mut seen_other = 0u32;
         c.object(|c, key, at| {
             let bad = |what| Error::InvalidWeights {
@@ -609,6 +623,11 @@ impl Architecture {
                 let mut items = [0usize; MAX_CONVS + 1];
                 let n = c.size_array(&mut items)?;
                 lists[i] = Some((items, n));
+            } else if let Some(i) = OPTIONAL_KEYS.iter().position(|k| k.as_bytes() == key) {
+                if optional[i].is_some() {
+                    return Err(bad("architecture: duplicate key"));
+                }
+                optional[i] = Some(c.size()?);
             } else if let Some(i) = DERIVED_KEYS.iter().position(|k| k.as_bytes() == key) {
                 if derived[i].is_some() {
                     return Err(bad("architecture: duplicate key"));
@@ -667,6 +686,7 @@ impl Architecture {
             n_layers: v[7],
             max_len: v[8],
             step_dim: v[9],
+            step_inputs: optional[0].unwrap_or(1),
         };
         arch.validate()?;
         let want = [arch.d_head(), arch.coord_in(), arch.d_state()];
@@ -703,6 +723,8 @@ const INT_KEYS: [&str; 10] = [
     "max_len",
     "step_dim",
 ];
+/// Size keys that may be absent, with the value they then take in [`Architecture`].
+const OPTIONAL_KEYS: [&str; 1] = ["step_inputs"];
 const LIST_KEYS: [&str; 4] = ["cnn_channels", "cnn_strides", "dir_hidden", "mag_hidden"];
 const DERIVED_KEYS: [&str; 3] = ["d_head", "coord_in", "d_state"];
 

@@ -39,7 +39,7 @@
 //! let mut scratch = vec![0.0; model.scratch_len(coords.len())];
 //! let mut z = vec![0.0; model.d_model()];
 //! model.encode(images, coords, &mut scratch, &mut z)?;
-//! let out = model.step(&z, coords[coords.len() - 1], Point::new(0.5, 0.5), 0.0, &mut scratch)?;
+//! let out = model.step(&z, coords[coords.len() - 1], Point::new(0.5, 0.5), &[0.0], &mut scratch)?;
 //! # let _ = out; Ok(()) }
 //! ```
 
@@ -68,6 +68,7 @@ use crate::geometry::{N_ACTIONS, Point};
 use crate::nn::{self, Conv3x3, Linear, Tensor};
 use crate::observe::{CROP, GuidanceMode, MAX_CROP};
 use crate::rollout::{Encode, Policy, PolicyOutput};
+use crate::step_input::StepIndex;
 use crate::{Error, Result};
 
 /// Splits `n` values off the front of `buf`, or reports the buffer too small.
@@ -856,13 +857,15 @@ impl<'a> Model<'a> {
 
     /// One policy step: the 9 direction logits (action order of
     /// [`crate::geometry::ACTIONS`]) and the magnitude `sigmoid(·) δ_max` for state
-    /// `(z_ctx, pos, goal, step_ratio)`. Never allocates.
+    /// `(z_ctx, pos, goal, step)`, `step` the step input of
+    /// [`architecture().step_inputs`](Architecture::step_inputs) values
+    /// ([`StepIndex::input`](crate::step_input::StepIndex::input)). Never allocates.
     pub fn step(
         &self,
         z_ctx: &[f32],
         pos: Point,
         goal: Point,
-        step_ratio: f32,
+        step: &[f32],
         scratch: &mut [f32],
     ) -> Result<PolicyOutput> {
         let a = &self.arch;
@@ -877,12 +880,14 @@ impl<'a> Model<'a> {
         check_finite("z_ctx", z_ctx)?;
         check_point("position", pos)?;
         check_point("goal", goal)?;
-        if !step_ratio.is_finite() {
-            return Err(Error::NonFinite {
-                what: "step ratio",
-                index: 0,
+        if step.len() != a.step_inputs {
+            return Err(Error::LengthMismatch {
+                what: "step input vs architecture step_inputs",
+                expected: a.step_inputs,
+                found: step.len(),
             });
         }
+        check_finite("step input", step)?;
         let [state, cw, b1, b2] = self.step_regions().split(scratch, "policy step scratch")?;
         let tail = a.after_layers();
         let (z, rest) = state.split_at_mut(d);
@@ -897,8 +902,15 @@ impl<'a> Model<'a> {
             self.tensors[tail + slot::STEP],
             self.tensors[tail + slot::STEP + 1],
         );
-        for ((e, w), b) in e_step.iter_mut().zip(w.iter()).zip(b.iter()) {
-            *e = (step_ratio * w + b).max(0.0);
+        // relu(Σ_j s_j w_ij + b_i): the products in order, then the bias (at width 1
+        // `s w + b`, the bits of every bundle before the wider input).
+        let width = step.len();
+        for (i, (e, b)) in e_step.iter_mut().zip(b.iter()).enumerate() {
+            let mut acc = step[0] * w.at(i * width);
+            for (j, &x) in step.iter().enumerate().skip(1) {
+                acc += x * w.at(i * width + j);
+            }
+            *e = (acc + b).max(0.0);
         }
         let mut logits = [0.0f32; N_ACTIONS];
         self.head(
@@ -1077,9 +1089,11 @@ impl Policy for Runtime<'_, '_, '_> {
         z_ctx: &[f32],
         pos: Point,
         goal: Point,
-        step_ratio: f32,
+        step: StepIndex,
     ) -> Result<PolicyOutput> {
-        self.model.step(z_ctx, pos, goal, step_ratio, self.scratch)
+        let input = step.input(self.model.arch.step_inputs)?;
+        self.model
+            .step(z_ctx, pos, goal, input.as_slice(), self.scratch)
     }
 }
 

@@ -143,6 +143,7 @@ pub fn tiny() -> Architecture {
         n_layers: 2,
         max_len: 24,
         step_dim: 5,
+        step_inputs: 1,
         dir_hidden: Dims::new(&[14, 7, 5]).unwrap(),
         mag_hidden: Dims::new(&[6]).unwrap(),
     }

@@ -12,6 +12,8 @@ of the observed frames (``is_keyframe``), which the predictor reads.
 
 from __future__ import annotations
 
+import dataclasses
+
 from pathlib import Path
 
 import numpy as np
@@ -21,7 +23,7 @@ from . import st
 from .bundle import compare_bundle, inference_copy, write_bundle
 from .config import CROP_SIZE, DELTA_MAX, Architecture, ModelSpec
 from .kinematic import Kinematic, Layout
-from .model import SutureFormer
+from .model import SutureFormer, step_input
 from .reference import circle_guidance, guidance_bytes, kept_frames, quadratic_guidance, rollout
 from .shards import KINEMATIC_FILE
 
@@ -51,7 +53,8 @@ MODES = ("window", "causal")
 #: observation stride 3 (data-format.md §4); `student-window-circle` is guided by the
 #: circle extrapolator (its sample 1 is near-collinear, so the quadratic fallback runs too);
 #: `student-causal-kinematic` (setting kf6, :data:`FOLDER_SETTING`) by the kinematic
-#: predictor of :func:`golden_kinematic`.
+#: predictor of :func:`golden_kinematic`; `student-causal-horizon` is the same with the
+#: horizon in the state (`step_inputs = 3`, :data:`FOLDER_ARCH`: method.md §8.3).
 GOLDEN = {
     "teacher-window": ("teacher", "window", "quadratic", 1),
     "teacher-causal": ("teacher", "causal", "quadratic", 1),
@@ -60,10 +63,13 @@ GOLDEN = {
     "student-causal-s3": ("student", "causal", "quadratic", 3),
     "student-window-circle": ("student", "window", "circle", 1),
     "student-causal-kinematic": ("student", "causal", "kinematic", 1),
+    "student-causal-horizon": ("student", "causal", "kinematic", 1),
 }
+#: Folders whose architecture differs from their shape's (GOLDEN_ARCHS) by these values.
+FOLDER_ARCH = {"student-causal-horizon": {"step_inputs": 3}}
 #: Folders whose setting is not their shape's (GOLDEN_SETTING): the kinematic predictor
 #: of a kf6 bundle has kf6's 6 keyframe slots.
-FOLDER_SETTING = {"student-causal-kinematic": "kf6"}
+FOLDER_SETTING = {"student-causal-kinematic": "kf6", "student-causal-horizon": "kf6"}
 #: Keyframe slots of each setting (core's `Setting::observed_keyframes`).
 SETTING_KEYFRAMES = {"kf6": 6, "kf3": 3}
 #: The golden kinematic predictor: anchors (as the CLI's fit) and seed.
@@ -92,10 +98,16 @@ def folder_setting(folder: str) -> str:
     return FOLDER_SETTING.get(folder, GOLDEN_SETTING[GOLDEN[folder][0]])
 
 
-def golden_model(shape: str, setting: str | None = None) -> SutureFormer:
+def folder_arch(folder: str) -> Architecture:
+    """The architecture of a golden folder: its shape's, with :data:`FOLDER_ARCH`'s values."""
+    return dataclasses.replace(GOLDEN_ARCHS[GOLDEN[folder][0]], **FOLDER_ARCH.get(folder, {}))
+
+
+def golden_model(shape: str, setting: str | None = None, arch: Architecture | None = None) -> SutureFormer:
     """Seeded random model with non-trivial BatchNorm statistics and norm parameters
-    (`delta_max` of `setting`, by default the shape's; the tensors do not depend on it)."""
-    arch = GOLDEN_ARCHS[shape]
+    (`delta_max` of `setting`, by default the shape's; the tensors do not depend on it);
+    `arch` replaces the shape's architecture (a folder's, :func:`folder_arch`)."""
+    arch = arch or GOLDEN_ARCHS[shape]
     torch.manual_seed(WEIGHT_SEED[shape])
     model = SutureFormer(arch, DELTA_MAX[setting or GOLDEN_SETTING[shape]])
     g = torch.Generator().manual_seed(WEIGHT_SEED[shape] + 1)
@@ -152,10 +164,12 @@ def golden_kinematic(keyframes: int = SETTING_KEYFRAMES["kf6"]) -> Kinematic:
                      weight.astype(np.float32), bias.astype(np.float32))
 
 
-def golden_inputs(shape: str, mode: str, keyframes: bool = False) -> dict[str, torch.Tensor]:
-    """The input batch: B=2 observations (5 and 3 valid frames) and a B=3 policy batch;
-    with `keyframes`, also `is_keyframe` (u8 [B,T]: 1 on the observed frames of confidence
-    1, the keyframes of method.md §3; 0 elsewhere and on padding)."""
+def golden_inputs(shape: str, mode: str, keyframes: bool = False,
+                  step_inputs: int = 1) -> dict[str, torch.Tensor]:
+    """The input batch: B=2 observations (5 and 3 valid frames) and a B=3 policy batch
+    (steps 3 of 6, 6 of 7 and 0 of 1, as `step_inputs`-wide step inputs); with
+    `keyframes`, also `is_keyframe` (u8 [B,T]: 1 on the observed frames of confidence 1,
+    the keyframes of method.md §3; 0 elsewhere and on padding)."""
     W, H = FRAME_SIZE
     b = len(TRAJECTORIES)
     g = torch.Generator().manual_seed(INPUT_SEED)
@@ -197,7 +211,7 @@ def golden_inputs(shape: str, mode: str, keyframes: bool = False) -> dict[str, t
         "policy_z_ctx": torch.randn(3, d, generator=gp),
         "policy_pos": pos,
         "policy_goal": goal,
-        "policy_step_ratio": torch.tensor([[0.5], [6.0 / 7.0], [0.0]]),
+        "policy_step_ratio": step_input(torch.tensor([3, 6, 0]), torch.tensor([6, 7, 1]), step_inputs),
         **extra,
     }
 
@@ -277,8 +291,8 @@ def write_golden(out_root: Path, folder: str, check_backends: bool = True) -> di
     setting = folder_setting(folder)
     kinematic = extrapolator == "kinematic"
     out = Path(out_root) / folder
-    model = golden_model(shape, setting)
-    arch = GOLDEN_ARCHS[shape]
+    arch = folder_arch(folder)
+    model = golden_model(shape, setting, arch)
     spec = ModelSpec.for_setting(arch, setting, mode, extrapolator=extrapolator, obs_stride=stride)
     training = {
         "preset": "random-init golden",
@@ -296,7 +310,7 @@ def write_golden(out_root: Path, folder: str, check_backends: bool = True) -> di
         k.write(out / KINEMATIC_FILE)
     write_bundle(model, spec, out, f"golden-{folder}", training, {},
                  kinematic_from=[out] if kinematic else ())
-    inputs = golden_inputs(shape, mode, keyframes=kinematic)
+    inputs = golden_inputs(shape, mode, keyframes=kinematic, step_inputs=arch.step_inputs)
     outputs = golden_outputs(model, inputs, extrapolator, stride, k)
     meta = {"golden": folder, "guidance_mode": mode, "extrapolator": extrapolator,
             "obs_stride": str(stride), "images": "crops.to(f32) / 255 (all four channels)"}

@@ -314,7 +314,7 @@ def step_input(k, n_pred, step_inputs: int = 1) -> torch.Tensor:
     result is f32 ``[*S, step_inputs]``: width 1 ``[k/n_pred]`` (method.md §5, f32(k) /
     f32(n_pred), what every runtime computes), width 3 ``[k/n_pred, (k+1)/n_pred,
     n_pred/ν]`` with ν = :data:`config.HORIZON_SCALE` = 64 frames (§8.3: the horizon in
-    the state; the Rust runtimes do not support it yet)."""
+    the state; core's ``step_input`` module computes the same values in every runtime)."""
     if step_inputs not in STEP_INPUTS:
         raise ValueError(f"step_inputs must be one of {STEP_INPUTS}, not {step_inputs}")
     device = next((x.device for x in (k, n_pred) if isinstance(x, torch.Tensor)), None)
@@ -337,7 +337,7 @@ def step_inputs_of(policy) -> int:
 class Policy(nn.Module):
     """z_ctx [B,D], pos [B,2], goal [B,2], step [B,step_inputs] → logits [B,9], magnitude
     [B,1]. The step input (:func:`step_input`; ONNX name ``step_ratio``) is ``[k/n_pred]``
-    for ``arch.step_inputs = 1``, the method's and every runtime's."""
+    for ``arch.step_inputs = 1`` (the method's), with the horizon for 3."""
 
     def __init__(self, arch: Architecture, delta_max: float) -> None:
         super().__init__()

@@ -84,11 +84,15 @@ pub fn golden(name: &str) -> Bundle {
         "student-causal",
         "student-causal-s3",
         "student-window",
-        "student-causal-kinematic"
+        "student-causal-kinematic",
+        "student-causal-horizon"
     );
     let kinematic: Option<&[u8]> = match name {
         "student-causal-kinematic" => Some(include_bytes!(
             "../../../tests/golden/student-causal-kinematic/kinematic.safetensors"
+        )),
+        "student-causal-horizon" => Some(include_bytes!(
+            "../../../tests/golden/student-causal-horizon/kinematic.safetensors"
         )),
         _ => None,
     };
@@ -209,12 +213,14 @@ pub fn committed(name: &str) -> Option<u64> {
 }
 
 /// The bundles whose pipeline hash is committed (`student-causal-kinematic`: guided by
-/// its kinematic predictor, which reads the clip's keyframes, the frames of confidence 1).
-pub const PIPELINE_BUNDLES: [&str; 4] = [
+/// its kinematic predictor, which reads the clip's keyframes, the frames of confidence 1;
+/// `student-causal-horizon`: the same with the horizon in the policy's step input).
+pub const PIPELINE_BUNDLES: [&str; 5] = [
     "student-causal",
     "student-causal-s3",
     "student-window",
     "student-causal-kinematic",
+    "student-causal-horizon",
 ];
 
 /// Checks [`run`] against [`reference`] bit for bit and against the committed hash for
