@@ -846,5 +846,31 @@ mod tests {
             buf[a.len() + to.len()..n].copy_from_slice(b.as_bytes());
             assert!(Architecture::from_json(&buf[..n], 0).is_err(), "{to}");
         }
+        // The step input's width: 1 when absent, 3 with the horizon, nothing else; the
+        // step embedding's weight is [step_dim, step_inputs].
+        assert_eq!(a.step_inputs, 1);
+        let with = |v: &str| {
+            let (a, b) = text.split_once("\"step_dim\":4").unwrap();
+            let mut out = [0u8; 512];
+            let mut n = 0;
+            for part in [a, "\"step_dim\":4,\"step_inputs\":", v, b] {
+                out[n..n + part.len()].copy_from_slice(part.as_bytes());
+                n += part.len();
+            }
+            (out, n)
+        };
+        let parse = |v: &str| {
+            let (out, n) = with(v);
+            Architecture::from_json(&out[..n], 0)
+        };
+        let h = parse("3").unwrap();
+        assert_eq!(h.step_inputs, 3);
+        let k = h.slot_of(b"step.weight").unwrap();
+        assert_eq!(h.tensor(k).unwrap().shape.as_slice(), [4, 3]);
+        assert_eq!(parse("1").unwrap(), a);
+        for bad in ["0", "2", "4"] {
+            assert!(parse(bad).is_err(), "{bad}");
+        }
+        assert!(parse("3,\"step_inputs\":3").is_err());
     }
 }

@@ -143,6 +143,9 @@ def test_config_errors_name_the_problem(tmp_path):
     a3, d3 = st3.architecture(), dist3.architecture()
     assert (a3.cnn_channels, a3.d_model, a3.n_layers) == (d3.cnn_channels, d3.d_model, d3.n_layers)
     assert a3.coord_freqs == ours2.architecture().coord_freqs == 8
+    # ... with the horizon in the state (kf3 validation 52.41 -> 50.92), which the teacher
+    # recipe does not use.
+    assert a3.step_inputs == 3 and ours2.architecture().step_inputs == 1
     for k in ("objective", "rollout_share", "training_guidance", "step_loss", "ema_decay", "setting"):
         assert getattr(st3, k) == getattr(ours2, k), k
     # The bundled kf6 student likewise: kf6 distillation sizes, ours2-kf6's recipe.
