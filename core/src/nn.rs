@@ -1507,6 +1507,28 @@ mod tests {
             .collect()
     }
 
+    /// The Cortex-M kernel on weights it packs itself, reading as `read` says, writing
+    /// dense output planes.
+    #[allow(clippy::too_many_arguments)]
+    fn registers(
+        c: &Conv3x3<'_>,
+        read: PlaneRead,
+        x: &[f32],
+        h: usize,
+        w: usize,
+        relu: bool,
+        work: &mut [f32],
+        y: &mut [f32],
+    ) -> Result<()> {
+        let mut blocks = vec![0.0; c.packed_len()];
+        c.pack_blocks(&mut blocks)?;
+        let layout = PlaneLayout {
+            read,
+            pad_out: false,
+        };
+        c.forward_registers_into(layout, &blocks, x, h, w, relu, work, y)
+    }
+
     /// Every compiled convolution path — the portable one, the one `forward` dispatches to
     /// and, where this CPU has the feature, the AVX2 and AVX-512F ones — against the
     /// reference, bit for bit (same per-element order: bias, channels, taps), on shapes
@@ -1535,27 +1557,11 @@ mod tests {
             }),
             (
                 "register tiles on padded planes (Cortex-M)",
-                |c, _, x, h, w, r, wk, y| {
-                    let mut blocks = vec![0.0; c.packed_len()];
-                    c.pack_blocks(&mut blocks).unwrap();
-                    let layout = PlaneLayout {
-                        read: PlaneRead::Copy,
-                        pad_out: false,
-                    };
-                    c.forward_registers_into(layout, &blocks, x, h, w, r, wk, y)
-                },
+                |c, _, x, h, w, r, wk, y| registers(c, PlaneRead::Copy, x, h, w, r, wk, y),
             ),
             (
                 "register tiles on the input (Cortex-M)",
-                |c, _, x, h, w, r, wk, y| {
-                    let mut blocks = vec![0.0; c.packed_len()];
-                    c.pack_blocks(&mut blocks).unwrap();
-                    let layout = PlaneLayout {
-                        read: PlaneRead::Direct,
-                        pad_out: false,
-                    };
-                    c.forward_registers_into(layout, &blocks, x, h, w, r, wk, y)
-                },
+                |c, _, x, h, w, r, wk, y| registers(c, PlaneRead::Direct, x, h, w, r, wk, y),
             ),
             (
                 "register tiles from and into padded planes (Cortex-M's CNN)",

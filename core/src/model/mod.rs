@@ -136,7 +136,7 @@ fn check_point(what: &'static str, p: Point) -> Result<()> {
 /// arithmetic trivially in range).
 pub const MAX_OBS_STRIDE: usize = 512;
 
-/// Whether the CNN chains its layers through zero-padded planes ([`Model::cnn_padded`]):
+/// Whether the CNN chains its layers through zero-padded planes ([`Model::cnn`]):
 /// on the Cortex-M, whose register kernel reads padded planes; elsewhere the position
 /// kernels read dense ones.
 const PADDED_CHAIN: bool = cfg!(target_arch = "arm");
@@ -481,7 +481,7 @@ impl<'a> Model<'a> {
         Ok((self.conv(i)?, side))
     }
 
-    /// How the Cortex-M's CNN ([`Self::cnn_padded`]) lays out the planes of convolution
+    /// How the Cortex-M's CNN ([`Self::cnn`]) lays out the planes of convolution
     /// `i` of `n_convs` with `side × side` inputs: the first reads the frame
     /// ([`nn::direct_reads`] chooses directly or through a padded copy), the others the
     /// previous layer's padded output; every layer but the last writes padded planes.
@@ -699,11 +699,13 @@ impl<'a> Model<'a> {
         self.cnn(image, packed, work, out)
     }
 
-    /// The CNN on a checked frame.
+    /// The CNN on a checked frame. On the Cortex-M ([`PADDED_CHAIN`]) every layer but the
+    /// last writes zero-padded planes ([`nn::PlaneLayout::pad_out`]) that the next reads
+    /// as they are ([`Self::padded_chain_layout`]), so no layer copies its input into
+    /// padded planes (37 k values a frame of the kf6 student, ~4.6 instructions each
+    /// through `memcpy`); the same sums in the same order as the dense chain of the other
+    /// targets: the same bits.
     fn cnn(&self, image: &[f32], packed: &[f32], work: &mut [f32], out: &mut [f32]) -> Result<()> {
-        if PADDED_CHAIN {
-            return self.cnn_padded(image, packed, work, out);
-        }
         let ch = self.arch.cnn_channels.as_slice();
         let [a, b, cw, pooled] = self.cnn_regions().split(work, "CNN work")?;
         let n = self.arch.n_convs();
@@ -711,59 +713,10 @@ impl<'a> Model<'a> {
         let mut offset = 0;
         for (i, &c_in) in ch[..n].iter().enumerate() {
             let conv = self.conv(i)?;
-            let len_in = c_in * h * h;
-            let (src, dst): (&[f32], &mut [f32]) = if i == 0 {
-                (image, &mut *a)
-            } else if i % 2 == 1 {
-                (&a[..len_in], &mut *b)
-            } else {
-                (&b[..len_in], &mut *a)
-            };
-            let weights =
-                packed
-                    .get(offset..offset + conv.packed_len())
-                    .ok_or(Error::BufferTooSmall {
-                        what: "packed convolution weights",
-                        needed: offset + conv.packed_len(),
-                        available: packed.len(),
-                    })?;
-            conv.forward_packed(weights, src, h, h, true, cw, dst)?;
-            offset += conv.packed_len();
-            h = conv.out_size(h);
-        }
-        let last = if n % 2 == 1 { &*a } else { &*b };
-        nn::mean_pool(&last[..ch[n] * h * h], ch[n], h * h, pooled)?;
-        let proj = self.arch.after_convs() + slot::PROJ;
-        self.linear(proj, ch[n], self.arch.cnn_feat)?
-            .forward(pooled, out)
-    }
-
-    /// [`Self::cnn`] on the Cortex-M ([`PADDED_CHAIN`]): every layer but the last writes
-    /// zero-padded planes ([`nn::PlaneLayout::pad_out`]) that the next reads as they are,
-    /// so no layer copies its input into padded planes (37 k values a frame of the kf6
-    /// student, ~4.6 instructions each through `memcpy`); the first reads the frame
-    /// directly or through a padded copy, as [`nn::direct_reads`] chooses. The same sums
-    /// in the same order as the other chain: the same bits.
-    #[cfg_attr(not(target_arch = "arm"), allow(dead_code))]
-    fn cnn_padded(
-        &self,
-        image: &[f32],
-        packed: &[f32],
-        work: &mut [f32],
-        out: &mut [f32],
-    ) -> Result<()> {
-        let ch = self.arch.cnn_channels.as_slice();
-        let [a, b, cw, pooled] = self.cnn_regions().split(work, "CNN work")?;
-        let n = self.arch.n_convs();
-        let mut h = self.crop;
-        let mut offset = 0;
-        for (i, &c_in) in ch[..n].iter().enumerate() {
-            let conv = self.conv(i)?;
-            let layout = self.padded_chain_layout(i, h);
-            let len_in = if layout.read == nn::PlaneRead::Padded {
-                c_in * (h + 2) * (h + 2)
-            } else {
-                c_in * h * h
+            let layout = PADDED_CHAIN.then(|| self.padded_chain_layout(i, h));
+            let len_in = match layout {
+                Some(l) if l.read == nn::PlaneRead::Padded => c_in * (h + 2) * (h + 2),
+                _ => c_in * h * h,
             };
             let (src, dst): (&[f32], &mut [f32]) = if i == 0 {
                 (image, &mut *a)
@@ -780,7 +733,10 @@ impl<'a> Model<'a> {
                         needed: offset + conv.packed_len(),
                         available: packed.len(),
                     })?;
-            conv.forward_registers_into(layout, weights, src, h, h, true, cw, dst)?;
+            match layout {
+                Some(l) => conv.forward_registers_into(l, weights, src, h, h, true, cw, dst)?,
+                None => conv.forward_packed(weights, src, h, h, true, cw, dst)?,
+            }
             offset += conv.packed_len();
             h = conv.out_size(h);
         }
