@@ -69,8 +69,10 @@ const CROP: usize = 128;
 /// predicted path, `sutureformer_golden::firmware`).
 use sutureformer_golden::firmware::{self as clip, HEIGHT, MAX_T, N_PRED, WIDTH};
 
-/// Buffer sizes for this model (start-up checks them against the model's own numbers).
-const MEMORY_LEN: usize = 110_000;
+/// Buffer sizes for this model (start-up checks them against the model's own numbers:
+/// `stream_len(16)` is 41,264 values on the Cortex-M, whose CNN chains its layers through
+/// padded planes and so needs no padded copy of any layer's input).
+const MEMORY_LEN: usize = 44_000;
 const FRAME_LEN: usize = 4 * CROP * CROP;
 const STEP_LEN: usize = 1_024;
 
