@@ -17,7 +17,7 @@ from sutureformer_train.bundle import (
 )
 from sutureformer_train.golden import (
     GOLDEN,
-    GOLDEN_ARCHS,
+    folder_arch,
     golden_model,
     golden_outputs,
     images_from_crops,
@@ -97,6 +97,7 @@ def test_export_is_deterministic(small_bundle, tmp_path):
 @pytest.mark.parametrize("folder", list(GOLDEN))
 def test_golden_files_match_pytorch(golden_root, folder):
     shape, mode, extrapolator, stride = GOLDEN[folder]
+    arch = folder_arch(folder)  # the shape's, or e.g. the horizon folder's step_inputs = 3
     folder = golden_root / folder
     assert folder.exists(), f"{folder} is missing: run models/train/make_golden.py"
     man = verify_manifest(folder)
@@ -104,7 +105,7 @@ def test_golden_files_match_pytorch(golden_root, folder):
     inputs = {k: torch.from_numpy(v) for k, v in load_file(str(folder / "inputs.safetensors")).items()}
     want = load_file(str(folder / "outputs.safetensors"))
     tensors = {k: torch.from_numpy(v) for k, v in load_file(str(folder / "weights.safetensors")).items()}
-    arch = GOLDEN_ARCHS[shape]
+    assert man["architecture"].get("step_inputs", 1) == arch.step_inputs
     model = load_bundle_state(SutureFormer(arch, man["delta_max"]).eval(), tensors)
     got = golden_outputs(model, inputs, extrapolator, stride)
     assert set(got) == set(want)
