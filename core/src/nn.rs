@@ -555,7 +555,102 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
+        let (ho, wo) = (self.out_size(height), self.out_size(width));
+        if self.c_out.is_multiple_of(16) && ho.saturating_mul(wo) <= CHANNEL_VECTOR_POSITIONS {
+            return self.forward_channels_avx512(packed, input, height, width, relu, work, out);
+        }
         self.forward_with::<16, 4>(packed, input, height, width, relu, work, out)
+    }
+
+    /// [`forward`](Self::forward) on AVX-512F for the small late layers: vectors of 16
+    /// output channels (`c_out` a multiple of 16) instead of positions, where a vector
+    /// of positions would be mostly padding and the phase planes cost as much as the
+    /// arithmetic. Tiles of 16 channels × up to [`CHANNEL_TILE`] consecutive columns of
+    /// one output row; per tap one vector of weights (the packed layout's channels are
+    /// innermost) times each column's input broadcast, read from a zero-padded copy of
+    /// the input. Every output sums its bias, input channels and taps in the
+    /// definition's order with separate multiplies and adds: the same bits as every
+    /// other path.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    fn forward_channels_avx512(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
+        if ho * wo == 0 {
+            return Ok(());
+        }
+        if !self.c_out.is_multiple_of(16) {
+            return Err(Error::OutOfRange {
+                what: "output channels (a multiple of 16 for channel vectors)",
+                index: 0,
+                value: self.c_out as f64,
+            });
+        }
+        check_room(
+            "packed convolution weights",
+            self.packed_len(),
+            packed.len(),
+        )?;
+        let (ph, pw) = (height + 2, width + 2);
+        let planes = &mut work[..self.c_in * ph * pw];
+        pad_planes(input, height, width, planes);
+        let planes = &*planes;
+        let plane_out = ho * wo;
+        for o0 in (0..self.c_out).step_by(16) {
+            let mut bias = [0.0f32; 16];
+            for (l, b) in bias.iter_mut().enumerate() {
+                *b = self.bias.at(o0 + l);
+            }
+            for r in 0..ho {
+                let mut c = 0;
+                while c < wo {
+                    let n = (wo - c).min(CHANNEL_TILE);
+                    let mut sums = [[0.0f32; 16]; CHANNEL_TILE];
+                    // The first tap of output (r, c) in the padded planes.
+                    let first = self.stride * (r * pw + c);
+                    // SAFETY: AVX-512F is enabled (this function's target feature). The
+                    // tile reads, for every input channel ci < c_in, padded rows
+                    // `stride · r + kr` (kr < 3) at columns `stride · (c + p) + kc` (p < n,
+                    // kc < 3), all inside its (height + 2) × (width + 2) plane as
+                    // `stride · (wo - 1) + 2 <= width + 1`, and the 16 weights of channels
+                    // `o0 .. o0 + 16 <= c_out` of each tap in `packed`, whose length was
+                    // checked.
+                    unsafe {
+                        channel_tile_avx512(
+                            &bias,
+                            planes.as_ptr().add(first),
+                            packed.as_ptr().add(o0),
+                            ChannelSteps {
+                                plane: ph * pw,
+                                cols: pw,
+                                stride: self.stride,
+                                c_in: self.c_in,
+                                c_out: self.c_out,
+                            },
+                            n,
+                            &mut sums,
+                        );
+                    }
+                    for (p, sp) in sums.iter().take(n).enumerate() {
+                        let at = o0 * plane_out + r * wo + c + p;
+                        for (l, &v) in sp.iter().enumerate() {
+                            out[at + l * plane_out] = if relu && v < 0.0 { 0.0 } else { v };
+                        }
+                    }
+                    c += n;
+                }
+            }
+        }
+        Ok(())
     }
 
     /// [`forward`](Self::forward) compiled for AVX2: tiles of 4 channels × up to 2 vectors
@@ -758,21 +853,7 @@ impl<'a> Conv3x3<'a> {
             input
         } else {
             let planes = &mut work[..self.c_in * ph * pw];
-            for (plane, src) in planes
-                .chunks_exact_mut(ph * pw)
-                .zip(input.chunks_exact(height * width))
-            {
-                // The padding rows, then each input row between its two padding columns.
-                let (top, rest) = plane.split_at_mut(pw);
-                let (body, bottom) = rest.split_at_mut(height * pw);
-                top.fill(0.0);
-                bottom.fill(0.0);
-                for (dst, src) in body.chunks_exact_mut(pw).zip(src.chunks_exact(width)) {
-                    dst[0] = 0.0;
-                    dst[pw - 1] = 0.0;
-                    dst[1..=width].copy_from_slice(src);
-                }
-            }
+            pad_planes(input, height, width, planes);
             planes
         };
         // The planes the tiles read: the input's (a tile's first tap one row above and
@@ -1060,6 +1141,108 @@ fn block_channels(o0: usize, c_out: usize) -> usize {
         CONV_CHANNELS
     } else {
         1
+    }
+}
+
+/// Columns of one output row a tile of [`Conv3x3::forward_channels_avx512`] covers: 8
+/// vectors of 16 sums, a vector of weights and a broadcast input in flight.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+const CHANNEL_TILE: usize = 8;
+
+/// The largest output (positions) for which AVX-512F runs a layer whose channels fill
+/// vectors of 16 on channel vectors ([`Conv3x3::forward_channels_avx512`]): the
+/// students' and the teacher's late layers (16 × 16 and 8 × 8 outputs), where vectors of
+/// positions reached 34–60 % of the FMA-free peak (`bench --layers`).
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+const CHANNEL_VECTOR_POSITIONS: usize = 256;
+
+/// The strides of [`channel_tile_avx512`]'s reads.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[derive(Debug, Clone, Copy)]
+struct ChannelSteps {
+    /// Values of a padded plane.
+    plane: usize,
+    /// Columns of a padded plane.
+    cols: usize,
+    /// The convolution's stride.
+    stride: usize,
+    /// Input channels (planes).
+    c_in: usize,
+    /// Output channels (the weights' innermost dimension).
+    c_out: usize,
+}
+
+/// `n <= CHANNEL_TILE` columns × 16 output channels of one output row: `x` is the tile's
+/// first tap in the first padded plane, `w` the first of its 16 channels' weights in the
+/// packed layout (`[(ci · 9 + k) · c_out + o]`); `sums[p]` receives column `p`'s 16 sums
+/// (bias, then every input channel's 9 taps row-major, separate multiplies and adds).
+///
+/// # Safety
+/// AVX-512F must be available, and every read must be in bounds: for ci < c_in, kr, kc <
+/// 3 and p < n, `x + ci · plane + kr · cols + stride · p + kc` and the 16 values at
+/// `w + (ci · 9 + kr · 3 + kc) · c_out`.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[target_feature(enable = "avx512f")]
+unsafe fn channel_tile_avx512(
+    bias: &[f32; 16],
+    x: *const f32,
+    w: *const f32,
+    st: ChannelSteps,
+    n: usize,
+    sums: &mut [[f32; 16]; CHANNEL_TILE],
+) {
+    use core::arch::x86_64::{
+        _mm512_add_ps, _mm512_loadu_ps, _mm512_mul_ps, _mm512_set1_ps, _mm512_storeu_ps,
+    };
+    // SAFETY: the caller guarantees the feature and the bounds (this function's contract).
+    unsafe {
+        let b = _mm512_loadu_ps(bias.as_ptr());
+        let mut acc = [b; CHANNEL_TILE];
+        for ci in 0..st.c_in {
+            let xc = x.add(ci * st.plane);
+            let wc = w.add(ci * 9 * st.c_out);
+            for kr in 0..3 {
+                let xr = xc.add(kr * st.cols);
+                for kc in 0..3 {
+                    let wk = _mm512_loadu_ps(wc.add((kr * 3 + kc) * st.c_out));
+                    let xk = xr.add(kc);
+                    if n == CHANNEL_TILE {
+                        for (p, a) in acc.iter_mut().enumerate() {
+                            let v = _mm512_set1_ps(*xk.add(st.stride * p));
+                            *a = _mm512_add_ps(*a, _mm512_mul_ps(wk, v));
+                        }
+                    } else {
+                        for (p, a) in acc.iter_mut().enumerate().take(n) {
+                            let v = _mm512_set1_ps(*xk.add(st.stride * p));
+                            *a = _mm512_add_ps(*a, _mm512_mul_ps(wk, v));
+                        }
+                    }
+                }
+            }
+        }
+        for (s, a) in sums.iter_mut().zip(&acc).take(n) {
+            _mm512_storeu_ps(s.as_mut_ptr(), *a);
+        }
+    }
+}
+
+/// Copies `c × height × width` planes into zero-padded `(height + 2) × (width + 2)` ones.
+fn pad_planes(input: &[f32], height: usize, width: usize, planes: &mut [f32]) {
+    let (ph, pw) = (height + 2, width + 2);
+    for (plane, src) in planes
+        .chunks_exact_mut(ph * pw)
+        .zip(input.chunks_exact(height * width))
+    {
+        // The padding rows, then each input row between its two padding columns.
+        let (top, rest) = plane.split_at_mut(pw);
+        let (body, bottom) = rest.split_at_mut(height * pw);
+        top.fill(0.0);
+        bottom.fill(0.0);
+        for (dst, src) in body.chunks_exact_mut(pw).zip(src.chunks_exact(width)) {
+            dst[0] = 0.0;
+            dst[pw - 1] = 0.0;
+            dst[1..=width].copy_from_slice(src);
+        }
     }
 }
 
@@ -1623,6 +1806,16 @@ mod tests {
                 paths.push(("avx512f", |c, p, x, h, w, r, wk, y| unsafe {
                     c.forward_avx512(p, x, h, w, r, wk, y)
                 }));
+                // Channel vectors on every shape whose channels fill them, whatever its
+                // size (the others take the portable path).
+                paths.push(("avx512f channel vectors", |c, p, x, h, w, r, wk, y| {
+                    if c.c_out.is_multiple_of(16) {
+                        // SAFETY: the CPU supports AVX-512F, checked above.
+                        unsafe { c.forward_channels_avx512(p, x, h, w, r, wk, y) }
+                    } else {
+                        c.forward_portable(p, x, h, w, r, wk, y)
+                    }
+                }));
             }
         }
         for &(ci, co, h, w, s) in &[
@@ -1642,6 +1835,10 @@ mod tests {
             (12, 16, 16, 16, 2),
             (2, 5, 1, 40, 1),
             (2, 6, 40, 1, 2),
+            // Channel-vector shapes: tiles of 8 columns and a remainder, stride 2 on odd
+            // sizes.
+            (5, 16, 9, 13, 1),
+            (3, 32, 5, 11, 2),
             // A row wider than a stage chunk (one row a chunk).
             (1, 4, 3, 1100, 1),
         ] {
