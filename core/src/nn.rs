@@ -128,6 +128,22 @@ impl<'a> Tensor<'a> {
         })
     }
 
+    /// The values as an `f32` slice when the bytes allow it (4-byte aligned, on a
+    /// little-endian target): a layer then reads its weights with word loads instead
+    /// of assembling each from bytes (on the Cortex-M 3 instructions a multiply-add
+    /// instead of ~4.3). `None` otherwise; the values are the same either way.
+    pub fn as_f32s(self) -> Option<&'a [f32]> {
+        if cfg!(target_endian = "big") {
+            return None;
+        }
+        // SAFETY: every bit pattern is a valid f32, and `align_to` returns a middle part
+        // only of correctly aligned, in-bounds f32s; taken only when nothing is left
+        // before or after it, so it covers exactly the tensor's bytes (little-endian
+        // on this target, so each f32 has the value `from_le_bytes` reads).
+        let (head, values, tail) = unsafe { self.bytes.align_to::<f32>() };
+        (head.is_empty() && tail.is_empty()).then_some(values)
+    }
+
     /// Value `i` (crate-internal: callers have validated the shape).
     #[inline(always)]
     pub(crate) fn at(self, i: usize) -> f32 {
@@ -262,10 +278,18 @@ impl<'a> Linear<'a> {
     pub fn forward(&self, x: &[f32], out: &mut [f32]) -> Result<()> {
         check_eq("linear input", self.n_in, x.len())?;
         check_eq("linear output", self.n_out, out.len())?;
-        let row_bytes = 4 * self.n_in;
-        let rows = self.weight.bytes.chunks_exact(row_bytes.max(1));
-        for (o, (y, w)) in out.iter_mut().zip(rows).enumerate() {
-            *y = dot_le(w, x) + self.bias.at(o);
+        if let Some(weights) = self.weight.as_f32s() {
+            // The same sums as `dot_le` (same lanes, same order), on f32 loads.
+            let rows = weights.chunks_exact(self.n_in.max(1));
+            for (o, (y, w)) in out.iter_mut().zip(rows).enumerate() {
+                *y = dot(w, x) + self.bias.at(o);
+            }
+        } else {
+            let row_bytes = 4 * self.n_in;
+            let rows = self.weight.bytes.chunks_exact(row_bytes.max(1));
+            for (o, (y, w)) in out.iter_mut().zip(rows).enumerate() {
+                *y = dot_le(w, x) + self.bias.at(o);
+            }
         }
         if self.n_in == 0 {
             for (o, y) in out.iter_mut().enumerate() {
@@ -1636,6 +1660,55 @@ mod tests {
 
     fn bytes(v: &[f32]) -> Vec<u8> {
         v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    /// A Linear layer gives the same bits from aligned weights (read as f32) and from
+    /// weights one byte off (assembled from bytes), with and without a tail of fewer than
+    /// 8 inputs, and both equal the fixed-order dot product.
+    #[test]
+    fn linear_weights_aligned_or_not_give_the_same_bits() {
+        for &(n_in, n_out) in &[(8, 3), (13, 5), (3, 2), (32, 7)] {
+            let w = pseudo(n_in * n_out, 21);
+            let b = pseudo(n_out, 22);
+            let x = pseudo(n_in, 23);
+            let wb = bytes(&w);
+            let bb = bytes(&b);
+            // The same bytes at an f32-aligned start and one byte after one.
+            let aligned: Vec<f32> = w.clone();
+            // SAFETY: the bytes of a live Vec<f32>, as long as it.
+            let aligned_bytes = unsafe {
+                core::slice::from_raw_parts(aligned.as_ptr().cast::<u8>(), 4 * aligned.len())
+            };
+            let mut shifted = vec![0u8; wb.len() + 1];
+            shifted[1..].copy_from_slice(&wb);
+            let t_aligned = Tensor::from_le_bytes(aligned_bytes).unwrap();
+            let t_shifted = Tensor::from_le_bytes(&shifted[1..]).unwrap();
+            assert!(t_aligned.as_f32s().is_some() || cfg!(target_endian = "big"));
+            assert!(t_shifted.as_f32s().is_none());
+            let bias = Tensor::from_le_bytes(&bb).unwrap();
+            let (mut ya, mut ys) = (vec![0.0; n_out], vec![0.0; n_out]);
+            Linear::new(t_aligned, bias, n_in, n_out)
+                .unwrap()
+                .forward(&x, &mut ya)
+                .unwrap();
+            Linear::new(t_shifted, bias, n_in, n_out)
+                .unwrap()
+                .forward(&x, &mut ys)
+                .unwrap();
+            for o in 0..n_out {
+                let want = dot(&w[o * n_in..][..n_in], &x) + b[o];
+                assert_eq!(
+                    ya[o].to_bits(),
+                    want.to_bits(),
+                    "aligned {n_in}x{n_out} row {o}"
+                );
+                assert_eq!(
+                    ys[o].to_bits(),
+                    want.to_bits(),
+                    "shifted {n_in}x{n_out} row {o}"
+                );
+            }
+        }
     }
 
     /// Straightforward reference convolution.

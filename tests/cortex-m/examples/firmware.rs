@@ -53,7 +53,17 @@ use sutureformer_core::rollout::rollout;
 use sutureformer_cortex_m::stack;
 
 /// The bundle's weights, in flash.
-static WEIGHTS: &[u8] = include_bytes!("../../golden/student-causal-kinematic/weights.safetensors");
+/// On an 8-byte boundary, so that the layers read the weights as `f32` words (core's
+/// `Tensor::as_f32s`; safetensors pads its header to 8 bytes): a firmware should align
+/// its weights the same way.
+#[repr(C, align(8))]
+struct Aligned<const N: usize>([u8; N]);
+static WEIGHTS_ALIGNED: Aligned<
+    { include_bytes!("../../golden/student-causal-kinematic/weights.safetensors").len() },
+> = Aligned(*include_bytes!(
+    "../../golden/student-causal-kinematic/weights.safetensors"
+));
+static WEIGHTS: &[u8] = &WEIGHTS_ALIGNED.0;
 /// The bundle's kinematic predictor (its `model.json` says `"extrapolator": "kinematic"`),
 /// in flash.
 static KINEMATIC: &[u8] =

@@ -12,9 +12,19 @@ use sutureformer_core::nn::PlaneRead;
 use sutureformer_core::rollout::rollout;
 use sutureformer_golden::run::{self, Bundle, Error};
 
+/// Bytes placed on an 8-byte boundary: safetensors pads its header to 8 bytes, so every
+/// `f32` tensor of an aligned file is 4-aligned and its layers read the weights as `f32`
+/// words (core's `Tensor::as_f32s`) instead of assembling them from bytes.
+#[repr(C, align(8))]
+struct Aligned<const N: usize>([u8; N]);
+
 #[unsafe(link_section = ".golden")]
-static WEIGHTS: [u8; include_bytes!(concat!(env!("OUT_DIR"), "/bench/weights.safetensors")).len()] =
-    *include_bytes!(concat!(env!("OUT_DIR"), "/bench/weights.safetensors"));
+static WEIGHTS: Aligned<
+    { include_bytes!(concat!(env!("OUT_DIR"), "/bench/weights.safetensors")).len() },
+> = Aligned(*include_bytes!(concat!(
+    env!("OUT_DIR"),
+    "/bench/weights.safetensors"
+)));
 
 /// The bundle's `kinematic.safetensors` (empty: the bundle has none).
 #[unsafe(link_section = ".golden")]
@@ -24,7 +34,7 @@ static KINEMATIC: [u8; include_bytes!(concat!(env!("OUT_DIR"), "/bench/kinematic
 static BUNDLE: Bundle = Bundle::new(
     "bench",
     include_str!(concat!(env!("OUT_DIR"), "/bench/model.json")),
-    &WEIGHTS,
+    &WEIGHTS.0,
     &[],
     &[],
 )
@@ -129,7 +139,7 @@ pub fn bench(work: &mut [f32], clock: &mut dyn FnMut() -> u64) -> Result<Report,
     let mut report = Report {
         guide: guide.name(),
         kinematic: KINEMATIC.len(),
-        weights: WEIGHTS.len(),
+        weights: WEIGHTS.0.len(),
         stream: stream_len,
         frame: fl,
         step,
