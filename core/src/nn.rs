@@ -583,7 +583,11 @@ impl<'a> Conv3x3<'a> {
         if self.c_out.is_multiple_of(16) && ho.saturating_mul(wo) <= CHANNEL_VECTOR_POSITIONS {
             return self.forward_channels_avx512(packed, input, height, width, relu, work, out);
         }
-        self.forward_with::<16, 4>(packed, input, height, width, relu, work, out)
+        self.forward_split::<16, 4, _>(packed, input, height, width, relu, work, out, |s, o, e| {
+            // SAFETY: AVX-512F is available: this function's target feature, checked by
+            // its caller.
+            unsafe { split_pairs_avx512(s, o, e) }
+        })
     }
 
     /// [`forward`](Self::forward) on AVX-512F for the small late layers: vectors of 16
@@ -710,6 +714,25 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
+        self.forward_split::<L, V, _>(packed, input, height, width, relu, work, out, split_pairs)
+    }
+
+    /// [`forward_with`](Self::forward_with) whose stride-2 phase planes are filled by
+    /// `split` (a row's values at even and odd columns, [`split_pairs`]'s contract).
+    #[inline(always)]
+    #[allow(clippy::too_many_arguments)]
+    #[cfg_attr(target_arch = "arm", allow(dead_code))]
+    fn forward_split<const L: usize, const V: usize, S: Fn(&[f32], &mut [f32], &mut [f32])>(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+        split: S,
+    ) -> Result<()> {
         let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
         let plane_out = ho * wo;
         if plane_out == 0 {
@@ -718,7 +741,7 @@ impl<'a> Conv3x3<'a> {
         let packed = &packed[..self.packed_len()];
         let g = ConvGrid::new(self.stride, height, width);
         let (planes, stage) = work.split_at_mut(self.c_in * g.phases_len() + MAX_CONV_TILE);
-        g.fill(input, self.c_in, height, width, planes);
+        g.fill(input, self.c_in, height, width, planes, split);
         let planes = &*planes;
         let stage = &mut stage[..CONV_CHANNELS * g.stage_len()];
         let taps = g.taps();
@@ -1106,11 +1129,11 @@ impl<'a> Conv3x3<'a> {
         taps: &[usize; 9],
         stage: &mut [f32],
     ) {
+        let channel = g.phases_len();
         let mut acc = [[[0.0f32; L]; V]; N];
         for (n, a) in acc.iter_mut().enumerate() {
             *a = [[self.bias.at(o0 + n); L]; V];
         }
-        let channel = g.phases_len();
         for ci in 0..self.c_in {
             let base = ci * channel + q0;
             let w = &packed[ci * 9 * self.c_out + o0..];
@@ -1248,6 +1271,55 @@ unsafe fn channel_tile_avx512(
             _mm512_storeu_ps(s.as_mut_ptr(), *a);
         }
     }
+}
+
+/// Splits the pairs of `src` (`2 n` values) into `even[j] = src[2 j]` and `odd[j] =
+/// src[2 j + 1]` (`n` values each; named for the source's columns): a stride-2 phase row
+/// of [`ConvGrid::fill`]. Extra values of the longer slices are left alone.
+#[cfg_attr(target_arch = "arm", allow(dead_code))]
+fn split_pairs(src: &[f32], even: &mut [f32], odd: &mut [f32]) {
+    for ((e, o), p) in even.iter_mut().zip(odd.iter_mut()).zip(src.chunks_exact(2)) {
+        *e = p[0];
+        *o = p[1];
+    }
+}
+
+/// [`split_pairs`] 16 pairs at a time: two vectors of the source, permuted into one of
+/// even and one of odd columns (the portable loop for the rest). The stride-2 first
+/// layers spend about as long rewriting their input into phase planes as on their
+/// arithmetic; LLVM does not turn the portable loop into permutes.
+///
+/// # Safety
+/// AVX-512F must be available.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[target_feature(enable = "avx512f")]
+unsafe fn split_pairs_avx512(src: &[f32], even: &mut [f32], odd: &mut [f32]) {
+    use core::arch::x86_64::{
+        _mm512_loadu_ps, _mm512_permutex2var_ps, _mm512_set_epi32, _mm512_storeu_ps,
+    };
+    let n = (src.len() / 2).min(even.len()).min(odd.len());
+    let full = n / 16;
+    // SAFETY: AVX-512F is available (the caller's contract); block b reads src[32 b ..
+    // 32 b + 32] and writes even / odd[16 b .. 16 b + 16], inside the slices as
+    // 16 b + 16 <= n for b < full.
+    unsafe {
+        let lo = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
+        let hi = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
+        for b in 0..full {
+            let a = _mm512_loadu_ps(src.as_ptr().add(32 * b));
+            let c = _mm512_loadu_ps(src.as_ptr().add(32 * b + 16));
+            _mm512_storeu_ps(
+                even.as_mut_ptr().add(16 * b),
+                _mm512_permutex2var_ps(a, lo, c),
+            );
+            _mm512_storeu_ps(
+                odd.as_mut_ptr().add(16 * b),
+                _mm512_permutex2var_ps(a, hi, c),
+            );
+        }
+    }
+    let done = 16 * full;
+    split_pairs(&src[2 * done..2 * n], &mut even[done..n], &mut odd[done..n]);
 }
 
 /// Copies `c × height × width` planes into zero-padded `(height + 2) × (width + 2)` ones.
@@ -1431,7 +1503,15 @@ impl ConvGrid {
     /// every phase row is the copied (stride 1) or de-interleaved (stride 2) input row it
     /// holds, with zeros only where it holds padding.
     #[inline(always)]
-    fn fill(&self, input: &[f32], c_in: usize, height: usize, width: usize, planes: &mut [f32]) {
+    fn fill<S: Fn(&[f32], &mut [f32], &mut [f32])>(
+        &self,
+        input: &[f32],
+        c_in: usize,
+        height: usize,
+        width: usize,
+        planes: &mut [f32],
+        split: S,
+    ) {
         let (s, cols) = (self.stride, self.cols);
         let plane = self.rows * cols;
         let phases_len = self.phases_len();
@@ -1467,14 +1547,7 @@ impl ConvGrid {
                         let odd = &mut hi[..cols];
                         let pairs = width / 2;
                         even[0] = 0.0;
-                        for ((e, o), p) in even[1..=pairs]
-                            .iter_mut()
-                            .zip(odd[..pairs].iter_mut())
-                            .zip(src.chunks_exact(2))
-                        {
-                            *o = p[0];
-                            *e = p[1];
-                        }
+                        split(&src[..2 * pairs], &mut odd[..pairs], &mut even[1..=pairs]);
                         even[pairs + 1..].fill(0.0);
                         if width % 2 == 1 {
                             odd[pairs] = src[width - 1];
@@ -1914,6 +1987,9 @@ mod tests {
             (3, 32, 5, 11, 2),
             // A row wider than a stage chunk (one row a chunk).
             (1, 4, 3, 1100, 1),
+            // Stride-2 rows split 16 pairs at a time with a remainder and an odd last
+            // column (35 pairs + 1).
+            (3, 5, 7, 71, 2),
         ] {
             let x = pseudo(ci * h * w, 11);
             let wt = pseudo(co * ci * 9, 12);
@@ -1950,6 +2026,27 @@ mod tests {
             "convolution paths checked: {:?}",
             paths.iter().map(|p| p.0).collect::<Vec<_>>()
         );
+    }
+
+    #[test]
+    fn pairs_split_into_even_and_odd_columns() {
+        for n in 0..80 {
+            let src: Vec<f32> = (0..2 * n).map(|i| i as f32).collect();
+            let (mut even, mut odd) = (vec![-1.0; n + 2], vec![-1.0; n + 2]);
+            split_pairs(&src, &mut even[..n], &mut odd[..n]);
+            for j in 0..n {
+                assert_eq!((even[j], odd[j]), ((2 * j) as f32, (2 * j + 1) as f32));
+            }
+            // Nothing past the n values is written.
+            assert_eq!((even[n], odd[n]), (-1.0, -1.0));
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            if std::is_x86_feature_detected!("avx512f") {
+                let (mut e2, mut o2) = (vec![-1.0; n + 2], vec![-1.0; n + 2]);
+                // SAFETY: the CPU supports AVX-512F, checked just above.
+                unsafe { split_pairs_avx512(&src, &mut e2[..n], &mut o2[..n]) };
+                assert_eq!((&e2, &o2), (&even, &odd), "{n} pairs");
+            }
+        }
     }
 
     #[test]

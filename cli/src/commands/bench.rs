@@ -285,9 +285,14 @@ fn inputs(model: &Model<'_>, t: usize) -> (Vec<f32>, Vec<Point>) {
 
 /// This core's f32 mul+add peak in GFLOP/s, measured with register-resident independent
 /// `acc = acc * m + a` chains (separate multiply and add, as the runtime computes them).
-/// The chains are compiled for the baseline target and, on x86-64, for AVX2 and AVX-512F
-/// (the code paths the runtime's convolution dispatches to); the best of a few chain
-/// counts and vector widths the CPU supports is reported.
+/// The chains are compiled for the baseline target and, on x86-64, written with AVX2 and
+/// AVX-512F intrinsics (the code paths the runtime's convolution dispatches to); the best
+/// of a few chain counts and vector widths the CPU supports is reported.
+///
+/// The vector chains are intrinsics, not arrays left to the auto-vectoriser: on a Zen 5
+/// core (2026-12-21) the array loops ran at 70–105 GFLOP/s, the intrinsics at 228, and
+/// the runtime's own convolutions reached 155: the array version had turned the "peak"
+/// into a figure the kernels exceeded by half.
 pub fn peak_gflops() -> f64 {
     let mut best = chains::<4, 8>()
         .max(chains::<4, 12>())
@@ -309,15 +314,64 @@ pub fn peak_gflops() -> f64 {
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx2")]
 fn peak_avx2() -> f64 {
-    chains::<8, 8>().max(chains::<8, 12>())
+    use std::arch::x86_64::{__m256, _mm256_add_ps, _mm256_mul_ps, _mm256_set1_ps};
+    /// `N` chains of 8 lanes.
+    #[target_feature(enable = "avx2")]
+    fn run<const N: usize>() -> f64 {
+        let (m, a) = (
+            _mm256_set1_ps(black_box(0.999_99)),
+            _mm256_set1_ps(black_box(1e-6)),
+        );
+        let mut acc: [__m256; N] = [_mm256_set1_ps(1e-3); N];
+        timed_rounds(8 * N, || {
+            for _ in 0..ROUND {
+                for v in acc.iter_mut() {
+                    *v = _mm256_add_ps(_mm256_mul_ps(*v, m), a);
+                }
+            }
+            black_box(&mut acc);
+        })
+    }
+    run::<8>().max(run::<12>()).max(run::<16>())
 }
 
 #[cfg(target_arch = "x86_64")]
 #[target_feature(enable = "avx512f")]
 fn peak_avx512() -> f64 {
-    chains::<16, 8>()
-        .max(chains::<16, 16>())
-        .max(chains::<16, 24>())
+    use std::arch::x86_64::{__m512, _mm512_add_ps, _mm512_mul_ps, _mm512_set1_ps};
+    /// `N` chains of 16 lanes.
+    #[target_feature(enable = "avx512f")]
+    fn run<const N: usize>() -> f64 {
+        let (m, a) = (
+            _mm512_set1_ps(black_box(0.999_99)),
+            _mm512_set1_ps(black_box(1e-6)),
+        );
+        let mut acc: [__m512; N] = [_mm512_set1_ps(1e-3); N];
+        timed_rounds(16 * N, || {
+            for _ in 0..ROUND {
+                for v in acc.iter_mut() {
+                    *v = _mm512_add_ps(_mm512_mul_ps(*v, m), a);
+                }
+            }
+            black_box(&mut acc);
+        })
+    }
+    run::<8>().max(run::<16>()).max(run::<24>())
+}
+
+/// Iterations of one timed round of a peak measurement.
+const ROUND: usize = 100_000;
+
+/// GFLOP/s of `round`, which runs [`ROUND`] mul+add steps of `lanes` values, repeated
+/// until 0.2 s have passed.
+#[inline(always)]
+fn timed_rounds(lanes: usize, mut round: impl FnMut()) -> f64 {
+    let (start, mut iters) = (Instant::now(), 0usize);
+    while start.elapsed().as_secs_f64() < 0.2 {
+        round();
+        iters += ROUND;
+    }
+    (2 * lanes * iters) as f64 / start.elapsed().as_secs_f64() / 1e9
 }
 
 /// GFLOP/s of `N` independent chains of `L` lanes, run in rounds until 0.2 s have passed.
@@ -328,10 +382,8 @@ fn chains<const L: usize, const N: usize>() -> f64 {
         *r = [i as f32 * 1e-3; L];
     }
     let (m, a) = (black_box(0.999_99f32), black_box(1e-6f32));
-    let round = 100_000;
-    let (start, mut iters) = (Instant::now(), 0usize);
-    while start.elapsed().as_secs_f64() < 0.2 {
-        for _ in 0..round {
+    timed_rounds(L * N, || {
+        for _ in 0..ROUND {
             for r in acc.iter_mut() {
                 for v in r.iter_mut() {
                     *v = *v * m + a;
@@ -339,11 +391,7 @@ fn chains<const L: usize, const N: usize>() -> f64 {
             }
         }
         black_box(&mut acc);
-        iters += round;
-    }
-    let secs = start.elapsed().as_secs_f64();
-    black_box(acc);
-    (2 * L * N * iters) as f64 / secs / 1e9
+    })
 }
 
 /// Runs every measurement on `bundle`.
