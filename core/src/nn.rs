@@ -580,8 +580,17 @@ impl<'a> Conv3x3<'a> {
         out: &mut [f32],
     ) -> Result<()> {
         let (ho, wo) = (self.out_size(height), self.out_size(width));
+        // Row tiles wherever a row fills a vector; channel vectors on the small late
+        // layers; row tiles on the other stride-2 layers; position tiles on the rest.
+        let rows = self.c_out.is_multiple_of(4) && (self.stride == 1 || self.stride == 2);
+        if rows && wo >= 16 {
+            return self.forward_rows_avx512(packed, input, height, width, relu, work, out);
+        }
         if self.c_out.is_multiple_of(16) && ho.saturating_mul(wo) <= CHANNEL_VECTOR_POSITIONS {
             return self.forward_channels_avx512(packed, input, height, width, relu, work, out);
+        }
+        if rows && self.stride == 2 {
+            return self.forward_rows_avx512(packed, input, height, width, relu, work, out);
         }
         self.forward_split::<16, 4, _>(packed, input, height, width, relu, work, out, |s, o, e| {
             // SAFETY: AVX-512F is available: this function's target feature, checked by
@@ -675,6 +684,112 @@ impl<'a> Conv3x3<'a> {
                         }
                     }
                     c += n;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// [`forward`](Self::forward) on AVX-512F for stride-1 and stride-2 layers whose
+    /// output channels come in fours: tiles of `N` output channels (16, 12, 8 or 4: the
+    /// most that divide `c_out`) × up to `V` vectors of 16 consecutive columns of one
+    /// output row (`N · V <= 16` sums), read straight from the input, without phase
+    /// planes or a stage. Per input row of a tile, the three taps' vectors are loaded
+    /// (masked: the columns outside the input read as the padding's zeros) — at stride 1
+    /// from columns -1, 0, +1; at stride 2 as two pairs of vectors permuted into even and
+    /// odd columns — and each is multiplied by the `N` channels' broadcast weights; a row
+    /// of the padding above or below is a zero vector, multiplied and added like any
+    /// other, so every output sums its bias, input channels and taps in the definition's
+    /// order with separate multiplies and adds: the same bits as every other path.
+    /// Measured on a Zen 5 core (`bench --layers`, best of five rounds): the kf6
+    /// student's stride-2 layers 0–2 16.8 / 7.4 / 5.3 µs with phase planes → 12.2 / 5.0 /
+    /// 3.4, its stride-1 layer 3 8.2 (channel vectors) → 5.1, the teacher's layers 0–2
+    /// and 4 1.15–1.3× faster.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    fn forward_rows_avx512(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
+        if ho * wo == 0 {
+            return Ok(());
+        }
+        if !(self.stride == 1 || self.stride == 2) || !self.c_out.is_multiple_of(4) {
+            return Err(Error::OutOfRange {
+                what: "row tiles (stride 1 or 2, output channels a multiple of 4)",
+                index: 0,
+                value: self.c_out as f64,
+            });
+        }
+        check_room(
+            "packed convolution weights",
+            self.packed_len(),
+            packed.len(),
+        )?;
+        // Channels of a tile: as many as divide c_out, up to 16, which spreads the taps'
+        // loads and permutes over the most multiplies; then as many vectors as keep 12–16
+        // sums in registers.
+        let n = [16, 12, 8, 4]
+            .into_iter()
+            .find(|&n| self.c_out.is_multiple_of(n))
+            .unwrap_or(4);
+        let steps = RowSteps {
+            plane: height * width,
+            height,
+            width,
+            c_in: self.c_in,
+            c_out: self.c_out,
+            plane_out: ho * wo,
+            wo,
+            relu,
+        };
+        let per_tile = 16 * (16 / n).clamp(1, 4);
+        for o0 in (0..self.c_out).step_by(n) {
+            let mut bias = [0.0f32; 16];
+            for (l, b) in bias.iter_mut().enumerate().take(n) {
+                *b = self.bias.at(o0 + l);
+            }
+            for r in 0..ho {
+                let mut c0 = 0;
+                while c0 < wo {
+                    let cols = (wo - c0).min(per_tile);
+                    let at = RowTile { o0, r, c0, cols };
+                    let (x, w, y) = (input.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
+                    // SAFETY: AVX-512F is enabled (this function's target feature). The
+                    // tile reads input channels < c_in, rows < height and (masked) columns
+                    // < width of the checked `c_in × height × width` input; weights of
+                    // channels o0 .. o0 + n <= c_out (n divides c_out) of every tap of
+                    // `packed`, whose length was checked; and writes channels o0 .. o0 +
+                    // n, row r < ho, columns c0 .. c0 + cols <= wo of the checked output.
+                    unsafe {
+                        match (self.stride, n, cols.div_ceil(16)) {
+                            (1, 16, _) => row_tile_avx512::<1, 16, 1>(&bias, x, w, steps, at, y),
+                            (1, 12, _) => row_tile_avx512::<1, 12, 1>(&bias, x, w, steps, at, y),
+                            (1, 8, 1) => row_tile_avx512::<1, 8, 1>(&bias, x, w, steps, at, y),
+                            (1, 8, _) => row_tile_avx512::<1, 8, 2>(&bias, x, w, steps, at, y),
+                            (1, _, 1) => row_tile_avx512::<1, 4, 1>(&bias, x, w, steps, at, y),
+                            (1, _, 2) => row_tile_avx512::<1, 4, 2>(&bias, x, w, steps, at, y),
+                            (1, _, 3) => row_tile_avx512::<1, 4, 3>(&bias, x, w, steps, at, y),
+                            (1, _, _) => row_tile_avx512::<1, 4, 4>(&bias, x, w, steps, at, y),
+                            (_, 16, _) => row_tile_avx512::<2, 16, 1>(&bias, x, w, steps, at, y),
+                            (_, 12, _) => row_tile_avx512::<2, 12, 1>(&bias, x, w, steps, at, y),
+                            (_, 8, 1) => row_tile_avx512::<2, 8, 1>(&bias, x, w, steps, at, y),
+                            (_, 8, _) => row_tile_avx512::<2, 8, 2>(&bias, x, w, steps, at, y),
+                            (_, _, 1) => row_tile_avx512::<2, 4, 1>(&bias, x, w, steps, at, y),
+                            (_, _, 2) => row_tile_avx512::<2, 4, 2>(&bias, x, w, steps, at, y),
+                            (_, _, 3) => row_tile_avx512::<2, 4, 3>(&bias, x, w, steps, at, y),
+                            _ => row_tile_avx512::<2, 4, 4>(&bias, x, w, steps, at, y),
+                        }
+                    }
+                    c0 += cols;
                 }
             }
         }
@@ -1320,6 +1435,157 @@ unsafe fn split_pairs_avx512(src: &[f32], even: &mut [f32], odd: &mut [f32]) {
     }
     let done = 16 * full;
     split_pairs(&src[2 * done..2 * n], &mut even[done..n], &mut odd[done..n]);
+}
+
+/// The sizes [`row_tile_s2_avx512`] reads and writes with, the same for every tile of a
+/// layer.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[derive(Debug, Clone, Copy)]
+struct RowSteps {
+    /// Values of an input plane (`height · width`).
+    plane: usize,
+    /// Input rows.
+    height: usize,
+    /// Input columns.
+    width: usize,
+    /// Input channels.
+    c_in: usize,
+    /// Output channels (the packed weights' innermost dimension).
+    c_out: usize,
+    /// Values of an output plane.
+    plane_out: usize,
+    /// Output columns.
+    wo: usize,
+    /// Whether the outputs go through ReLU.
+    relu: bool,
+}
+
+/// Where one tile of [`row_tile_s2_avx512`] sits: output channels from `o0`, output row
+/// `r`, `cols` columns from `c0`.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[derive(Debug, Clone, Copy)]
+struct RowTile {
+    o0: usize,
+    r: usize,
+    c0: usize,
+    cols: usize,
+}
+
+/// The lanes of a 16-value load from column `start` (may be negative) of a row of
+/// `width` values that fall inside the row.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+fn lane_mask(start: isize, width: usize) -> u16 {
+    let lo = (-start).clamp(0, 16);
+    let hi = (width as isize - start).clamp(0, 16);
+    if hi <= lo {
+        0
+    } else {
+        // Bits lo .. hi.
+        ((((1u32 << hi) - 1) & !((1u32 << lo) - 1)) & 0xffff) as u16
+    }
+}
+
+/// One tile of [`Conv3x3::forward_rows_avx512`]: output channels `o0 .. o0 + N` at
+/// columns `c0 .. c0 + cols` (`cols <= 16 V`) of output row `r` of a stride-2
+/// convolution, from the CHW input `x` and the packed weights `w`
+/// (`[(ci · 9 + k) · c_out + o]`) with the channels' biases `bias[..N]`, into the CHW
+/// output `y`.
+///
+/// # Safety
+/// AVX-512F must be available; `x` holds `c_in · height · width` values, `w` the packed
+/// weights of `c_out >= o0 + N` channels, `y` `c_out · plane_out` values with `r` a row
+/// and `c0 + cols <= wo` columns of its planes, and `N` must divide into `c_out` from
+/// `o0`.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[target_feature(enable = "avx512f")]
+unsafe fn row_tile_avx512<const S: usize, const N: usize, const V: usize>(
+    bias: &[f32; 16],
+    x: *const f32,
+    w: *const f32,
+    st: RowSteps,
+    at: RowTile,
+    y: *mut f32,
+) {
+    use core::arch::x86_64::{
+        _mm512_add_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps, _mm512_max_ps, _mm512_mul_ps,
+        _mm512_permutex2var_ps, _mm512_set_epi32, _mm512_set1_ps, _mm512_setzero_ps,
+    };
+    // SAFETY: the caller guarantees the feature and the bounds (this function's
+    // contract); masked-off lanes are neither read nor written.
+    unsafe {
+        let even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
+        let odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
+        let zero = _mm512_setzero_ps();
+        // Stride 2: vector v's loads start at input columns 2 (c0 + 16 v) + {-1, 15, 1,
+        // 17}: the pair from -1 holds taps 0 (its even lanes) and 1 (odd), the pair from
+        // +1 tap 2. Stride 1: taps 0, 1, 2 are the loads from -1, 0 and +1.
+        let starts: [isize; 4] = if S == 2 {
+            [-1, 15, 1, 17]
+        } else {
+            [-1, 0, 1, 0]
+        };
+        let mut masks = [[0u16; 4]; V];
+        for (v, m) in masks.iter_mut().enumerate() {
+            let base = (S * (at.c0 + 16 * v)) as isize;
+            for (mi, d) in m.iter_mut().zip(starts) {
+                *mi = lane_mask(base + d, st.width);
+            }
+        }
+        let mut acc = [[zero; V]; N];
+        for (a, &b) in acc.iter_mut().zip(bias) {
+            *a = [_mm512_set1_ps(b); V];
+        }
+        for ci in 0..st.c_in {
+            let xc = x.wrapping_add(ci * st.plane);
+            let wc = w.add(ci * 9 * st.c_out + at.o0);
+            for kr in 0..3 {
+                let row = (S * at.r + kr) as isize - 1;
+                let mut taps = [[zero; 3]; V];
+                if row >= 0 && (row as usize) < st.height {
+                    let xr = xc.wrapping_add(row as usize * st.width);
+                    for (v, t) in taps.iter_mut().enumerate() {
+                        let base = (S * (at.c0 + 16 * v)) as isize;
+                        let m = masks[v];
+                        if S == 1 {
+                            *t = [
+                                _mm512_maskz_loadu_ps(m[0], xr.wrapping_offset(base - 1)),
+                                _mm512_maskz_loadu_ps(m[1], xr.wrapping_offset(base)),
+                                _mm512_maskz_loadu_ps(m[2], xr.wrapping_offset(base + 1)),
+                            ];
+                            continue;
+                        }
+                        let a = _mm512_maskz_loadu_ps(m[0], xr.wrapping_offset(base - 1));
+                        let b = _mm512_maskz_loadu_ps(m[1], xr.wrapping_offset(base + 15));
+                        let a2 = _mm512_maskz_loadu_ps(m[2], xr.wrapping_offset(base + 1));
+                        let b2 = _mm512_maskz_loadu_ps(m[3], xr.wrapping_offset(base + 17));
+                        *t = [
+                            _mm512_permutex2var_ps(a, even, b),
+                            _mm512_permutex2var_ps(a, odd, b),
+                            _mm512_permutex2var_ps(a2, even, b2),
+                        ];
+                    }
+                }
+                let wr = wc.add(kr * 3 * st.c_out);
+                for kc in 0..3 {
+                    for (n, a) in acc.iter_mut().enumerate() {
+                        let wn = _mm512_set1_ps(*wr.add(kc * st.c_out + n));
+                        for (av, t) in a.iter_mut().zip(&taps) {
+                            *av = _mm512_add_ps(*av, _mm512_mul_ps(wn, t[kc]));
+                        }
+                    }
+                }
+            }
+        }
+        for (n, a) in acc.iter().enumerate() {
+            let dst = y.add((at.o0 + n) * st.plane_out + at.r * st.wo + at.c0);
+            for (v, &av) in a.iter().enumerate() {
+                let left = at.cols.saturating_sub(16 * v).min(16);
+                let m = lane_mask(0, left);
+                let out = if st.relu { _mm512_max_ps(zero, av) } else { av };
+                _mm512_mask_storeu_ps(dst.add(16 * v), m, out);
+            }
+        }
+    }
 }
 
 /// Copies `c × height × width` planes into zero-padded `(height + 2) × (width + 2)` ones.
@@ -1990,6 +2256,20 @@ mod tests {
             // Stride-2 rows split 16 pairs at a time with a remainder and an odd last
             // column (35 pairs + 1).
             (3, 5, 7, 71, 2),
+            // Row tiles (stride 2, channels in fours): 4 channels × 3 vectors with a
+            // partial one, 12 × 1, 8 × 2 partial, 4 × 4, five blocks of 4, 16 × 1.
+            (4, 4, 31, 67, 2),
+            (8, 12, 32, 32, 2),
+            (5, 16, 33, 35, 2),
+            (4, 4, 128, 128, 2),
+            (3, 20, 9, 40, 2),
+            (2, 16, 40, 21, 2),
+            // Row tiles at stride 1: 8 × 2 partial, 16 × 1 partial, 4 × 4 and 4 × 3,
+            // five blocks of 4 on full rows.
+            (3, 8, 5, 37, 1),
+            (4, 16, 7, 19, 1),
+            (2, 4, 6, 50, 1),
+            (5, 20, 17, 16, 1),
         ] {
             let x = pseudo(ci * h * w, 11);
             let wt = pseudo(co * ci * 9, 12);
