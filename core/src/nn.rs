@@ -757,11 +757,14 @@ impl<'a> Conv3x3<'a> {
             for (l, b) in bias.iter_mut().enumerate().take(n) {
                 *b = self.bias.at(o0 + l);
             }
-            for r in 0..ho {
-                let mut c0 = 0;
-                while c0 < wo {
-                    let cols = (wo - c0).min(per_tile);
-                    let at = RowTile { o0, r, c0, cols };
+            let mut c0 = 0;
+            while c0 < wo {
+                let cols = (wo - c0).min(per_tile);
+                // The lanes of every load and store of the tiles at these columns, the same
+                // on every row.
+                let masks = RowMasks::new(self.stride, c0, cols, width);
+                for r in 0..ho {
+                    let at = RowTile { o0, r, c0 };
                     let (x, w, y) = (input.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
                     // SAFETY: AVX-512F is enabled (this function's target feature). The
                     // tile reads input channels < c_in, rows < height and (masked) columns
@@ -771,26 +774,56 @@ impl<'a> Conv3x3<'a> {
                     // n, row r < ho, columns c0 .. c0 + cols <= wo of the checked output.
                     unsafe {
                         match (self.stride, n, cols.div_ceil(16)) {
-                            (1, 16, _) => row_tile_avx512::<1, 16, 1>(&bias, x, w, steps, at, y),
-                            (1, 12, _) => row_tile_avx512::<1, 12, 1>(&bias, x, w, steps, at, y),
-                            (1, 8, 1) => row_tile_avx512::<1, 8, 1>(&bias, x, w, steps, at, y),
-                            (1, 8, _) => row_tile_avx512::<1, 8, 2>(&bias, x, w, steps, at, y),
-                            (1, _, 1) => row_tile_avx512::<1, 4, 1>(&bias, x, w, steps, at, y),
-                            (1, _, 2) => row_tile_avx512::<1, 4, 2>(&bias, x, w, steps, at, y),
-                            (1, _, 3) => row_tile_avx512::<1, 4, 3>(&bias, x, w, steps, at, y),
-                            (1, _, _) => row_tile_avx512::<1, 4, 4>(&bias, x, w, steps, at, y),
-                            (_, 16, _) => row_tile_avx512::<2, 16, 1>(&bias, x, w, steps, at, y),
-                            (_, 12, _) => row_tile_avx512::<2, 12, 1>(&bias, x, w, steps, at, y),
-                            (_, 8, 1) => row_tile_avx512::<2, 8, 1>(&bias, x, w, steps, at, y),
-                            (_, 8, _) => row_tile_avx512::<2, 8, 2>(&bias, x, w, steps, at, y),
-                            (_, _, 1) => row_tile_avx512::<2, 4, 1>(&bias, x, w, steps, at, y),
-                            (_, _, 2) => row_tile_avx512::<2, 4, 2>(&bias, x, w, steps, at, y),
-                            (_, _, 3) => row_tile_avx512::<2, 4, 3>(&bias, x, w, steps, at, y),
-                            _ => row_tile_avx512::<2, 4, 4>(&bias, x, w, steps, at, y),
+                            (1, 16, _) => {
+                                row_tile_avx512::<1, 16, 1>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (1, 12, _) => {
+                                row_tile_avx512::<1, 12, 1>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (1, 8, 1) => {
+                                row_tile_avx512::<1, 8, 1>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (1, 8, _) => {
+                                row_tile_avx512::<1, 8, 2>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (1, _, 1) => {
+                                row_tile_avx512::<1, 4, 1>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (1, _, 2) => {
+                                row_tile_avx512::<1, 4, 2>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (1, _, 3) => {
+                                row_tile_avx512::<1, 4, 3>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (1, _, _) => {
+                                row_tile_avx512::<1, 4, 4>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (_, 16, _) => {
+                                row_tile_avx512::<2, 16, 1>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (_, 12, _) => {
+                                row_tile_avx512::<2, 12, 1>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (_, 8, 1) => {
+                                row_tile_avx512::<2, 8, 1>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (_, 8, _) => {
+                                row_tile_avx512::<2, 8, 2>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (_, _, 1) => {
+                                row_tile_avx512::<2, 4, 1>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (_, _, 2) => {
+                                row_tile_avx512::<2, 4, 2>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            (_, _, 3) => {
+                                row_tile_avx512::<2, 4, 3>(&bias, &masks, x, w, steps, at, y)
+                            }
+                            _ => row_tile_avx512::<2, 4, 4>(&bias, &masks, x, w, steps, at, y),
                         }
                     }
-                    c0 += cols;
                 }
+                c0 += cols;
             }
         }
         Ok(())
@@ -1437,7 +1470,7 @@ unsafe fn split_pairs_avx512(src: &[f32], even: &mut [f32], odd: &mut [f32]) {
     split_pairs(&src[2 * done..2 * n], &mut even[done..n], &mut odd[done..n]);
 }
 
-/// The sizes [`row_tile_s2_avx512`] reads and writes with, the same for every tile of a
+/// The sizes [`row_tile_avx512`] reads and writes with, the same for every tile of a
 /// layer.
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 #[derive(Debug, Clone, Copy)]
@@ -1460,15 +1493,53 @@ struct RowSteps {
     relu: bool,
 }
 
-/// Where one tile of [`row_tile_s2_avx512`] sits: output channels from `o0`, output row
-/// `r`, `cols` columns from `c0`.
+/// The lanes of the loads and stores of [`row_tile_avx512`]'s tiles at one run of
+/// columns (the same on every output row).
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[derive(Debug, Clone, Copy)]
+struct RowMasks {
+    /// Per vector, its 4 loads' lanes inside the input row. Stride 2: the loads start at
+    /// input columns `2 (c0 + 16 v) + {-1, 15, 1, 17}` (the pair from -1 holds taps 0 —
+    /// its even lanes — and 1, the pair from +1 tap 2); stride 1: `c0 + 16 v + {-1, 0,
+    /// 1}`, taps 0, 1 and 2 (the fourth unused).
+    loads: [[u16; 4]; 4],
+    /// Per vector, its lanes inside the run's `cols` columns.
+    stores: [u16; 4],
+}
+
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+impl RowMasks {
+    /// The masks of the `cols <= 64` output columns from `c0` at `stride` (1 or 2) on
+    /// input rows of `width`.
+    fn new(stride: usize, c0: usize, cols: usize, width: usize) -> Self {
+        let starts: [isize; 4] = if stride == 2 {
+            [-1, 15, 1, 17]
+        } else {
+            [-1, 0, 1, 0]
+        };
+        let mut m = Self {
+            loads: [[0; 4]; 4],
+            stores: [0; 4],
+        };
+        for v in 0..4 {
+            let base = (stride * (c0 + 16 * v)) as isize;
+            for (mi, d) in m.loads[v].iter_mut().zip(starts) {
+                *mi = lane_mask(base + d, width);
+            }
+            m.stores[v] = lane_mask(0, cols.saturating_sub(16 * v).min(16));
+        }
+        m
+    }
+}
+
+/// Where one tile of [`row_tile_avx512`] sits: output channels from `o0`, output row
+/// `r`, columns from `c0` (as many as its [`RowMasks`] store).
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 #[derive(Debug, Clone, Copy)]
 struct RowTile {
     o0: usize,
     r: usize,
     c0: usize,
-    cols: usize,
 }
 
 /// The lanes of a 16-value load from column `start` (may be negative) of a row of
@@ -1486,10 +1557,10 @@ fn lane_mask(start: isize, width: usize) -> u16 {
 }
 
 /// One tile of [`Conv3x3::forward_rows_avx512`]: output channels `o0 .. o0 + N` at
-/// columns `c0 .. c0 + cols` (`cols <= 16 V`) of output row `r` of a stride-2
-/// convolution, from the CHW input `x` and the packed weights `w`
-/// (`[(ci · 9 + k) · c_out + o]`) with the channels' biases `bias[..N]`, into the CHW
-/// output `y`.
+/// columns `c0 .. c0 + cols` (`cols <= 16 V`, the lanes of `masks.stores`) of output row
+/// `r` of a stride-`S` (1 or 2) convolution, from the CHW input `x` and the packed
+/// weights `w` (`[(ci · 9 + k) · c_out + o]`) with the channels' biases `bias[..N]`, into
+/// the CHW output `y`; `masks` is [`RowMasks::new`] of the tile's columns.
 ///
 /// # Safety
 /// AVX-512F must be available; `x` holds `c_in · height · width` values, `w` the packed
@@ -1500,6 +1571,7 @@ fn lane_mask(start: isize, width: usize) -> u16 {
 #[target_feature(enable = "avx512f")]
 unsafe fn row_tile_avx512<const S: usize, const N: usize, const V: usize>(
     bias: &[f32; 16],
+    masks: &RowMasks,
     x: *const f32,
     w: *const f32,
     st: RowSteps,
@@ -1516,21 +1588,6 @@ unsafe fn row_tile_avx512<const S: usize, const N: usize, const V: usize>(
         let even = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
         let odd = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
         let zero = _mm512_setzero_ps();
-        // Stride 2: vector v's loads start at input columns 2 (c0 + 16 v) + {-1, 15, 1,
-        // 17}: the pair from -1 holds taps 0 (its even lanes) and 1 (odd), the pair from
-        // +1 tap 2. Stride 1: taps 0, 1, 2 are the loads from -1, 0 and +1.
-        let starts: [isize; 4] = if S == 2 {
-            [-1, 15, 1, 17]
-        } else {
-            [-1, 0, 1, 0]
-        };
-        let mut masks = [[0u16; 4]; V];
-        for (v, m) in masks.iter_mut().enumerate() {
-            let base = (S * (at.c0 + 16 * v)) as isize;
-            for (mi, d) in m.iter_mut().zip(starts) {
-                *mi = lane_mask(base + d, st.width);
-            }
-        }
         let mut acc = [[zero; V]; N];
         for (a, &b) in acc.iter_mut().zip(bias) {
             *a = [_mm512_set1_ps(b); V];
@@ -1545,7 +1602,7 @@ unsafe fn row_tile_avx512<const S: usize, const N: usize, const V: usize>(
                     let xr = xc.wrapping_add(row as usize * st.width);
                     for (v, t) in taps.iter_mut().enumerate() {
                         let base = (S * (at.c0 + 16 * v)) as isize;
-                        let m = masks[v];
+                        let m = masks.loads[v];
                         if S == 1 {
                             *t = [
                                 _mm512_maskz_loadu_ps(m[0], xr.wrapping_offset(base - 1)),
@@ -1579,10 +1636,8 @@ unsafe fn row_tile_avx512<const S: usize, const N: usize, const V: usize>(
         for (n, a) in acc.iter().enumerate() {
             let dst = y.add((at.o0 + n) * st.plane_out + at.r * st.wo + at.c0);
             for (v, &av) in a.iter().enumerate() {
-                let left = at.cols.saturating_sub(16 * v).min(16);
-                let m = lane_mask(0, left);
                 let out = if st.relu { _mm512_max_ps(zero, av) } else { av };
-                _mm512_mask_storeu_ps(dst.add(16 * v), m, out);
+                _mm512_mask_storeu_ps(dst.add(16 * v), masks.stores[v], out);
             }
         }
     }
