@@ -583,6 +583,9 @@ impl<'a> Conv3x3<'a> {
         // Row tiles wherever a row fills a vector; channel vectors on the small late
         // layers; row tiles on the other stride-2 layers; position tiles on the rest.
         let rows = self.c_out.is_multiple_of(4) && (self.stride == 1 || self.stride == 2);
+        if rows && wo == PAIR_COLUMNS && width == self.stride * PAIR_COLUMNS {
+            return self.forward_pairs_avx512(packed, input, height, width, relu, work, out);
+        }
         if rows && wo >= 16 {
             return self.forward_rows_avx512(packed, input, height, width, relu, work, out);
         }
@@ -824,6 +827,95 @@ impl<'a> Conv3x3<'a> {
                     }
                 }
                 c0 += cols;
+            }
+        }
+        Ok(())
+    }
+
+    /// [`forward`](Self::forward) on AVX-512F for layers with 8 output columns from rows
+    /// of `8 · stride` (the 8 × 8 late layers of the students and the teacher): tiles of
+    /// `N` output channels (the most of 16, 12, 8, 4 that divide `c_out`) × one vector of
+    /// two output rows, whose 16 sums stay in registers. At stride 1 a tap's vector is
+    /// one masked load (the two input rows are consecutive in memory; the lanes of the
+    /// padding columns and rows masked off read zeros); at stride 2 two input rows are
+    /// loaded and permuted into each tap's even or odd columns. Every output sums its
+    /// bias, input channels and taps in the definition's order with separate multiplies
+    /// and adds, padding included: the same bits as every other path.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx512f")]
+    #[allow(clippy::too_many_arguments)]
+    fn forward_pairs_avx512(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
+        if ho * wo == 0 {
+            return Ok(());
+        }
+        if !(self.stride == 1 || self.stride == 2)
+            || !self.c_out.is_multiple_of(4)
+            || wo != PAIR_COLUMNS
+            || width != self.stride * PAIR_COLUMNS
+        {
+            return Err(Error::OutOfRange {
+                what: "row-pair tiles (8 output columns from 8 · stride, channels in fours)",
+                index: 0,
+                value: width as f64,
+            });
+        }
+        check_room(
+            "packed convolution weights",
+            self.packed_len(),
+            packed.len(),
+        )?;
+        let n = [16, 12, 8, 4]
+            .into_iter()
+            .find(|&n| self.c_out.is_multiple_of(n))
+            .unwrap_or(4);
+        let steps = RowSteps {
+            plane: height * width,
+            height,
+            width,
+            c_in: self.c_in,
+            c_out: self.c_out,
+            plane_out: ho * wo,
+            wo,
+            relu,
+        };
+        for o0 in (0..self.c_out).step_by(n) {
+            let mut bias = [0.0f32; 16];
+            for (l, b) in bias.iter_mut().enumerate().take(n) {
+                *b = self.bias.at(o0 + l);
+            }
+            for r in (0..ho).step_by(2) {
+                let at = RowTile { o0, r, c0: 0 };
+                // The second row's lanes only where it exists.
+                let store = if r + 1 < ho { 0xffff } else { 0x00ff };
+                let (x, w, y) = (input.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
+                // SAFETY: AVX-512F is enabled (this function's target feature). The tile
+                // reads (masked) rows < height of the checked `c_in × height × width`
+                // input, the weights of channels o0 .. o0 + n <= c_out (n divides c_out)
+                // of every tap of `packed`, whose length was checked, and writes channels
+                // o0 .. o0 + n, rows r and (where `store` says so) r + 1 < ho, all 8
+                // columns, of the checked output.
+                unsafe {
+                    match (self.stride, n) {
+                        (1, 16) => pair_tile_avx512::<1, 16>(&bias, store, x, w, steps, at, y),
+                        (1, 12) => pair_tile_avx512::<1, 12>(&bias, store, x, w, steps, at, y),
+                        (1, 8) => pair_tile_avx512::<1, 8>(&bias, store, x, w, steps, at, y),
+                        (1, _) => pair_tile_avx512::<1, 4>(&bias, store, x, w, steps, at, y),
+                        (_, 16) => pair_tile_avx512::<2, 16>(&bias, store, x, w, steps, at, y),
+                        (_, 12) => pair_tile_avx512::<2, 12>(&bias, store, x, w, steps, at, y),
+                        (_, 8) => pair_tile_avx512::<2, 8>(&bias, store, x, w, steps, at, y),
+                        _ => pair_tile_avx512::<2, 4>(&bias, store, x, w, steps, at, y),
+                    }
+                }
             }
         }
         Ok(())
@@ -1491,6 +1583,105 @@ struct RowSteps {
     wo: usize,
     /// Whether the outputs go through ReLU.
     relu: bool,
+}
+
+/// The output columns of [`Conv3x3::forward_pairs_avx512`]'s layers: two output rows
+/// fill a vector of 16.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+const PAIR_COLUMNS: usize = 8;
+
+/// One tile of [`Conv3x3::forward_pairs_avx512`]: output channels `o0 .. o0 + N` at
+/// output rows `r` and `r + 1` (lanes 0–7 and 8–15; the second where `store` has its
+/// lanes) of a stride-`S` convolution with 8 output columns on input rows of `8 S`,
+/// from the CHW input `x` and the packed weights `w` with the biases `bias[..N]`, into
+/// the CHW output `y`.
+///
+/// # Safety
+/// AVX-512F must be available; `x` holds `c_in · height · width` values (`width = 8 S`),
+/// `w` the packed weights of `c_out >= o0 + N` channels, `y` `c_out · plane_out` values
+/// with rows `r` (and `r + 1` where stored) of its 8-column planes, and `N` must divide
+/// into `c_out` from `o0`.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[target_feature(enable = "avx512f")]
+unsafe fn pair_tile_avx512<const S: usize, const N: usize>(
+    bias: &[f32; 16],
+    store: u16,
+    x: *const f32,
+    w: *const f32,
+    st: RowSteps,
+    at: RowTile,
+    y: *mut f32,
+) {
+    use core::arch::x86_64::{
+        _mm512_add_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps, _mm512_maskz_permutex2var_ps,
+        _mm512_max_ps, _mm512_mul_ps, _mm512_permutex2var_ps, _mm512_set_epi32, _mm512_set1_ps,
+        _mm512_setzero_ps,
+    };
+    // SAFETY: the caller guarantees the feature and the bounds (this function's
+    // contract); masked-off lanes are neither read nor written.
+    unsafe {
+        let zero = _mm512_setzero_ps();
+        // Stride 2: lanes 0–7 from the first row (a), 8–15 from the second (b, indices
+        // 16–31): tap 0 reads columns -1, 1, …, 13 (lanes 0 and 8 are the padding), tap
+        // 1 columns 0, 2, …, 14, tap 2 columns 1, 3, …, 15.
+        let tap0 = _mm512_set_epi32(29, 27, 25, 23, 21, 19, 17, 0, 13, 11, 9, 7, 5, 3, 1, 0);
+        let tap1 = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
+        let tap2 = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
+        let mut acc = [zero; N];
+        for (a, &b) in acc.iter_mut().zip(bias) {
+            *a = _mm512_set1_ps(b);
+        }
+        let inside = |row: isize| row >= 0 && (row as usize) < st.height;
+        for ci in 0..st.c_in {
+            let xc = x.wrapping_add(ci * st.plane);
+            let wc = w.add(ci * 9 * st.c_out + at.o0);
+            for kr in 0..3 {
+                // The two output rows' input rows for this tap row.
+                let (r0, r1) = if S == 1 {
+                    ((at.r + kr) as isize - 1, (at.r + kr) as isize)
+                } else {
+                    ((2 * at.r + kr) as isize - 1, (2 * at.r + kr) as isize + 1)
+                };
+                let rows = u16::from(inside(r0)) * 0x00ff | u16::from(inside(r1)) * 0xff00;
+                let taps = if S == 1 {
+                    // Lanes l read input column (l mod 8) + kc - 1 of row r0 + l / 8: one
+                    // run from row r0, column kc - 1.
+                    let at0 = xc.wrapping_offset(r0 * st.width as isize);
+                    [
+                        _mm512_maskz_loadu_ps(rows & 0xfefe, at0.wrapping_offset(-1)),
+                        _mm512_maskz_loadu_ps(rows, at0),
+                        _mm512_maskz_loadu_ps(rows & 0x7f7f, at0.wrapping_offset(1)),
+                    ]
+                } else {
+                    let a = _mm512_maskz_loadu_ps(
+                        if inside(r0) { 0xffff } else { 0 },
+                        xc.wrapping_offset(r0 * st.width as isize),
+                    );
+                    let b = _mm512_maskz_loadu_ps(
+                        if inside(r1) { 0xffff } else { 0 },
+                        xc.wrapping_offset(r1 * st.width as isize),
+                    );
+                    [
+                        _mm512_maskz_permutex2var_ps(0xfefe, a, tap0, b),
+                        _mm512_permutex2var_ps(a, tap1, b),
+                        _mm512_permutex2var_ps(a, tap2, b),
+                    ]
+                };
+                let wr = wc.add(kr * 3 * st.c_out);
+                for (kc, t) in taps.iter().enumerate() {
+                    for (n, a) in acc.iter_mut().enumerate() {
+                        let wn = _mm512_set1_ps(*wr.add(kc * st.c_out + n));
+                        *a = _mm512_add_ps(*a, _mm512_mul_ps(wn, *t));
+                    }
+                }
+            }
+        }
+        for (n, &a) in acc.iter().enumerate() {
+            let dst = y.add((at.o0 + n) * st.plane_out + at.r * st.wo);
+            let out = if st.relu { _mm512_max_ps(zero, a) } else { a };
+            _mm512_mask_storeu_ps(dst, store, out);
+        }
+    }
 }
 
 /// The lanes of the loads and stores of [`row_tile_avx512`]'s tiles at one run of
@@ -2325,6 +2516,14 @@ mod tests {
             (4, 16, 7, 19, 1),
             (2, 4, 6, 50, 1),
             (5, 20, 17, 16, 1),
+            // Row pairs (8 output columns): stride 1 on 8 × 8 and 7 × 8 (a lone last
+            // row), stride 2 on 16 × 16 and 15 × 16, channels 16, 12, 8 and 4.
+            (16, 16, 8, 8, 1),
+            (3, 12, 7, 8, 1),
+            (16, 16, 16, 16, 2),
+            (5, 8, 15, 16, 2),
+            (2, 4, 3, 16, 2),
+            (64, 64, 16, 16, 2),
         ] {
             let x = pseudo(ci * h * w, 11);
             let wt = pseudo(co * ci * 9, 12);
