@@ -1642,7 +1642,7 @@ unsafe fn pair_tile_avx512<const S: usize, const N: usize>(
                 } else {
                     ((2 * at.r + kr) as isize - 1, (2 * at.r + kr) as isize + 1)
                 };
-                let rows = u16::from(inside(r0)) * 0x00ff | u16::from(inside(r1)) * 0xff00;
+                let rows = (u16::from(inside(r0)) * 0x00ff) | (u16::from(inside(r1)) * 0xff00);
                 let taps = if S == 1 {
                     // Lanes l read input column (l mod 8) + kc - 1 of row r0 + l / 8: one
                     // run from row r0, column kc - 1.
