@@ -595,11 +595,7 @@ impl<'a> Conv3x3<'a> {
         if rows && self.stride == 2 {
             return self.forward_rows_avx512(packed, input, height, width, relu, work, out);
         }
-        self.forward_split::<16, 4, _>(packed, input, height, width, relu, work, out, |s, o, e| {
-            // SAFETY: AVX-512F is available: this function's target feature, checked by
-            // its caller.
-            unsafe { split_pairs_avx512(s, o, e) }
-        })
+        self.forward_with::<16, 4>(packed, input, height, width, relu, work, out)
     }
 
     /// [`forward`](Self::forward) on AVX-512F for the small late layers: vectors of 16
@@ -646,10 +642,7 @@ impl<'a> Conv3x3<'a> {
         let planes = &*planes;
         let plane_out = ho * wo;
         for o0 in (0..self.c_out).step_by(16) {
-            let mut bias = [0.0f32; 16];
-            for (l, b) in bias.iter_mut().enumerate() {
-                *b = self.bias.at(o0 + l);
-            }
+            let bias = self.bias_block(o0, 16);
             for r in 0..ho {
                 let mut c = 0;
                 while c < wo {
@@ -725,41 +718,15 @@ impl<'a> Conv3x3<'a> {
         if ho * wo == 0 {
             return Ok(());
         }
-        if !(self.stride == 1 || self.stride == 2) || !self.c_out.is_multiple_of(4) {
-            return Err(Error::OutOfRange {
-                what: "row tiles (stride 1 or 2, output channels a multiple of 4)",
-                index: 0,
-                value: self.c_out as f64,
-            });
-        }
-        check_room(
-            "packed convolution weights",
-            self.packed_len(),
-            packed.len(),
+        let (n, steps) = self.row_steps(
+            packed,
+            (height, width, ho, wo, relu),
+            true,
+            "row tiles (stride 1 or 2, output channels a multiple of 4)",
         )?;
-        // Channels of a tile: as many as divide c_out, up to 16, which spreads the taps'
-        // loads and permutes over the most multiplies; then as many vectors as keep 12–16
-        // sums in registers.
-        let n = [16, 12, 8, 4]
-            .into_iter()
-            .find(|&n| self.c_out.is_multiple_of(n))
-            .unwrap_or(4);
-        let steps = RowSteps {
-            plane: height * width,
-            height,
-            width,
-            c_in: self.c_in,
-            c_out: self.c_out,
-            plane_out: ho * wo,
-            wo,
-            relu,
-        };
         let per_tile = 16 * (16 / n).clamp(1, 4);
         for o0 in (0..self.c_out).step_by(n) {
-            let mut bias = [0.0f32; 16];
-            for (l, b) in bias.iter_mut().enumerate().take(n) {
-                *b = self.bias.at(o0 + l);
-            }
+            let bias = self.bias_block(o0, n);
             let mut c0 = 0;
             while c0 < wo {
                 let cols = (wo - c0).min(per_tile);
@@ -832,6 +799,59 @@ impl<'a> Conv3x3<'a> {
         Ok(())
     }
 
+    /// What row tiles and row pairs share: the check that the layer is one of theirs
+    /// (stride 1 or 2, `c_out` a multiple of 4, and `fits`; else an error naming `what`)
+    /// and of the packed weights' length, the channels of a tile (the most of 16, 12, 8,
+    /// 4 that divide `c_out`: the taps' loads and permutes spread over the most
+    /// multiplies) and the layer's [`RowSteps`]. `sizes` is `(height, width, ho, wo,
+    /// relu)`.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    fn row_steps(
+        &self,
+        packed: &[f32],
+        (height, width, ho, wo, relu): (usize, usize, usize, usize, bool),
+        fits: bool,
+        what: &'static str,
+    ) -> Result<(usize, RowSteps)> {
+        if !fits || !(self.stride == 1 || self.stride == 2) || !self.c_out.is_multiple_of(4) {
+            return Err(Error::OutOfRange {
+                what,
+                index: 0,
+                value: self.c_out as f64,
+            });
+        }
+        check_room(
+            "packed convolution weights",
+            self.packed_len(),
+            packed.len(),
+        )?;
+        let n = [16, 12, 8, 4]
+            .into_iter()
+            .find(|&n| self.c_out.is_multiple_of(n))
+            .unwrap_or(4);
+        let steps = RowSteps {
+            plane: height * width,
+            height,
+            width,
+            c_in: self.c_in,
+            c_out: self.c_out,
+            plane_out: ho * wo,
+            wo,
+            relu,
+        };
+        Ok((n, steps))
+    }
+
+    /// The biases of output channels `o0 .. o0 + n` (`n <= 16`), zeros after them.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    fn bias_block(&self, o0: usize, n: usize) -> [f32; 16] {
+        let mut bias = [0.0f32; 16];
+        for (l, b) in bias.iter_mut().enumerate().take(n) {
+            *b = self.bias.at(o0 + l);
+        }
+        bias
+    }
+
     /// [`forward`](Self::forward) on AVX-512F for layers with 8 output columns from rows
     /// of `8 · stride` (the 8 × 8 late layers of the students and the teacher): tiles of
     /// `N` output channels (the most of 16, 12, 8, 4 that divide `c_out`) × one vector of
@@ -858,41 +878,14 @@ impl<'a> Conv3x3<'a> {
         if ho * wo == 0 {
             return Ok(());
         }
-        if !(self.stride == 1 || self.stride == 2)
-            || !self.c_out.is_multiple_of(4)
-            || wo != PAIR_COLUMNS
-            || width != self.stride * PAIR_COLUMNS
-        {
-            return Err(Error::OutOfRange {
-                what: "row-pair tiles (8 output columns from 8 · stride, channels in fours)",
-                index: 0,
-                value: width as f64,
-            });
-        }
-        check_room(
-            "packed convolution weights",
-            self.packed_len(),
-            packed.len(),
+        let (n, steps) = self.row_steps(
+            packed,
+            (height, width, ho, wo, relu),
+            wo == PAIR_COLUMNS && width == self.stride * PAIR_COLUMNS,
+            "row-pair tiles (8 output columns from 8 · stride, channels in fours)",
         )?;
-        let n = [16, 12, 8, 4]
-            .into_iter()
-            .find(|&n| self.c_out.is_multiple_of(n))
-            .unwrap_or(4);
-        let steps = RowSteps {
-            plane: height * width,
-            height,
-            width,
-            c_in: self.c_in,
-            c_out: self.c_out,
-            plane_out: ho * wo,
-            wo,
-            relu,
-        };
         for o0 in (0..self.c_out).step_by(n) {
-            let mut bias = [0.0f32; 16];
-            for (l, b) in bias.iter_mut().enumerate().take(n) {
-                *b = self.bias.at(o0 + l);
-            }
+            let bias = self.bias_block(o0, n);
             for r in (0..ho).step_by(2) {
                 let at = RowTile { o0, r, c0: 0 };
                 // The second row's lanes only where it exists.
@@ -954,25 +947,6 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
-        self.forward_split::<L, V, _>(packed, input, height, width, relu, work, out, split_pairs)
-    }
-
-    /// [`forward_with`](Self::forward_with) whose stride-2 phase planes are filled by
-    /// `split` (a row's values at even and odd columns, [`split_pairs`]'s contract).
-    #[inline(always)]
-    #[allow(clippy::too_many_arguments)]
-    #[cfg_attr(target_arch = "arm", allow(dead_code))]
-    fn forward_split<const L: usize, const V: usize, S: Fn(&[f32], &mut [f32], &mut [f32])>(
-        &self,
-        packed: &[f32],
-        input: &[f32],
-        height: usize,
-        width: usize,
-        relu: bool,
-        work: &mut [f32],
-        out: &mut [f32],
-        split: S,
-    ) -> Result<()> {
         let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
         let plane_out = ho * wo;
         if plane_out == 0 {
@@ -981,7 +955,7 @@ impl<'a> Conv3x3<'a> {
         let packed = &packed[..self.packed_len()];
         let g = ConvGrid::new(self.stride, height, width);
         let (planes, stage) = work.split_at_mut(self.c_in * g.phases_len() + MAX_CONV_TILE);
-        g.fill(input, self.c_in, height, width, planes, split);
+        g.fill(input, self.c_in, height, width, planes);
         let planes = &*planes;
         let stage = &mut stage[..CONV_CHANNELS * g.stage_len()];
         let taps = g.taps();
@@ -1437,9 +1411,10 @@ fn block_channels(o0: usize, c_out: usize) -> usize {
 const CHANNEL_TILE: usize = 8;
 
 /// The largest output (positions) for which AVX-512F runs a layer whose channels fill
-/// vectors of 16 on channel vectors ([`Conv3x3::forward_channels_avx512`]): the
-/// students' and the teacher's late layers (16 × 16 and 8 × 8 outputs), where vectors of
-/// positions reached 34–60 % of the FMA-free peak (`bench --layers`).
+/// vectors of 16 on channel vectors ([`Conv3x3::forward_channels_avx512`]) when neither
+/// row tiles nor row pairs take it (rows of fewer than 16 columns other than the pairs'
+/// 8: no shipped layer since those two; before them the late layers, where vectors of
+/// positions reached about half the channel vectors' speed).
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 const CHANNEL_VECTOR_POSITIONS: usize = 256;
 
@@ -1522,44 +1497,6 @@ fn split_pairs(src: &[f32], even: &mut [f32], odd: &mut [f32]) {
         *e = p[0];
         *o = p[1];
     }
-}
-
-/// [`split_pairs`] 16 pairs at a time: two vectors of the source, permuted into one of
-/// even and one of odd columns (the portable loop for the rest). The stride-2 first
-/// layers spend about as long rewriting their input into phase planes as on their
-/// arithmetic; LLVM does not turn the portable loop into permutes.
-///
-/// # Safety
-/// AVX-512F must be available.
-#[cfg(all(feature = "std", target_arch = "x86_64"))]
-#[target_feature(enable = "avx512f")]
-unsafe fn split_pairs_avx512(src: &[f32], even: &mut [f32], odd: &mut [f32]) {
-    use core::arch::x86_64::{
-        _mm512_loadu_ps, _mm512_permutex2var_ps, _mm512_set_epi32, _mm512_storeu_ps,
-    };
-    let n = (src.len() / 2).min(even.len()).min(odd.len());
-    let full = n / 16;
-    // SAFETY: AVX-512F is available (the caller's contract); block b reads src[32 b ..
-    // 32 b + 32] and writes even / odd[16 b .. 16 b + 16], inside the slices as
-    // 16 b + 16 <= n for b < full.
-    unsafe {
-        let lo = _mm512_set_epi32(30, 28, 26, 24, 22, 20, 18, 16, 14, 12, 10, 8, 6, 4, 2, 0);
-        let hi = _mm512_set_epi32(31, 29, 27, 25, 23, 21, 19, 17, 15, 13, 11, 9, 7, 5, 3, 1);
-        for b in 0..full {
-            let a = _mm512_loadu_ps(src.as_ptr().add(32 * b));
-            let c = _mm512_loadu_ps(src.as_ptr().add(32 * b + 16));
-            _mm512_storeu_ps(
-                even.as_mut_ptr().add(16 * b),
-                _mm512_permutex2var_ps(a, lo, c),
-            );
-            _mm512_storeu_ps(
-                odd.as_mut_ptr().add(16 * b),
-                _mm512_permutex2var_ps(a, hi, c),
-            );
-        }
-    }
-    let done = 16 * full;
-    split_pairs(&src[2 * done..2 * n], &mut even[done..n], &mut odd[done..n]);
 }
 
 /// The sizes [`row_tile_avx512`] reads and writes with, the same for every tile of a
@@ -2015,15 +1952,7 @@ impl ConvGrid {
     /// every phase row is the copied (stride 1) or de-interleaved (stride 2) input row it
     /// holds, with zeros only where it holds padding.
     #[inline(always)]
-    fn fill<S: Fn(&[f32], &mut [f32], &mut [f32])>(
-        &self,
-        input: &[f32],
-        c_in: usize,
-        height: usize,
-        width: usize,
-        planes: &mut [f32],
-        split: S,
-    ) {
+    fn fill(&self, input: &[f32], c_in: usize, height: usize, width: usize, planes: &mut [f32]) {
         let (s, cols) = (self.stride, self.cols);
         let plane = self.rows * cols;
         let phases_len = self.phases_len();
@@ -2059,7 +1988,7 @@ impl ConvGrid {
                         let odd = &mut hi[..cols];
                         let pairs = width / 2;
                         even[0] = 0.0;
-                        split(&src[..2 * pairs], &mut odd[..pairs], &mut even[1..=pairs]);
+                        split_pairs(&src[..2 * pairs], &mut odd[..pairs], &mut even[1..=pairs]);
                         even[pairs + 1..].fill(0.0);
                         if width % 2 == 1 {
                             odd[pairs] = src[width - 1];
@@ -2573,13 +2502,6 @@ mod tests {
             }
             // Nothing past the n values is written.
             assert_eq!((even[n], odd[n]), (-1.0, -1.0));
-            #[cfg(all(feature = "std", target_arch = "x86_64"))]
-            if std::is_x86_feature_detected!("avx512f") {
-                let (mut e2, mut o2) = (vec![-1.0; n + 2], vec![-1.0; n + 2]);
-                // SAFETY: the CPU supports AVX-512F, checked just above.
-                unsafe { split_pairs_avx512(&src, &mut e2[..n], &mut o2[..n]) };
-                assert_eq!((&e2, &o2), (&even, &odd), "{n} pairs");
-            }
         }
     }
 
