@@ -280,10 +280,21 @@ impl<'a> Linear<'a> {
         check_eq("linear output", self.n_out, out.len())?;
         if let Some(weights) = self.weight.as_f32s() {
             // The same sums as `dot_le` (same lanes, same order), on f32 loads.
-            let rows = weights.chunks_exact(self.n_in.max(1));
-            for (o, (y, w)) in out.iter_mut().zip(rows).enumerate() {
-                *y = dot(w, x) + self.bias.at(o);
+            #[cfg(all(feature = "std", target_arch = "x86_64"))]
+            {
+                if std::is_x86_feature_detected!("avx2") {
+                    // SAFETY: the CPU supports AVX2, checked just above.
+                    unsafe { self.forward_rows_avx2(weights, x, out) };
+                    return Ok(());
+                }
             }
+            #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+            {
+                self.forward_rows_simd128(weights, x, out);
+                return Ok(());
+            }
+            #[allow(unreachable_code)]
+            self.forward_rows(weights, x, out);
         } else {
             let row_bytes = 4 * self.n_in;
             let rows = self.weight.bytes.chunks_exact(row_bytes.max(1));
@@ -297,6 +308,182 @@ impl<'a> Linear<'a> {
             }
         }
         Ok(())
+    }
+}
+
+impl Linear<'_> {
+    /// [`forward`](Self::forward) on f32 weights ([`Tensor::as_f32s`]; lengths checked by
+    /// the caller), one row at a time by [`dot`].
+    fn forward_rows(&self, weights: &[f32], x: &[f32], out: &mut [f32]) {
+        if self.n_in == 0 {
+            for (o, y) in out.iter_mut().enumerate() {
+                *y = self.bias.at(o);
+            }
+            return;
+        }
+        for (o, (y, w)) in out
+            .iter_mut()
+            .zip(weights.chunks_exact(self.n_in))
+            .enumerate()
+        {
+            *y = dot(w, x) + self.bias.at(o);
+        }
+    }
+
+    /// [`forward_rows`](Self::forward_rows) with AVX2, eight rows at a time, then four,
+    /// then one by [`dot`]: row `o`'s eight partial sums are lanes of one register, the
+    /// same products added in the same order (no FMA), then the same tree and tail, so
+    /// the same bits. One row at a time is bound by the latency of its one chain of adds
+    /// (~1.6 multiply-adds a cycle); eight chains side by side share each load of `x` and
+    /// fill the adders.
+    ///
+    /// # Safety
+    /// The CPU must support AVX2.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx2")]
+    unsafe fn forward_rows_avx2(&self, weights: &[f32], x: &[f32], out: &mut [f32]) {
+        let n = self.n_in;
+        let mut o = 0;
+        if n > 0 {
+            while o + 8 <= out.len() {
+                // SAFETY: AVX2 (this function's contract), o + 8 <= out.len().
+                unsafe { self.rows_avx2::<8>(weights, x, o, out) };
+                o += 8;
+            }
+            while o + 4 <= out.len() {
+                // SAFETY: AVX2 (this function's contract), o + 4 <= out.len().
+                unsafe { self.rows_avx2::<4>(weights, x, o, out) };
+                o += 4;
+            }
+        }
+        let rest = out.len() - o;
+        self.forward_rows_from(o, &weights[o * n..][..rest * n], x, &mut out[o..]);
+    }
+
+    /// Rows `o .. o + R` of [`forward_rows_avx2`](Self::forward_rows_avx2) (`n_in > 0`).
+    ///
+    /// # Safety
+    /// The CPU must support AVX2; `o + R <= out.len()`, `weights` holds `out.len()` rows
+    /// of `n_in` and `x` `n_in` values.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx2")]
+    unsafe fn rows_avx2<const R: usize>(
+        &self,
+        weights: &[f32],
+        x: &[f32],
+        o: usize,
+        out: &mut [f32],
+    ) {
+        use core::arch::x86_64::*;
+        let n = self.n_in;
+        let full = n - n % 8;
+        let w = weights[o * n..][..R * n].as_ptr();
+        let mut acc = [_mm256_setzero_ps(); R];
+        let mut i = 0;
+        while i < full {
+            // SAFETY: i + 8 <= full <= n, and row r < R starts at r n in `w`.
+            let xv = unsafe { _mm256_loadu_ps(x.as_ptr().add(i)) };
+            for (r, a) in acc.iter_mut().enumerate() {
+                let wv = unsafe { _mm256_loadu_ps(w.add(r * n + i)) };
+                *a = _mm256_add_ps(*a, _mm256_mul_ps(wv, xv));
+            }
+            i += 8;
+        }
+        for (r, a) in acc.iter().enumerate() {
+            let mut lanes = [0.0f32; 8];
+            // SAFETY: eight f32s into an eight-f32 array.
+            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), *a) };
+            let mut tail = 0.0f32;
+            for (&wv, &xv) in weights[(o + r) * n + full..][..n - full]
+                .iter()
+                .zip(&x[full..n])
+            {
+                tail += wv * xv;
+            }
+            out[o + r] = (combine(lanes) + tail) + self.bias.at(o + r);
+        }
+    }
+
+    /// [`forward_rows`](Self::forward_rows) with SIMD128, four rows at a time, then one by
+    /// [`dot`]: row `o`'s eight partial sums are two registers of four lanes, the same
+    /// products added in the same order (relaxed SIMD is off, so no fused multiply-add),
+    /// then the same tree and tail: the same bits.
+    #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+    fn forward_rows_simd128(&self, weights: &[f32], x: &[f32], out: &mut [f32]) {
+        use core::arch::wasm32::{
+            f32x4_add, f32x4_extract_lane, f32x4_mul, f32x4_splat, v128, v128_load,
+        };
+        const R: usize = 4;
+        let n = self.n_in;
+        let full = n - n % 8;
+        let mut o = 0;
+        if n > 0 {
+            while o + R <= out.len() {
+                let w = weights[o * n..][..R * n].as_ptr();
+                let zero = f32x4_splat(0.0);
+                let mut acc = [[zero; 2]; R];
+                let mut i = 0;
+                while i < full {
+                    // SAFETY: i + 8 <= full <= n values of `x`, and of row r < R, which
+                    // starts at r n in `w`; v128_load has no alignment requirement.
+                    let (x0, x1) = unsafe {
+                        let p = x.as_ptr().add(i);
+                        (
+                            v128_load(p.cast::<v128>()),
+                            v128_load(p.add(4).cast::<v128>()),
+                        )
+                    };
+                    for (r, a) in acc.iter_mut().enumerate() {
+                        let (w0, w1) = unsafe {
+                            let p = w.add(r * n + i);
+                            (
+                                v128_load(p.cast::<v128>()),
+                                v128_load(p.add(4).cast::<v128>()),
+                            )
+                        };
+                        a[0] = f32x4_add(a[0], f32x4_mul(w0, x0));
+                        a[1] = f32x4_add(a[1], f32x4_mul(w1, x1));
+                    }
+                    i += 8;
+                }
+                for (r, [lo, hi]) in acc.into_iter().enumerate() {
+                    let lanes = [
+                        f32x4_extract_lane::<0>(lo),
+                        f32x4_extract_lane::<1>(lo),
+                        f32x4_extract_lane::<2>(lo),
+                        f32x4_extract_lane::<3>(lo),
+                        f32x4_extract_lane::<0>(hi),
+                        f32x4_extract_lane::<1>(hi),
+                        f32x4_extract_lane::<2>(hi),
+                        f32x4_extract_lane::<3>(hi),
+                    ];
+                    let mut tail = 0.0f32;
+                    for (&wv, &xv) in weights[(o + r) * n + full..][..n - full]
+                        .iter()
+                        .zip(&x[full..n])
+                    {
+                        tail += wv * xv;
+                    }
+                    out[o + r] = (combine(lanes) + tail) + self.bias.at(o + r);
+                }
+                o += R;
+            }
+        }
+        let rest = out.len() - o;
+        self.forward_rows_from(o, &weights[o * n..][..rest * n], x, &mut out[o..]);
+    }
+
+    /// [`forward_rows`](Self::forward_rows) for the rows from `o` on (`weights` and `out`
+    /// start at row `o`).
+    #[cfg(any(
+        all(feature = "std", target_arch = "x86_64"),
+        all(target_arch = "wasm32", target_feature = "simd128")
+    ))]
+    fn forward_rows_from(&self, o: usize, weights: &[f32], x: &[f32], out: &mut [f32]) {
+        for (r, y) in out.iter_mut().enumerate() {
+            let w = &weights[r * self.n_in..][..self.n_in];
+            *y = dot(w, x) + self.bias.at(o + r);
+        }
     }
 }
 
@@ -2181,7 +2368,7 @@ mod tests {
     /// 8 inputs, and both equal the fixed-order dot product.
     #[test]
     fn linear_weights_aligned_or_not_give_the_same_bits() {
-        for &(n_in, n_out) in &[(8, 3), (13, 5), (3, 2), (32, 7)] {
+        for &(n_in, n_out) in &[(8, 3), (13, 5), (3, 2), (32, 7), (128, 16), (17, 9), (0, 5)] {
             let w = pseudo(n_in * n_out, 21);
             let b = pseudo(n_out, 22);
             let x = pseudo(n_in, 23);
@@ -2198,13 +2385,14 @@ mod tests {
             let t_aligned = Tensor::from_le_bytes(aligned_bytes).unwrap();
             let t_shifted = Tensor::from_le_bytes(&shifted[1..]).unwrap();
             assert!(t_aligned.as_f32s().is_some() || cfg!(target_endian = "big"));
-            assert!(t_shifted.as_f32s().is_none());
+            assert!(t_shifted.as_f32s().is_none() || w.is_empty());
             let bias = Tensor::from_le_bytes(&bb).unwrap();
             let (mut ya, mut ys) = (vec![0.0; n_out], vec![0.0; n_out]);
-            Linear::new(t_aligned, bias, n_in, n_out)
-                .unwrap()
-                .forward(&x, &mut ya)
-                .unwrap();
+            let lin = Linear::new(t_aligned, bias, n_in, n_out).unwrap();
+            lin.forward(&x, &mut ya).unwrap();
+            // The portable row blocks, whatever `forward` dispatched to on this host.
+            let mut yp = vec![0.0; n_out];
+            lin.forward_rows(&aligned, &x, &mut yp);
             Linear::new(t_shifted, bias, n_in, n_out)
                 .unwrap()
                 .forward(&x, &mut ys)
@@ -2220,6 +2408,11 @@ mod tests {
                     ys[o].to_bits(),
                     want.to_bits(),
                     "shifted {n_in}x{n_out} row {o}"
+                );
+                assert_eq!(
+                    yp[o].to_bits(),
+                    want.to_bits(),
+                    "portable rows {n_in}x{n_out} row {o}"
                 );
             }
         }

@@ -87,11 +87,14 @@ fn take<'b>(
 
 fn check_finite(what: &'static str, v: &[f32]) -> Result<()> {
     // Blocks of 64 without an early exit inside; the first bad block is then searched for
-    // the index. A block is finite when the sum of `x · 0` over it is 0: the product is
-    // ±0 for a finite `x` and NaN for an infinity or a NaN, and NaN stays NaN through the
-    // sum. Four partial sums (vectorised on x86-64 and wasm32; two instructions a value on
-    // the Cortex-M7, against five for the bit test it replaced).
+    // the index. On the Cortex-M7 a block is finite when the sum of `x · 0` over it is 0
+    // (±0 for a finite `x`, NaN for an infinity or a NaN, and NaN stays NaN through the
+    // sum): four partial sums, two instructions a value against five for the bit test it
+    // replaced. Elsewhere an OR of `!is_finite` over the block, which the compiler
+    // vectorises freely (a boolean reduction has no order to keep; the float sums' serial
+    // tail per block cost the teacher's clip 7-11 % of its encode on x86-64).
     const BLOCK: usize = 64;
+    #[cfg(target_arch = "arm")]
     let finite = |b: &[f32]| {
         let mut s = [0.0f32; 4];
         let quads = b.chunks_exact(4);
@@ -104,6 +107,29 @@ fn check_finite(what: &'static str, v: &[f32]) -> Result<()> {
             }
         }
         (s[0] + s[1]) + (s[2] + s[3]) == 0.0
+    };
+    #[cfg(not(target_arch = "arm"))]
+    let finite = |b: &[f32]| {
+        /// The OR over `b`, inlined into each caller.
+        #[inline(always)]
+        fn none_bad(b: &[f32]) -> bool {
+            !b.iter().fold(false, |bad, x| bad | !x.is_finite())
+        }
+        /// [`none_bad`] with 32-byte vectors (twice the loads in flight of SSE2).
+        ///
+        /// # Safety
+        /// The CPU must support AVX2.
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        #[target_feature(enable = "avx2")]
+        unsafe fn none_bad_avx2(b: &[f32]) -> bool {
+            none_bad(b)
+        }
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        if std::is_x86_feature_detected!("avx2") {
+            // SAFETY: the CPU supports AVX2, checked just above.
+            return unsafe { none_bad_avx2(b) };
+        }
+        none_bad(b)
     };
     for (k, b) in v.chunks(BLOCK).enumerate() {
         if !finite(b) {
