@@ -7,6 +7,8 @@ import init, * as wasm from './pkg/sutureformer_wasm.js';
 let predictor = null;
 let clip = null;
 let clipLabels = null;
+// How long the bench repeats its runs before the one it reports (see `bench`).
+const WARM_UP_MS = 2000;
 
 function modelInfo() {
   return {
@@ -148,10 +150,17 @@ const handlers = {
       bench.free();
       return ms;
     };
-    // Each path twice; the second run counts (the first warms the engine's tiers up).
+    // Steady state, as a demo runs after its first seconds: V8 starts every function in
+    // its baseline tier (Liftoff) and swaps in the optimised code (TurboFan) compiled in
+    // the background, which for the largest kernels took longer than one run of 24
+    // frames (Node: 0.87 ms a frame after one warm-up run, 0.52 after five, 0.51 after
+    // twenty). So the runs repeat for two seconds before the one that counts; then each
+    // path once more to warm it, and the next run counts.
     const full = (b, t, x, y, c) => b.pushRgba(rgba[t], w, h, x, y, c);
     const win = (b, t, x, y, c) => b.pushRgbaWindow(windows[t], w, h, x, y, c);
-    run(full);
+    const warmUntil = performance.now() + WARM_UP_MS;
+    do run(full);
+    while (performance.now() < warmUntil);
     const msFull = run(full);
     run(win);
     const msWindow = run(win);

@@ -389,18 +389,45 @@ impl Linear<'_> {
             }
             i += 8;
         }
-        for (r, a) in acc.iter().enumerate() {
-            let mut lanes = [0.0f32; 8];
-            // SAFETY: eight f32s into an eight-f32 array.
-            unsafe { _mm256_storeu_ps(lanes.as_mut_ptr(), *a) };
-            let mut tail = 0.0f32;
-            for (&wv, &xv) in weights[(o + r) * n + full..][..n - full]
-                .iter()
-                .zip(&x[full..n])
-            {
-                tail += wv * xv;
+        // Four rows' trees side by side: their lanes transposed, so that lane j of each
+        // vector is row g + j, and `combine`'s adds in its order, then the tail and the
+        // bias.
+        let transpose = |v: [__m128; 4]| {
+            let t0 = _mm_unpacklo_ps(v[0], v[1]);
+            let t1 = _mm_unpacklo_ps(v[2], v[3]);
+            let t2 = _mm_unpackhi_ps(v[0], v[1]);
+            let t3 = _mm_unpackhi_ps(v[2], v[3]);
+            [
+                _mm_movelh_ps(t0, t1),
+                _mm_movehl_ps(t1, t0),
+                _mm_movelh_ps(t2, t3),
+                _mm_movehl_ps(t3, t2),
+            ]
+        };
+        let half = |l: [__m128; 4]| _mm_add_ps(_mm_add_ps(l[0], l[1]), _mm_add_ps(l[2], l[3]));
+        for g in (0..R).step_by(4) {
+            let rows: [__m256; 4] = [acc[g], acc[g + 1], acc[g + 2], acc[g + 3]];
+            let lo = transpose(rows.map(|v| _mm256_castps256_ps128(v)));
+            let hi = transpose(rows.map(|v| _mm256_extractf128_ps::<1>(v)));
+            let sums = _mm_add_ps(half(lo), half(hi));
+            let mut tails = [0.0f32; 4];
+            let mut bias = [0.0f32; 4];
+            for (j, (tail, b)) in tails.iter_mut().zip(&mut bias).enumerate() {
+                let r = o + g + j;
+                for (&wv, &xv) in weights[r * n + full..][..n - full].iter().zip(&x[full..n]) {
+                    *tail += wv * xv;
+                }
+                *b = self.bias.at(r);
             }
-            out[o + r] = (combine(lanes) + tail) + self.bias.at(o + r);
+            // SAFETY: four f32s from four-f32 arrays, and into out[o + g .. o + g + 4]
+            // (o + R <= out.len(), this function's contract).
+            unsafe {
+                let y = _mm_add_ps(
+                    _mm_add_ps(sums, _mm_loadu_ps(tails.as_ptr())),
+                    _mm_loadu_ps(bias.as_ptr()),
+                );
+                _mm_storeu_ps(out.as_mut_ptr().add(o + g), y);
+            }
         }
     }
 
@@ -411,7 +438,7 @@ impl Linear<'_> {
     #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
     fn forward_rows_simd128(&self, weights: &[f32], x: &[f32], out: &mut [f32]) {
         use core::arch::wasm32::{
-            f32x4_add, f32x4_extract_lane, f32x4_mul, f32x4_splat, v128, v128_load,
+            f32x4, f32x4_add, f32x4_mul, f32x4_splat, i32x4_shuffle, v128, v128_load, v128_store,
         };
         const R: usize = 4;
         let n = self.n_in;
@@ -446,26 +473,43 @@ impl Linear<'_> {
                     }
                     i += 8;
                 }
-                for (r, [lo, hi]) in acc.into_iter().enumerate() {
-                    let lanes = [
-                        f32x4_extract_lane::<0>(lo),
-                        f32x4_extract_lane::<1>(lo),
-                        f32x4_extract_lane::<2>(lo),
-                        f32x4_extract_lane::<3>(lo),
-                        f32x4_extract_lane::<0>(hi),
-                        f32x4_extract_lane::<1>(hi),
-                        f32x4_extract_lane::<2>(hi),
-                        f32x4_extract_lane::<3>(hi),
-                    ];
-                    let mut tail = 0.0f32;
+                // The four rows' trees side by side: transposed, lane r of each vector
+                // is row r, and the adds are `combine`'s, in its order.
+                let t = |v: [v128; 4]| {
+                    let ab_lo = i32x4_shuffle::<0, 4, 1, 5>(v[0], v[1]);
+                    let cd_lo = i32x4_shuffle::<0, 4, 1, 5>(v[2], v[3]);
+                    let ab_hi = i32x4_shuffle::<2, 6, 3, 7>(v[0], v[1]);
+                    let cd_hi = i32x4_shuffle::<2, 6, 3, 7>(v[2], v[3]);
+                    [
+                        i32x4_shuffle::<0, 1, 4, 5>(ab_lo, cd_lo),
+                        i32x4_shuffle::<2, 3, 6, 7>(ab_lo, cd_lo),
+                        i32x4_shuffle::<0, 1, 4, 5>(ab_hi, cd_hi),
+                        i32x4_shuffle::<2, 3, 6, 7>(ab_hi, cd_hi),
+                    ]
+                };
+                let lo = t([acc[0][0], acc[1][0], acc[2][0], acc[3][0]]);
+                let hi = t([acc[0][1], acc[1][1], acc[2][1], acc[3][1]]);
+                let half = |l: [v128; 4]| f32x4_add(f32x4_add(l[0], l[1]), f32x4_add(l[2], l[3]));
+                let sums = f32x4_add(half(lo), half(hi));
+                let mut tails = [0.0f32; R];
+                for (r, tail) in tails.iter_mut().enumerate() {
                     for (&wv, &xv) in weights[(o + r) * n + full..][..n - full]
                         .iter()
                         .zip(&x[full..n])
                     {
-                        tail += wv * xv;
+                        *tail += wv * xv;
                     }
-                    out[o + r] = (combine(lanes) + tail) + self.bias.at(o + r);
                 }
+                let tails = f32x4(tails[0], tails[1], tails[2], tails[3]);
+                let bias = f32x4(
+                    self.bias.at(o),
+                    self.bias.at(o + 1),
+                    self.bias.at(o + 2),
+                    self.bias.at(o + 3),
+                );
+                let y = f32x4_add(f32x4_add(sums, tails), bias);
+                // SAFETY: o + 4 <= out.len() (the loop's condition).
+                unsafe { v128_store(out.as_mut_ptr().add(o).cast::<v128>(), y) };
                 o += R;
             }
         }

@@ -120,12 +120,29 @@ macro_rules! kinematic_file {
     };
 }
 
+/// Bytes on an 8-byte boundary: safetensors pads its header to 8 bytes, so every `f32`
+/// tensor of an aligned file is 4-aligned and the layers read their weights as `f32`
+/// words (core's `Tensor::as_f32s`, the path of a bundle loaded into a `Vec`, with its
+/// SIMD kernels) on every target, instead of wherever the linker happens to place
+/// them.
+#[repr(C, align(8))]
+pub struct Aligned<const N: usize>(pub [u8; N]);
+
+/// A file's bytes compiled in on an 8-byte boundary ([`Aligned`]).
+macro_rules! aligned_bytes {
+    ($path:expr) => {{
+        const BYTES: &[u8] = include_bytes!($path);
+        const ALIGNED: &Aligned<{ BYTES.len() }> = &Aligned(*include_bytes!($path));
+        &ALIGNED.0
+    }};
+}
+
 macro_rules! bundles {
     ($($name:literal $guide:ident),* $(,)?) => {
         [$(Bundle {
             name: $name,
             manifest: include_str!(concat!("../golden/", $name, "/model.json")),
-            weights: include_bytes!(concat!("../golden/", $name, "/weights.safetensors")),
+            weights: aligned_bytes!(concat!("../golden/", $name, "/weights.safetensors")),
             kinematic: kinematic_file!($name $guide),
             inputs: include_bytes!(concat!("../golden/", $name, "/inputs.safetensors")),
             outputs: include_bytes!(concat!("../golden/", $name, "/outputs.safetensors")),

@@ -36,7 +36,11 @@ const run = () => {
   p.free();
   return ms;
 };
-run(); // warms the engine's tiers up, as the browser bench does
+// Runs for two seconds before the one that counts, as the browser bench does (web/worker.js:
+// V8 swaps its optimised code in only after its background compiles finish).
+const warmUntil = performance.now() + 2000;
+do run();
+while (performance.now() < warmUntil);
 const ms = run();
 const median = (v) => [...v].sort((a, b) => a - b)[Math.floor(v.length / 2)];
 const out = { frames, predict: nPred, simd128: simd128(), ms_per_frame_median: median(ms), ms_per_frame: ms };

@@ -28,6 +28,16 @@ fn native_matches_pytorch_on_every_golden_bundle() {
     }
 }
 
+/// The golden weights are compiled in word-aligned, so the checks run the kernels a
+/// loaded bundle runs (the `f32` paths with their SIMD variants), not the byte path.
+#[cfg_attr(target_arch = "wasm32", wasm_bindgen_test::wasm_bindgen_test)]
+#[cfg_attr(not(target_arch = "wasm32"), test)]
+fn golden_weights_are_word_aligned() {
+    for b in &BUNDLES {
+        assert_eq!(b.weights().as_ptr() as usize % 8, 0, "{}", b.name);
+    }
+}
+
 #[cfg_attr(target_arch = "wasm32", wasm_bindgen_test::wasm_bindgen_test)]
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 fn guidance_channel_is_rebuilt_exactly() {
