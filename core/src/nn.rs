@@ -773,6 +773,109 @@ impl<'a> Conv3x3<'a> {
         Ok((ho, wo))
     }
 
+    /// Whether [`forward_rows_simd128`](Self::forward_rows_simd128) takes a layer: stride
+    /// 1 or 2, output channels a multiple of 4, output rows a multiple of 4 columns, and
+    /// room in `work` for the padded planes and the over-read of the last row.
+    #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+    fn rows_simd128_fit(&self, height: usize, width: usize, work: usize) -> bool {
+        let wo = self.out_size(width);
+        (self.stride == 1 || self.stride == 2)
+            && self.c_out.is_multiple_of(4)
+            && wo.is_multiple_of(4)
+            && wo > 0
+            && self.out_size(height) > 0
+            && self
+                .c_in
+                .saturating_mul(height + 2)
+                .saturating_mul(width + 2)
+                .saturating_add(ROW_SLACK)
+                <= work
+    }
+
+    /// [`forward`](Self::forward) with SIMD128 row tiles (wasm32 built with `simd128`):
+    /// the input copied once into zero-padded `(height + 2) × (width + 2)` planes, then
+    /// tiles of 4 output channels × `4 V` consecutive columns of one output row whose sums
+    /// stay in registers over every input channel and tap. Per input row a tile loads its
+    /// taps' vectors straight from the padded row (at stride 2, two vectors shuffled into
+    /// the even and the odd columns) and per tap each channel's weight splatted from the
+    /// packed weights, where [`forward_with`](Self::forward_with)'s position tiles fill
+    /// phase planes, stage the sums and copy them out. Every output sums its bias, input
+    /// channels and taps in the definition's order with separate multiplies and adds
+    /// (relaxed SIMD is off), padding included: the same bits as every other path.
+    #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+    #[allow(clippy::too_many_arguments)]
+    fn forward_rows_simd128(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
+        check_room(
+            "packed convolution weights",
+            self.packed_len(),
+            packed.len(),
+        )?;
+        let (ph, pw) = (height + 2, width + 2);
+        let padded_len = self.c_in * ph * pw;
+        check_room("convolution work", padded_len + ROW_SLACK, work.len())?;
+        let (planes, slack) = work.split_at_mut(padded_len);
+        pad_planes(input, height, width, planes);
+        slack[..ROW_SLACK].fill(0.0);
+        let st = RowSteps {
+            plane: ph * pw,
+            height: ph,
+            width: pw,
+            c_in: self.c_in,
+            c_out: self.c_out,
+            plane_out: ho * wo,
+            wo,
+            relu,
+        };
+        let (x, w, y) = (work.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
+        for o0 in (0..self.c_out).step_by(4) {
+            let bias = [
+                self.bias.at(o0),
+                self.bias.at(o0 + 1),
+                self.bias.at(o0 + 2),
+                self.bias.at(o0 + 3),
+            ];
+            for r in 0..ho {
+                let mut c0 = 0;
+                while c0 < wo {
+                    let at = RowTile { o0, r, c0 };
+                    // SAFETY: the tile reads input channels < c_in, padded rows
+                    // `stride · r + kr <= stride · (ho - 1) + 2 < height + 2` and padded
+                    // columns up to `stride · (c0 + 4 V - 1) + 3 <= width + 2`, within the
+                    // planes or the ROW_SLACK zeros after them (checked above); weights of
+                    // channels o0 .. o0 + 4 <= c_out of every tap of `packed` (checked);
+                    // and writes channels o0 .. o0 + 4, row r < ho, columns c0 .. c0 + 4 V
+                    // <= wo of the checked output.
+                    unsafe {
+                        if c0 + 8 <= wo {
+                            match self.stride {
+                                1 => row_tile_simd128::<1, 2>(&bias, x, w, st, at, y),
+                                _ => row_tile_simd128::<2, 2>(&bias, x, w, st, at, y),
+                            }
+                            c0 += 8;
+                        } else {
+                            match self.stride {
+                                1 => row_tile_simd128::<1, 1>(&bias, x, w, st, at, y),
+                                _ => row_tile_simd128::<2, 1>(&bias, x, w, st, at, y),
+                            }
+                            c0 += 4;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// [`forward`](Self::forward) with 4-lane tiles: SIMD128 on wasm32 built with
     /// `simd128` (up to four vectors a tile: 1.9 ms a frame of the browser bench under
     /// Node with two, 1.0 with four), scalar registers elsewhere (one).
@@ -787,6 +890,10 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
+        #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+        if self.rows_simd128_fit(height, width, work.len()) {
+            return self.forward_rows_simd128(packed, input, height, width, relu, work, out);
+        }
         #[cfg(target_arch = "wasm32")]
         return self.forward_with::<4, 4>(packed, input, height, width, relu, work, out);
         #[cfg(target_arch = "arm")]
@@ -1732,12 +1839,16 @@ fn split_pairs(src: &[f32], even: &mut [f32], odd: &mut [f32]) {
 
 /// The sizes [`row_tile_avx512`] reads and writes with, the same for every tile of a
 /// layer.
-#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[cfg(any(
+    all(feature = "std", target_arch = "x86_64"),
+    all(target_arch = "wasm32", target_feature = "simd128")
+))]
 #[derive(Debug, Clone, Copy)]
 struct RowSteps {
     /// Values of an input plane (`height · width`).
     plane: usize,
     /// Input rows.
+    #[cfg_attr(not(all(feature = "std", target_arch = "x86_64")), allow(dead_code))]
     height: usize,
     /// Input columns.
     width: usize,
@@ -1893,7 +2004,10 @@ impl RowMasks {
 
 /// Where one tile of [`row_tile_avx512`] sits: output channels from `o0`, output row
 /// `r`, columns from `c0` (as many as its [`RowMasks`] store).
-#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[cfg(any(
+    all(feature = "std", target_arch = "x86_64"),
+    all(target_arch = "wasm32", target_feature = "simd128")
+))]
 #[derive(Debug, Clone, Copy)]
 struct RowTile {
     o0: usize,
@@ -1997,6 +2111,85 @@ unsafe fn row_tile_avx512<const S: usize, const N: usize, const V: usize>(
             for (v, &av) in a.iter().enumerate() {
                 let out = if st.relu { _mm512_max_ps(zero, av) } else { av };
                 _mm512_mask_storeu_ps(dst.add(16 * v), masks.stores[v], out);
+            }
+        }
+    }
+}
+
+/// Values read past the last padded plane by [`Conv3x3::forward_rows_simd128`]'s tiles
+/// (their stride-2 loads of the last row's last columns), kept as zeros.
+#[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+const ROW_SLACK: usize = 8;
+
+/// One tile of [`Conv3x3::forward_rows_simd128`]: output channels `at.o0 .. at.o0 + 4`
+/// × columns `at.c0 .. at.c0 + 4 V` of row `at.r`, read from zero-padded planes (`st`'s
+/// `height`, `width` and `plane` are the padded ones), at stride `S`.
+///
+/// # Safety
+/// The caller guarantees the bounds ([`Conv3x3::forward_rows_simd128`]).
+#[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+#[inline(always)]
+unsafe fn row_tile_simd128<const S: usize, const V: usize>(
+    bias: &[f32; 4],
+    x: *const f32,
+    w: *const f32,
+    st: RowSteps,
+    at: RowTile,
+    y: *mut f32,
+) {
+    use core::arch::wasm32::{
+        f32x4_add, f32x4_lt, f32x4_mul, f32x4_splat, i32x4_shuffle, v128, v128_andnot, v128_load,
+        v128_load32_splat, v128_store,
+    };
+    // SAFETY: the caller guarantees the bounds (this function's contract).
+    unsafe {
+        let load = |p: *const f32| v128_load(p.cast::<v128>());
+        let mut acc = [[f32x4_splat(0.0); V]; 4];
+        for (a, &b) in acc.iter_mut().zip(bias) {
+            *a = [f32x4_splat(b); V];
+        }
+        for ci in 0..st.c_in {
+            let xc = x.add(ci * st.plane);
+            let wc = w.add(ci * 9 * st.c_out + at.o0);
+            for kr in 0..3 {
+                let xr = xc.add((S * at.r + kr) * st.width + S * at.c0);
+                let mut taps = [[f32x4_splat(0.0); 3]; V];
+                for (v, t) in taps.iter_mut().enumerate() {
+                    let p = xr.add(4 * S * v);
+                    *t = if S == 1 {
+                        [load(p), load(p.add(1)), load(p.add(2))]
+                    } else {
+                        let (a, b) = (load(p), load(p.add(4)));
+                        let (a2, b2) = (load(p.add(2)), load(p.add(6)));
+                        [
+                            i32x4_shuffle::<0, 2, 4, 6>(a, b),
+                            i32x4_shuffle::<1, 3, 5, 7>(a, b),
+                            i32x4_shuffle::<0, 2, 4, 6>(a2, b2),
+                        ]
+                    };
+                }
+                let wr = wc.add(kr * 3 * st.c_out);
+                for kc in 0..3 {
+                    for (n, a) in acc.iter_mut().enumerate() {
+                        let wn = v128_load32_splat(wr.add(kc * st.c_out + n).cast::<u32>());
+                        for (av, t) in a.iter_mut().zip(&taps) {
+                            *av = f32x4_add(*av, f32x4_mul(wn, t[kc]));
+                        }
+                    }
+                }
+            }
+        }
+        let zero = f32x4_splat(0.0);
+        for (n, a) in acc.iter().enumerate() {
+            let dst = y.add((at.o0 + n) * st.plane_out + at.r * st.wo + at.c0);
+            for (v, &av) in a.iter().enumerate() {
+                // ReLU as `v < 0 → +0`, like every other path (-0 and NaN stay).
+                let out = if st.relu {
+                    v128_andnot(av, f32x4_lt(av, zero))
+                } else {
+                    av
+                };
+                v128_store(dst.add(4 * v).cast::<v128>(), out);
             }
         }
     }

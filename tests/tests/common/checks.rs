@@ -38,6 +38,90 @@ fn golden_weights_are_word_aligned() {
     }
 }
 
+/// The convolution this target dispatches to (AVX-512F or AVX2 natively, the SIMD128
+/// row tiles or position tiles on wasm32) equals the definition bit for bit: bias, then
+/// input channels in order, then the 9 taps row-major, zeros outside the input, each
+/// product rounded before its add; on shapes that reach the SIMD128 row tiles at
+/// strides 1 and 2 with one and two vectors a tile, with and without ReLU, and shapes
+/// that fall back to the position tiles. (core's unit tests check every path natively;
+/// this runs on every target the goldens run on.)
+#[cfg_attr(target_arch = "wasm32", wasm_bindgen_test::wasm_bindgen_test)]
+#[cfg_attr(not(target_arch = "wasm32"), test)]
+fn convolution_matches_the_definition_bit_for_bit() {
+    use sutureformer_core::nn::{Conv3x3, Tensor};
+    let values = |n: usize, seed: u32| -> Vec<f32> {
+        let mut s = seed.wrapping_mul(2654435761).wrapping_add(1);
+        (0..n)
+            .map(|_| {
+                s ^= s << 13;
+                s ^= s >> 17;
+                s ^= s << 5;
+                (s % 2001) as f32 / 1000.0 - 1.0
+            })
+            .collect()
+    };
+    let bytes = |v: &[f32]| -> Vec<u8> { v.iter().flat_map(|x| x.to_le_bytes()).collect() };
+    // (c_in, c_out, height, width, stride): row tiles of 8 + 4 columns, of 4, at both
+    // strides, odd input sizes at stride 2, and fallbacks (c_out or columns off 4).
+    let shapes = [
+        (3, 8, 12, 24, 1),
+        (4, 4, 16, 16, 2),
+        (2, 12, 9, 25, 2),
+        (5, 4, 7, 4, 1),
+        (3, 5, 6, 8, 1),
+        (2, 4, 5, 6, 1),
+        (4, 8, 8, 8, 2),
+    ];
+    for (k, &(ci, co, h, w, s)) in shapes.iter().enumerate() {
+        let seed = 10 * k as u32;
+        let (wt, b, x) = (values(co * ci * 9, seed), values(co, seed + 1), values(ci * h * w, seed + 2));
+        let (wb, bb) = (bytes(&wt), bytes(&b));
+        let conv = Conv3x3::new(
+            Tensor::from_le_bytes(&wb).unwrap(),
+            Tensor::from_le_bytes(&bb).unwrap(),
+            ci,
+            co,
+            s,
+        )
+        .unwrap();
+        let (ho, wo) = (conv.out_size(h), conv.out_size(w));
+        for relu in [false, true] {
+            let mut work = vec![0.0; conv.work_len(h, w)];
+            let mut y = vec![0.0; co * ho * wo];
+            conv.forward(&x, h, w, relu, &mut work, &mut y).unwrap();
+            for o in 0..co {
+                for r in 0..ho {
+                    for c in 0..wo {
+                        let mut acc = b[o];
+                        for i in 0..ci {
+                            for kr in 0..3 {
+                                for kc in 0..3 {
+                                    let (yy, xx) = ((s * r + kr) as isize - 1, (s * c + kc) as isize - 1);
+                                    let v = if yy < 0 || xx < 0 || yy as usize >= h || xx as usize >= w {
+                                        0.0
+                                    } else {
+                                        x[(i * h + yy as usize) * w + xx as usize]
+                                    };
+                                    acc += wt[((o * ci + i) * 3 + kr) * 3 + kc] * v;
+                                }
+                            }
+                        }
+                        if relu && acc < 0.0 {
+                            acc = 0.0;
+                        }
+                        let got = y[(o * ho + r) * wo + c];
+                        assert_eq!(
+                            got.to_bits(),
+                            acc.to_bits(),
+                            "{ci}->{co} {h}x{w} stride {s} relu {relu}: channel {o} at ({r}, {c})"
+                        );
+                    }
+                }
+            }
+        }
+    }
+}
+
 #[cfg_attr(target_arch = "wasm32", wasm_bindgen_test::wasm_bindgen_test)]
 #[cfg_attr(not(target_arch = "wasm32"), test)]
 fn guidance_channel_is_rebuilt_exactly() {
