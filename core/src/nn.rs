@@ -646,11 +646,20 @@ impl<'a> Conv3x3<'a> {
             self.packed_len(),
             packed.len(),
         )?;
-        for o in 0..self.c_out {
-            for ci in 0..self.c_in {
-                for k in 0..9 {
-                    packed[(ci * 9 + k) * self.c_out + o] =
-                        self.weight.at((o * self.c_in + ci) * 9 + k);
+        let taps = self.c_in * 9;
+        let rows = packed[..self.packed_len()].chunks_exact_mut(self.c_out.max(1));
+        if let Some(w) = self.weight.as_f32s() {
+            // Row j = ci · 9 + k of the packed layout written in order, from word loads
+            // (the teacher's clip spent 4 % of its encode here with the byte loads).
+            for (j, row) in rows.enumerate() {
+                for (o, d) in row.iter_mut().enumerate() {
+                    *d = w[o * taps + j];
+                }
+            }
+        } else {
+            for (j, row) in rows.enumerate() {
+                for (o, d) in row.iter_mut().enumerate() {
+                    *d = self.weight.at(o * taps + j);
                 }
             }
         }
