@@ -138,15 +138,20 @@ const handlers = {
     };
     const windows = [];
     for (let t = 0; t < frames; t++) windows.push(windowAt(t, clipLabels.xy[2 * t], clipLabels.xy[2 * t + 1]));
+    // Each frame timed alone, and the whole run once: the browser's timer moves in 0.1 ms
+    // steps (no cross-origin isolation), a frame's work is a few of them, so the run's
+    // mean is the finer figure.
     const run = (push) => {
       const bench = wasm.Predictor.embedded();
       const ms = [];
+      const start = performance.now();
       for (let t = 0; t < frames; t++) {
         const t0 = performance.now();
         push(bench, t, clipLabels.xy[2 * t], clipLabels.xy[2 * t + 1], clipLabels.confidence[t]);
         bench.predict(nPred).free();
         ms.push(performance.now() - t0);
       }
+      ms.mean = (performance.now() - start) / frames;
       bench.free();
       return ms;
     };
@@ -164,7 +169,7 @@ const handlers = {
     const msFull = run(full);
     run(win);
     const msWindow = run(win);
-    return { ms: msFull, msWindow };
+    return { ms: msFull, msWindow, meanMs: msFull.mean, meanMsWindow: msWindow.mean };
   },
 };
 

@@ -43,11 +43,13 @@ do run();
 while (performance.now() < warmUntil);
 const ms = run();
 const median = (v) => [...v].sort((a, b) => a - b)[Math.floor(v.length / 2)];
-const out = { frames, predict: nPred, simd128: simd128(), ms_per_frame_median: median(ms), ms_per_frame: ms };
+const mean = (v) => v.reduce((a, x) => a + x, 0) / v.length;
+const out = { frames, predict: nPred, simd128: simd128(), ms_per_frame_median: median(ms), ms_per_frame_mean: mean(ms), ms_per_frame: ms };
 const nativeFile = opt('--native', null);
 if (nativeFile) {
   const n = JSON.parse(readFileSync(nativeFile, 'utf8'));
   out.native_ms_per_frame_median = n.ms_per_frame_median;
   out.node_vs_native = out.ms_per_frame_median / n.ms_per_frame_median;
+  out.node_vs_native_mean = out.ms_per_frame_mean / mean(n.ms_per_frame);
 }
 console.log(JSON.stringify(out));

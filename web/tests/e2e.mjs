@@ -429,6 +429,8 @@ try {
   check(!b.error, `the bench ran${b.error ? `: ${b.error}` : ''}`);
   report.browser_ms_per_frame = b.ms_per_frame_median;
   report.browser_ms_per_frame_window = b.ms_per_frame_window_median;
+  report.browser_ms_per_frame_mean = b.ms_per_frame_mean;
+  report.browser_ms_per_frame_window_mean = b.ms_per_frame_window_mean;
   report.wasm_bytes = statSync(join(WEB, 'pkg', 'sutureformer_wasm_bg.wasm')).size;
   report.wasm_budget_ratio = report.wasm_bytes / 3e6;
   // The size budget is deterministic (same sources, same bytes), so it is asserted.
@@ -441,6 +443,10 @@ try {
     report.latency_ratio = b.ms_per_frame_median / n.ms_per_frame_median;
     report.latency_ratio_window = b.ms_per_frame_window_median / n.ms_per_frame_median;
     report.latency_budget_ratio = report.latency_ratio / 2.5;
+    // Means over the run: the browser's timer moves in 0.1 ms steps, a few per frame.
+    report.native_ms_per_frame_mean = n.ms_per_frame.reduce((a, v) => a + v, 0) / n.ms_per_frame.length;
+    report.latency_ratio_mean = b.ms_per_frame_mean / report.native_ms_per_frame_mean;
+    report.latency_ratio_window_mean = b.ms_per_frame_window_mean / report.native_ms_per_frame_mean;
   }
   await bench.close();
 } catch (err) {
