@@ -2061,7 +2061,8 @@ unsafe fn row_tile_avx512<const S: usize, const N: usize, const V: usize>(
     y: *mut f32,
 ) {
     use core::arch::x86_64::{
-        _mm512_add_ps, _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps, _mm512_max_ps, _mm512_mul_ps,
+        _mm512_add_ps, _mm512_alignr_epi32, _mm512_castps_si512, _mm512_castsi512_ps,
+        _mm512_mask_storeu_ps, _mm512_maskz_loadu_ps, _mm512_max_ps, _mm512_mul_ps,
         _mm512_permutex2var_ps, _mm512_set_epi32, _mm512_set1_ps, _mm512_setzero_ps,
     };
     // SAFETY: the caller guarantees the feature and the bounds (this function's
@@ -2095,13 +2096,28 @@ unsafe fn row_tile_avx512<const S: usize, const N: usize, const V: usize>(
                         }
                         let a = _mm512_maskz_loadu_ps(m[0], xr.wrapping_offset(base - 1));
                         let b = _mm512_maskz_loadu_ps(m[1], xr.wrapping_offset(base + 15));
-                        let a2 = _mm512_maskz_loadu_ps(m[2], xr.wrapping_offset(base + 1));
-                        let b2 = _mm512_maskz_loadu_ps(m[3], xr.wrapping_offset(base + 17));
-                        *t = [
-                            _mm512_permutex2var_ps(a, even, b),
-                            _mm512_permutex2var_ps(a, odd, b),
-                            _mm512_permutex2var_ps(a2, even, b2),
-                        ];
+                        t[0] = _mm512_permutex2var_ps(a, even, b);
+                        t[1] = _mm512_permutex2var_ps(a, odd, b);
+                    }
+                    if S == 2 {
+                        // Tap 2's columns 2c + 1 are tap 0's 2c - 1 one lane on: each
+                        // vector's but the last is tap 0's shifted by a lane with the next
+                        // vector's first (one `valignd` instead of two loads and a
+                        // permute); the last loads its own.
+                        for v in 0..V {
+                            taps[v][2] = if v + 1 < V {
+                                _mm512_castsi512_ps(_mm512_alignr_epi32::<1>(
+                                    _mm512_castps_si512(taps[v + 1][0]),
+                                    _mm512_castps_si512(taps[v][0]),
+                                ))
+                            } else {
+                                let base = (S * (at.c0 + 16 * v)) as isize;
+                                let m = masks.loads[v];
+                                let a2 = _mm512_maskz_loadu_ps(m[2], xr.wrapping_offset(base + 1));
+                                let b2 = _mm512_maskz_loadu_ps(m[3], xr.wrapping_offset(base + 17));
+                                _mm512_permutex2var_ps(a2, even, b2)
+                            };
+                        }
                     }
                 }
                 let wr = wc.add(kr * 3 * st.c_out);
