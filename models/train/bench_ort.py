@@ -47,6 +47,19 @@ def session(path: Path) -> ort.InferenceSession:
     return ort.InferenceSession(str(path), sess_options=opts, providers=["CPUExecutionProvider"])
 
 
+def step_ratio(pol: ort.InferenceSession) -> np.ndarray:
+    """The step input of `bench`'s timed step (step 1 of 2) at the width `policy.onnx`
+    reads: 1 `[k/P]`, or 3 `[k/P, (k+1)/P, P/64]` for a bundle with the horizon in the
+    state (`architecture.step_inputs`, `sutureformer_train.model.step_input`)."""
+    shape = next(i.shape for i in pol.get_inputs() if i.name == "step_ratio")
+    width = shape[-1] if isinstance(shape[-1], int) else 1
+    k, p = 1.0, 2.0
+    values = {1: [k / p], 3: [k / p, (k + 1.0) / p, p / 64.0]}
+    if width not in values:
+        raise SystemExit(f"policy.onnx: step_ratio of width {width}, not 1 or 3")
+    return np.array([values[width]], dtype=np.float32)
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", type=Path, required=True, help="bundle folder")
@@ -72,7 +85,7 @@ def main(argv=None) -> int:
         "z_ctx": z,
         "pos": np.array([[0.4, 0.5]], dtype=np.float32),
         "goal": np.array([[0.45, 0.52]], dtype=np.float32),
-        "step_ratio": np.array([[0.5]], dtype=np.float32),
+        "step_ratio": step_ratio(pol),
     }
     step = median_ms(args.repeats, lambda: pol.run(None, pfeed))
     print(

@@ -40,3 +40,21 @@ def test_times_a_golden_bundle():
     r = json.loads(out.stdout)
     assert r["frames_encoded"] == 6
     assert r["ms_per_clip"] > 0 and r["ms_per_step"] > 0
+
+
+def test_times_a_bundle_with_the_horizon_in_the_state():
+    """A policy that reads the step input `[k/P, (k+1)/P, P/64]` (step_inputs = 3) is fed
+    three values, not one."""
+    bundle = GOLDEN / "student-causal-horizon"
+    if not (bundle / "model.json").is_file():
+        pytest.skip("no student-causal-horizon golden bundle")
+    assert json.loads((bundle / "model.json").read_text())["architecture"]["step_inputs"] == 3
+    script = Path(__file__).resolve().parents[1] / "bench_ort.py"
+    out = subprocess.run(
+        [sys.executable, str(script), "--model", str(bundle), "--frames", "16", "--repeats", "2"],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    r = json.loads(out.stdout)
+    assert r["ms_per_clip"] > 0 and r["ms_per_step"] > 0
