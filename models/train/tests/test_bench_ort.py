@@ -15,6 +15,18 @@ from bench_ort import kept_frames  # noqa: E402
 GOLDEN = Path(__file__).resolve().parents[3] / "tests" / "golden"
 
 
+def run_bench(bundle: Path) -> dict:
+    """`bench_ort.py --model bundle` on 16 frames, twice each; its JSON line."""
+    script = Path(__file__).resolve().parents[1] / "bench_ort.py"
+    out = subprocess.run(
+        [sys.executable, str(script), "--model", str(bundle), "--frames", "16", "--repeats", "2"],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
+    return json.loads(out.stdout)
+
+
 def kept_by_rule(t: int, s: int) -> int:
     """core::model::kept_frame, counted."""
     return sum(1 for k in range(t) if k % s == 0 or k + 1 == t)
@@ -30,14 +42,7 @@ def test_times_a_golden_bundle():
     bundle = GOLDEN / "student-causal-s3"
     if not (bundle / "model.json").is_file():
         pytest.skip("no student-causal-s3 golden bundle")
-    script = Path(__file__).resolve().parents[1] / "bench_ort.py"
-    out = subprocess.run(
-        [sys.executable, str(script), "--model", str(bundle), "--frames", "16", "--repeats", "2"],
-        check=True,
-        capture_output=True,
-        text=True,
-    )
-    r = json.loads(out.stdout)
+    r = run_bench(bundle)
     assert r["frames_encoded"] == 6
     assert r["ms_per_clip"] > 0 and r["ms_per_step"] > 0
 
@@ -49,12 +54,5 @@ def test_times_a_bundle_with_the_horizon_in_the_state():
     if not (bundle / "model.json").is_file():
         pytest.skip("no student-causal-horizon golden bundle")
     assert json.loads((bundle / "model.json").read_text())["architecture"]["step_inputs"] == 3
-    script = Path(__file__).resolve().parents[1] / "bench_ort.py"
-    out = subprocess.run(
-        [sys.executable, str(script), "--model", str(bundle), "--frames", "16", "--repeats", "2"],
-        check=True,
-        capture_output=True,
-        text=True,
-    )
-    r = json.loads(out.stdout)
+    r = run_bench(bundle)
     assert r["ms_per_clip"] > 0 and r["ms_per_step"] > 0
