@@ -199,6 +199,31 @@ pub fn dot(a: &[f32], b: &[f32]) -> f32 {
     combine(acc) + tail
 }
 
+/// [`dot`] of two rows `a`, `b` with `x` at once (each `x.len()` long): each row's eight
+/// partial sums and tail in `dot`'s order, so the same two values.
+#[inline(always)]
+fn dot2(a: &[f32], b: &[f32], x: &[f32]) -> [f32; 2] {
+    let n = x.len().min(a.len()).min(b.len());
+    let (mut sa, mut sb) = ([0.0f32; 8], [0.0f32; 8]);
+    let full = n - n % 8;
+    for ((ac, bc), xc) in a[..full]
+        .chunks_exact(8)
+        .zip(b[..full].chunks_exact(8))
+        .zip(x[..full].chunks_exact(8))
+    {
+        for l in 0..8 {
+            sa[l] += ac[l] * xc[l];
+            sb[l] += bc[l] * xc[l];
+        }
+    }
+    let (mut ta, mut tb) = (0.0f32, 0.0f32);
+    for i in full..n {
+        ta += a[i] * x[i];
+        tb += b[i] * x[i];
+    }
+    [combine(sa) + ta, combine(sb) + tb]
+}
+
 /// `Σ x_i` in the fixed order of this module.
 pub fn sum(x: &[f32]) -> f32 {
     let mut acc = [0.0f32; 8];
@@ -321,12 +346,23 @@ impl Linear<'_> {
             }
             return;
         }
-        for (o, (y, w)) in out
-            .iter_mut()
-            .zip(weights.chunks_exact(self.n_in))
-            .enumerate()
-        {
+        let n = self.n_in;
+        let mut o = 0;
+        // Two rows a step on the Cortex-M: each load of `x` serves both rows' sums (16 of
+        // its 32 single-precision registers); one row elsewhere (the vector paths above
+        // take the x86-64 and wasm32 builds).
+        if cfg!(target_arch = "arm") {
+            while o + 2 <= out.len() {
+                let (w0, w1) = (&weights[o * n..][..n], &weights[(o + 1) * n..][..n]);
+                let [s0, s1] = dot2(w0, w1, x);
+                out[o] = s0 + self.bias.at(o);
+                out[o + 1] = s1 + self.bias.at(o + 1);
+                o += 2;
+            }
+        }
+        for (y, w) in out[o..].iter_mut().zip(weights[o * n..].chunks_exact(n)) {
             *y = dot(w, x) + self.bias.at(o);
+            o += 1;
         }
     }
 
@@ -2623,6 +2659,18 @@ mod tests {
 
     fn bytes(v: &[f32]) -> Vec<u8> {
         v.iter().flat_map(|x| x.to_le_bytes()).collect()
+    }
+
+    /// `dot2` (two rows at once, the Cortex-M's Linear) gives `dot`'s bits for each row,
+    /// with and without a tail.
+    #[test]
+    fn two_rows_at_once_are_two_dots() {
+        for n in [0, 3, 8, 13, 64, 144] {
+            let (a, b, x) = (pseudo(n, 31), pseudo(n, 32), pseudo(n, 33));
+            let [sa, sb] = dot2(&a, &b, &x);
+            assert_eq!(sa.to_bits(), dot(&a, &x).to_bits(), "row a, n = {n}");
+            assert_eq!(sb.to_bits(), dot(&b, &x).to_bits(), "row b, n = {n}");
+        }
     }
 
     /// A Linear layer gives the same bits from aligned weights (read as f32) and from
