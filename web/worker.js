@@ -151,9 +151,9 @@ const handlers = {
         bench.predict(nPred).free();
         ms.push(performance.now() - t0);
       }
-      ms.mean = (performance.now() - start) / frames;
+      const mean = (performance.now() - start) / frames;
       bench.free();
-      return ms;
+      return { ms, mean };
     };
     // Steady state, as a demo runs after its first seconds: V8 starts every function in
     // its baseline tier (Liftoff) and swaps in the optimised code (TurboFan) compiled in
@@ -169,7 +169,7 @@ const handlers = {
     const msFull = run(full);
     run(win);
     const msWindow = run(win);
-    return { ms: msFull, msWindow, meanMs: msFull.mean, meanMsWindow: msWindow.mean };
+    return { ms: msFull.ms, msWindow: msWindow.ms, meanMs: msFull.mean, meanMsWindow: msWindow.mean };
   },
 };
 

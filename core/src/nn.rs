@@ -303,54 +303,52 @@ impl<'a> Linear<'a> {
     pub fn forward(&self, x: &[f32], out: &mut [f32]) -> Result<()> {
         check_eq("linear input", self.n_in, x.len())?;
         check_eq("linear output", self.n_out, out.len())?;
-        if let Some(weights) = self.weight.as_f32s() {
-            // The same sums as `dot_le` (same lanes, same order), on f32 loads.
-            #[cfg(all(feature = "std", target_arch = "x86_64"))]
-            {
-                if std::is_x86_feature_detected!("avx2") {
-                    // SAFETY: the CPU supports AVX2, checked just above.
-                    unsafe { self.forward_rows_avx2(weights, x, out) };
-                    return Ok(());
-                }
-            }
-            #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
-            {
-                self.forward_rows_simd128(weights, x, out);
-                return Ok(());
-            }
-            #[allow(unreachable_code)]
-            self.forward_rows(weights, x, out);
-        } else {
-            let row_bytes = 4 * self.n_in;
-            let rows = self.weight.bytes.chunks_exact(row_bytes.max(1));
+        if self.n_in == 0 {
+            self.forward_rows_from(0, &[], x, out);
+            return Ok(());
+        }
+        let Some(weights) = self.weight.as_f32s() else {
+            let rows = self.weight.bytes.chunks_exact(4 * self.n_in);
             for (o, (y, w)) in out.iter_mut().zip(rows).enumerate() {
                 *y = dot_le(w, x) + self.bias.at(o);
             }
-        }
-        if self.n_in == 0 {
-            for (o, y) in out.iter_mut().enumerate() {
-                *y = self.bias.at(o);
+            return Ok(());
+        };
+        // The same sums as `dot_le` (same lanes, same order), on f32 loads.
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        {
+            if std::is_x86_feature_detected!("avx2") {
+                // SAFETY: the CPU supports AVX2, checked just above.
+                unsafe { self.forward_rows_avx2(weights, x, out) };
+                return Ok(());
             }
         }
-        Ok(())
+        #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+        {
+            self.forward_rows_simd128(weights, x, out);
+            return Ok(());
+        }
+        #[allow(unreachable_code)]
+        {
+            self.forward_rows_from(0, weights, x, out);
+            Ok(())
+        }
     }
 }
 
 impl Linear<'_> {
-    /// [`forward`](Self::forward) on f32 weights ([`Tensor::as_f32s`]; lengths checked by
-    /// the caller), one row at a time by [`dot`].
-    fn forward_rows(&self, weights: &[f32], x: &[f32], out: &mut [f32]) {
-        if self.n_in == 0 {
-            for (o, y) in out.iter_mut().enumerate() {
-                *y = self.bias.at(o);
+    /// [`forward`](Self::forward) on f32 weights ([`Tensor::as_f32s`]; lengths checked) for
+    /// rows `o ..`: each by [`dot`], on the Cortex-M two at a time by [`dot2`] (each load
+    /// of `x` serves both rows' sums, 16 of its 32 single-precision registers); with no
+    /// inputs, the biases. The x86-64 and wasm32 vector paths call it for their last rows.
+    fn forward_rows_from(&self, mut o: usize, weights: &[f32], x: &[f32], out: &mut [f32]) {
+        let n = self.n_in;
+        if n == 0 {
+            for (r, y) in out.iter_mut().enumerate().skip(o) {
+                *y = self.bias.at(r);
             }
             return;
         }
-        let n = self.n_in;
-        let mut o = 0;
-        // Two rows a step on the Cortex-M: each load of `x` serves both rows' sums (16 of
-        // its 32 single-precision registers); one row elsewhere (the vector paths above
-        // take the x86-64 and wasm32 builds).
         if cfg!(target_arch = "arm") {
             while o + 2 <= out.len() {
                 let (w0, w1) = (&weights[o * n..][..n], &weights[(o + 1) * n..][..n]);
@@ -366,34 +364,30 @@ impl Linear<'_> {
         }
     }
 
-    /// [`forward_rows`](Self::forward_rows) with AVX2, eight rows at a time, then four,
-    /// then one by [`dot`]: row `o`'s eight partial sums are lanes of one register, the
-    /// same products added in the same order (no FMA), then the same tree and tail, so
-    /// the same bits. One row at a time is bound by the latency of its one chain of adds
-    /// (~1.6 multiply-adds a cycle); eight chains side by side share each load of `x` and
-    /// fill the adders.
+    /// [`forward_rows_from`](Self::forward_rows_from) with AVX2, eight rows at a time,
+    /// then four, then one by [`dot`]: row `o`'s eight partial sums are lanes of one
+    /// register, the same products added in the same order (no FMA), then the same tree
+    /// and tail, so the same bits. One row at a time is bound by the latency of its one
+    /// chain of adds (~1.6 multiply-adds a cycle); eight chains side by side share each
+    /// load of `x` and fill the adders.
     ///
     /// # Safety
     /// The CPU must support AVX2.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx2")]
     unsafe fn forward_rows_avx2(&self, weights: &[f32], x: &[f32], out: &mut [f32]) {
-        let n = self.n_in;
         let mut o = 0;
-        if n > 0 {
-            while o + 8 <= out.len() {
-                // SAFETY: AVX2 (this function's contract), o + 8 <= out.len().
-                unsafe { self.rows_avx2::<8>(weights, x, o, out) };
-                o += 8;
-            }
-            while o + 4 <= out.len() {
-                // SAFETY: AVX2 (this function's contract), o + 4 <= out.len().
-                unsafe { self.rows_avx2::<4>(weights, x, o, out) };
-                o += 4;
-            }
+        while o + 8 <= out.len() {
+            // SAFETY: AVX2 (this function's contract), o + 8 <= out.len().
+            unsafe { self.rows_avx2::<8>(weights, x, o, out) };
+            o += 8;
         }
-        let rest = out.len() - o;
-        self.forward_rows_from(o, &weights[o * n..][..rest * n], x, &mut out[o..]);
+        while o + 4 <= out.len() {
+            // SAFETY: AVX2 (this function's contract), o + 4 <= out.len().
+            unsafe { self.rows_avx2::<4>(weights, x, o, out) };
+            o += 4;
+        }
+        self.forward_rows_from(o, weights, x, out);
     }
 
     /// Rows `o .. o + R` of [`forward_rows_avx2`](Self::forward_rows_avx2) (`n_in > 0`).
@@ -467,8 +461,8 @@ impl Linear<'_> {
         }
     }
 
-    /// [`forward_rows`](Self::forward_rows) with SIMD128, four rows at a time, then one by
-    /// [`dot`]: row `o`'s eight partial sums are two registers of four lanes, the same
+    /// [`forward_rows_from`](Self::forward_rows_from) with SIMD128, four rows at a time,
+    /// then one by [`dot`]: row `o`'s eight partial sums are two registers of four lanes, the same
     /// products added in the same order (relaxed SIMD is off, so no fused multiply-add),
     /// then the same tree and tail: the same bits.
     #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
@@ -480,90 +474,74 @@ impl Linear<'_> {
         let n = self.n_in;
         let full = n - n % 8;
         let mut o = 0;
-        if n > 0 {
-            while o + R <= out.len() {
-                let w = weights[o * n..][..R * n].as_ptr();
-                let zero = f32x4_splat(0.0);
-                let mut acc = [[zero; 2]; R];
-                let mut i = 0;
-                while i < full {
-                    // SAFETY: i + 8 <= full <= n values of `x`, and of row r < R, which
-                    // starts at r n in `w`; v128_load has no alignment requirement.
-                    let (x0, x1) = unsafe {
-                        let p = x.as_ptr().add(i);
+        while o + R <= out.len() {
+            let w = weights[o * n..][..R * n].as_ptr();
+            let zero = f32x4_splat(0.0);
+            let mut acc = [[zero; 2]; R];
+            let mut i = 0;
+            while i < full {
+                // SAFETY: i + 8 <= full <= n values of `x`, and of row r < R, which
+                // starts at r n in `w`; v128_load has no alignment requirement.
+                let (x0, x1) = unsafe {
+                    let p = x.as_ptr().add(i);
+                    (
+                        v128_load(p.cast::<v128>()),
+                        v128_load(p.add(4).cast::<v128>()),
+                    )
+                };
+                for (r, a) in acc.iter_mut().enumerate() {
+                    let (w0, w1) = unsafe {
+                        let p = w.add(r * n + i);
                         (
                             v128_load(p.cast::<v128>()),
                             v128_load(p.add(4).cast::<v128>()),
                         )
                     };
-                    for (r, a) in acc.iter_mut().enumerate() {
-                        let (w0, w1) = unsafe {
-                            let p = w.add(r * n + i);
-                            (
-                                v128_load(p.cast::<v128>()),
-                                v128_load(p.add(4).cast::<v128>()),
-                            )
-                        };
-                        a[0] = f32x4_add(a[0], f32x4_mul(w0, x0));
-                        a[1] = f32x4_add(a[1], f32x4_mul(w1, x1));
-                    }
-                    i += 8;
+                    a[0] = f32x4_add(a[0], f32x4_mul(w0, x0));
+                    a[1] = f32x4_add(a[1], f32x4_mul(w1, x1));
                 }
-                // The four rows' trees side by side: transposed, lane r of each vector
-                // is row r, and the adds are `combine`'s, in its order.
-                let t = |v: [v128; 4]| {
-                    let ab_lo = i32x4_shuffle::<0, 4, 1, 5>(v[0], v[1]);
-                    let cd_lo = i32x4_shuffle::<0, 4, 1, 5>(v[2], v[3]);
-                    let ab_hi = i32x4_shuffle::<2, 6, 3, 7>(v[0], v[1]);
-                    let cd_hi = i32x4_shuffle::<2, 6, 3, 7>(v[2], v[3]);
-                    [
-                        i32x4_shuffle::<0, 1, 4, 5>(ab_lo, cd_lo),
-                        i32x4_shuffle::<2, 3, 6, 7>(ab_lo, cd_lo),
-                        i32x4_shuffle::<0, 1, 4, 5>(ab_hi, cd_hi),
-                        i32x4_shuffle::<2, 3, 6, 7>(ab_hi, cd_hi),
-                    ]
-                };
-                let lo = t([acc[0][0], acc[1][0], acc[2][0], acc[3][0]]);
-                let hi = t([acc[0][1], acc[1][1], acc[2][1], acc[3][1]]);
-                let half = |l: [v128; 4]| f32x4_add(f32x4_add(l[0], l[1]), f32x4_add(l[2], l[3]));
-                let sums = f32x4_add(half(lo), half(hi));
-                let mut tails = [0.0f32; R];
-                for (r, tail) in tails.iter_mut().enumerate() {
-                    for (&wv, &xv) in weights[(o + r) * n + full..][..n - full]
-                        .iter()
-                        .zip(&x[full..n])
-                    {
-                        *tail += wv * xv;
-                    }
-                }
-                let tails = f32x4(tails[0], tails[1], tails[2], tails[3]);
-                let bias = f32x4(
-                    self.bias.at(o),
-                    self.bias.at(o + 1),
-                    self.bias.at(o + 2),
-                    self.bias.at(o + 3),
-                );
-                let y = f32x4_add(f32x4_add(sums, tails), bias);
-                // SAFETY: o + 4 <= out.len() (the loop's condition).
-                unsafe { v128_store(out.as_mut_ptr().add(o).cast::<v128>(), y) };
-                o += R;
+                i += 8;
             }
+            // The four rows' trees side by side: transposed, lane r of each vector
+            // is row r, and the adds are `combine`'s, in its order.
+            let t = |v: [v128; 4]| {
+                let ab_lo = i32x4_shuffle::<0, 4, 1, 5>(v[0], v[1]);
+                let cd_lo = i32x4_shuffle::<0, 4, 1, 5>(v[2], v[3]);
+                let ab_hi = i32x4_shuffle::<2, 6, 3, 7>(v[0], v[1]);
+                let cd_hi = i32x4_shuffle::<2, 6, 3, 7>(v[2], v[3]);
+                [
+                    i32x4_shuffle::<0, 1, 4, 5>(ab_lo, cd_lo),
+                    i32x4_shuffle::<2, 3, 6, 7>(ab_lo, cd_lo),
+                    i32x4_shuffle::<0, 1, 4, 5>(ab_hi, cd_hi),
+                    i32x4_shuffle::<2, 3, 6, 7>(ab_hi, cd_hi),
+                ]
+            };
+            let lo = t([acc[0][0], acc[1][0], acc[2][0], acc[3][0]]);
+            let hi = t([acc[0][1], acc[1][1], acc[2][1], acc[3][1]]);
+            let half = |l: [v128; 4]| f32x4_add(f32x4_add(l[0], l[1]), f32x4_add(l[2], l[3]));
+            let sums = f32x4_add(half(lo), half(hi));
+            let mut tails = [0.0f32; R];
+            for (r, tail) in tails.iter_mut().enumerate() {
+                for (&wv, &xv) in weights[(o + r) * n + full..][..n - full]
+                    .iter()
+                    .zip(&x[full..n])
+                {
+                    *tail += wv * xv;
+                }
+            }
+            let tails = f32x4(tails[0], tails[1], tails[2], tails[3]);
+            let bias = f32x4(
+                self.bias.at(o),
+                self.bias.at(o + 1),
+                self.bias.at(o + 2),
+                self.bias.at(o + 3),
+            );
+            let y = f32x4_add(f32x4_add(sums, tails), bias);
+            // SAFETY: o + 4 <= out.len() (the loop's condition).
+            unsafe { v128_store(out.as_mut_ptr().add(o).cast::<v128>(), y) };
+            o += R;
         }
-        let rest = out.len() - o;
-        self.forward_rows_from(o, &weights[o * n..][..rest * n], x, &mut out[o..]);
-    }
-
-    /// [`forward_rows`](Self::forward_rows) for the rows from `o` on (`weights` and `out`
-    /// start at row `o`).
-    #[cfg(any(
-        all(feature = "std", target_arch = "x86_64"),
-        all(target_arch = "wasm32", target_feature = "simd128")
-    ))]
-    fn forward_rows_from(&self, o: usize, weights: &[f32], x: &[f32], out: &mut [f32]) {
-        for (r, y) in out.iter_mut().enumerate() {
-            let w = &weights[r * self.n_in..][..self.n_in];
-            *y = dot(w, x) + self.bias.at(o + r);
-        }
+        self.forward_rows_from(o, weights, x, out);
     }
 }
 
@@ -2702,7 +2680,7 @@ mod tests {
             lin.forward(&x, &mut ya).unwrap();
             // The portable row blocks, whatever `forward` dispatched to on this host.
             let mut yp = vec![0.0; n_out];
-            lin.forward_rows(&aligned, &x, &mut yp);
+            lin.forward_rows_from(0, &aligned, &x, &mut yp);
             Linear::new(t_shifted, bias, n_in, n_out)
                 .unwrap()
                 .forward(&x, &mut ys)

@@ -86,16 +86,53 @@ fn take<'b>(
 }
 
 fn check_finite(what: &'static str, v: &[f32]) -> Result<()> {
-    // Blocks of 64 without an early exit inside; the first bad block is then searched for
-    // the index. On the Cortex-M7 a block is finite when the sum of `x · 0` over it is 0
-    // (±0 for a finite `x`, NaN for an infinity or a NaN, and NaN stays NaN through the
-    // sum): four partial sums, two instructions a value against five for the bit test it
-    // replaced. Elsewhere an OR of `!is_finite` over the block, which the compiler
-    // vectorises freely (a boolean reduction has no order to keep; the float sums' serial
-    // tail per block cost the teacher's clip 7-11 % of its encode on x86-64).
+    match first_non_finite(v) {
+        Some(index) => Err(Error::NonFinite { what, index }),
+        None => Ok(()),
+    }
+}
+
+/// The index of `v`'s first infinity or NaN: blocks of 64 without an early exit inside
+/// ([`finite_block`]), then the first bad block searched for the index. The CPU feature
+/// is looked up once a call, not once a block.
+fn first_non_finite(v: &[f32]) -> Option<usize> {
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    if std::is_x86_feature_detected!("avx2") {
+        // SAFETY: the CPU supports AVX2, checked just above.
+        return unsafe { first_non_finite_avx2(v) };
+    }
+    first_bad_block(v)
+}
+
+/// [`first_non_finite`] compiled for AVX2 (32-byte vectors: twice the loads in flight of
+/// SSE2).
+///
+/// # Safety
+/// The CPU must support AVX2.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[target_feature(enable = "avx2")]
+unsafe fn first_non_finite_avx2(v: &[f32]) -> Option<usize> {
+    first_bad_block(v)
+}
+
+#[inline(always)]
+fn first_bad_block(v: &[f32]) -> Option<usize> {
     const BLOCK: usize = 64;
+    v.chunks(BLOCK).enumerate().find_map(|(k, b)| {
+        (!finite_block(b)).then(|| k * BLOCK + b.iter().position(|x| !x.is_finite()).unwrap_or(0))
+    })
+}
+
+/// Whether every value of a block is finite. On the Cortex-M7: the sum of `x · 0` over it
+/// is 0 (±0 for a finite `x`, NaN for an infinity or a NaN, and NaN stays NaN through the
+/// sum), four partial sums, two instructions a value against five for the bit test it
+/// replaced. Elsewhere an OR of `!is_finite` over the block, which the compiler vectorises
+/// freely (a boolean reduction has no order to keep; the float sums' serial tail per
+/// block cost the teacher's clip 7-11 % of its encode on x86-64).
+#[inline(always)]
+fn finite_block(b: &[f32]) -> bool {
     #[cfg(target_arch = "arm")]
-    let finite = |b: &[f32]| {
+    {
         let mut s = [0.0f32; 4];
         let quads = b.chunks_exact(4);
         for x in quads.remainder() {
@@ -107,37 +144,11 @@ fn check_finite(what: &'static str, v: &[f32]) -> Result<()> {
             }
         }
         (s[0] + s[1]) + (s[2] + s[3]) == 0.0
-    };
-    #[cfg(not(target_arch = "arm"))]
-    let finite = |b: &[f32]| {
-        /// The OR over `b`, inlined into each caller.
-        #[inline(always)]
-        fn none_bad(b: &[f32]) -> bool {
-            !b.iter().fold(false, |bad, x| bad | !x.is_finite())
-        }
-        /// [`none_bad`] with 32-byte vectors (twice the loads in flight of SSE2).
-        ///
-        /// # Safety
-        /// The CPU must support AVX2.
-        #[cfg(all(feature = "std", target_arch = "x86_64"))]
-        #[target_feature(enable = "avx2")]
-        unsafe fn none_bad_avx2(b: &[f32]) -> bool {
-            none_bad(b)
-        }
-        #[cfg(all(feature = "std", target_arch = "x86_64"))]
-        if std::is_x86_feature_detected!("avx2") {
-            // SAFETY: the CPU supports AVX2, checked just above.
-            return unsafe { none_bad_avx2(b) };
-        }
-        none_bad(b)
-    };
-    for (k, b) in v.chunks(BLOCK).enumerate() {
-        if !finite(b) {
-            let index = k * BLOCK + b.iter().position(|x| !x.is_finite()).unwrap_or(0);
-            return Err(Error::NonFinite { what, index });
-        }
     }
-    Ok(())
+    #[cfg(not(target_arch = "arm"))]
+    {
+        !b.iter().fold(false, |bad, x| bad | !x.is_finite())
+    }
 }
 
 fn check_stride(stride: usize, offset: usize) -> Result<()> {

@@ -10,13 +10,8 @@ use sutureformer_core::geometry::{FrameSize, Point};
 use sutureformer_core::model::{Runtime, Stream};
 use sutureformer_core::nn::PlaneRead;
 use sutureformer_core::rollout::rollout;
-use sutureformer_golden::run::{self, Bundle, Error};
-
-/// Bytes placed on an 8-byte boundary: safetensors pads its header to 8 bytes, so every
-/// `f32` tensor of an aligned file is 4-aligned and its layers read the weights as `f32`
-/// words (core's `Tensor::as_f32s`) instead of assembling them from bytes.
-#[repr(C, align(8))]
-struct Aligned<const N: usize>([u8; N]);
+// The weights on an 8-byte boundary, so the layers read them as `f32` words.
+use sutureformer_golden::run::{self, Aligned, Bundle, Error};
 
 #[unsafe(link_section = ".golden")]
 static WEIGHTS: Aligned<
