@@ -560,7 +560,7 @@ fn baselines_extrapolate_the_observation() {
 #[cfg(feature = "onnx")]
 #[test]
 fn bench_reports_both_backends_on_a_golden_bundle() {
-    let bench = |folder: &str, frames: &str| -> Value {
+    let bench_with = |folder: &str, frames: &str, extra: &[&str]| -> Value {
         let model = Path::new(env!("CARGO_MANIFEST_DIR"))
             .join("../tests/golden")
             .join(folder);
@@ -575,6 +575,7 @@ fn bench_reports_both_backends_on_a_golden_bundle() {
                 "--repeats",
                 "1",
             ])
+            .args(extra)
             .args(["--format", "json", "--model"])
             .arg(&model)
             .output()
@@ -586,6 +587,7 @@ fn bench_reports_both_backends_on_a_golden_bundle() {
         );
         serde_json::from_slice(&out.stdout).unwrap()
     };
+    let bench = |folder: &str, frames: &str| bench_with(folder, frames, &[]);
     // A stride-3 causal bundle: the streamed push is timed after a frame the stream keeps.
     let r = bench("student-causal-s3", "16");
     assert!(r["native_ms_per_frame"].as_f64().unwrap() > 0.0, "{r}");
@@ -605,6 +607,82 @@ fn bench_reports_both_backends_on_a_golden_bundle() {
     assert!((r["ratio"].as_f64().unwrap() - ratio).abs() < 1e-9);
     assert_eq!(r["guidance"], "causal");
     assert!(r["stream"]["ratio"].as_f64().unwrap() > 0.0);
+    assert!(r.get("ops").is_none(), "ops without --layers: {r}");
+
+    // --layers: every convolution, and every other kind of operation over one push
+    // (causal: one token attending to the 4 cached frames) or one clip (window, stride
+    // 1: 6 tokens, each attending to those before it and itself).
+    let cases = [
+        ("student-causal", "4", 1, 4, 2, 16),
+        ("teacher-window", "6", 6, 6, 4, 32),
+    ];
+    for (folder, frames, tokens, keys, l, d) in cases {
+        let r = bench_with(folder, frames, &["--layers", "--no-onnxruntime"]);
+        let layers = r["layers"].as_array().unwrap();
+        let ops = r["ops"].as_array().unwrap();
+        let names: Vec<&str> = ops.iter().map(|o| o["op"].as_str().unwrap()).collect();
+        assert_eq!(
+            names,
+            [
+                "convolutions",
+                "mean pool",
+                "cnn_proj",
+                "coordinate features (sin, cos)",
+                "coordinate encoder",
+                "obs_proj",
+                "q, k, v projection",
+                "attention",
+                "attention output",
+                "feed-forward in",
+                "GELU (libm erff)",
+                "feed-forward out",
+                "LayerNorm",
+            ],
+            "{folder}"
+        );
+        let frames_encoded: u64 = tokens;
+        let conv_macs: u64 = layers.iter().map(|l| l["macs"].as_u64().unwrap()).sum();
+        let op = |name: &str| ops.iter().find(|o| o["op"] == name).unwrap();
+        assert_eq!(
+            op("convolutions")["macs"].as_u64().unwrap(),
+            conv_macs * frames_encoded,
+            "{folder}"
+        );
+        let lin = |name: &str| {
+            (
+                op(name)["calls"].as_u64().unwrap(),
+                op(name)["macs"].as_u64().unwrap(),
+            )
+        };
+        // `l` Transformer layers of width `d` (the golden architectures).
+        let (l, d): (u64, u64) = (l, d);
+        assert_eq!(
+            lin("q, k, v projection"),
+            (l * tokens, l * tokens * d * 3 * d),
+            "{folder}"
+        );
+        assert_eq!(
+            lin("attention output"),
+            (l * tokens, l * tokens * d * d),
+            "{folder}"
+        );
+        // Attention: q·k and a·v, 2 D multiply-adds a visible key.
+        let visible: u64 = if tokens == 1 { keys } else { (1..=keys).sum() };
+        let tokens: u64 = tokens;
+        assert_eq!(
+            lin("attention"),
+            (l * tokens, l * 2 * d * visible),
+            "{folder}"
+        );
+        assert_eq!(
+            op("LayerNorm")["calls"].as_u64().unwrap(),
+            (2 * l + 1) * tokens,
+            "{folder}"
+        );
+        for o in ops {
+            assert!(o["us"].as_f64().unwrap() > 0.0, "{folder}: {o}");
+        }
+    }
 }
 
 /// Predictions = ground truth of the predicted frames shifted by a per-trajectory offset.

@@ -304,7 +304,7 @@ impl<'a> Linear<'a> {
         check_eq("linear input", self.n_in, x.len())?;
         check_eq("linear output", self.n_out, out.len())?;
         if self.n_in == 0 {
-            self.forward_rows_from(0, &[], x, out);
+            self.forward_rows_from(0, self.n_out, &[], x, out);
             return Ok(());
         }
         let Some(weights) = self.weight.as_f32s() else {
@@ -314,43 +314,103 @@ impl<'a> Linear<'a> {
             }
             return Ok(());
         };
+        self.forward_range(weights, x, out, 0, self.n_out);
+        Ok(())
+    }
+
+    /// [`forward`](Self::forward) of `n` inputs at once: `xs` holds `n` rows of `n_in`
+    /// values, `outs` receives `n` rows of `n_out`, each the bits `forward` gives it. The
+    /// weights are walked once in blocks of rows that stay in the L1 cache while every
+    /// input passes through them, instead of once per input (a Transformer layer of the
+    /// kf6 teacher reads 0.5 MB of weights; six tokens one by one stream 3 MB through L2).
+    pub fn forward_many(&self, n: usize, xs: &[f32], outs: &mut [f32]) -> Result<()> {
+        check_eq(
+            "linear inputs (n * n_in)",
+            n.saturating_mul(self.n_in),
+            xs.len(),
+        )?;
+        check_eq(
+            "linear outputs (n * n_out)",
+            n.saturating_mul(self.n_out),
+            outs.len(),
+        )?;
+        if self.n_out == 0 {
+            return Ok(());
+        }
+        let weights = match self.weight.as_f32s() {
+            Some(w) if self.n_in > 0 => w,
+            // No inputs (every row the biases) or unaligned weights: one input at a time.
+            _ => {
+                for (j, out) in outs.chunks_exact_mut(self.n_out).enumerate() {
+                    self.forward(&xs[j * self.n_in..][..self.n_in], out)?;
+                }
+                return Ok(());
+            }
+        };
+        // Rows a block: ~32 KB of weights, a multiple of eight (the widest row tile).
+        let block = (LINEAR_BLOCK_VALUES / self.n_in).max(8) / 8 * 8;
+        let mut o = 0;
+        while o < self.n_out {
+            let end = (o + block).min(self.n_out);
+            for (x, out) in xs
+                .chunks_exact(self.n_in)
+                .zip(outs.chunks_exact_mut(self.n_out))
+            {
+                self.forward_range(weights, x, out, o, end);
+            }
+            o = end;
+        }
+        Ok(())
+    }
+
+    /// Rows `o .. end` of [`forward`](Self::forward) on f32 weights (`n_in > 0`, lengths
+    /// checked) by the widest kernel this target has.
+    fn forward_range(&self, weights: &[f32], x: &[f32], out: &mut [f32], o: usize, end: usize) {
         // The same sums as `dot_le` (same lanes, same order), on f32 loads.
         #[cfg(all(feature = "std", target_arch = "x86_64"))]
         {
             if std::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2, checked just above.
-                unsafe { self.forward_rows_avx2(weights, x, out) };
-                return Ok(());
+                unsafe { self.forward_rows_avx2(o, end, weights, x, out) };
+                return;
             }
         }
         #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
         {
-            self.forward_rows_simd128(weights, x, out);
-            return Ok(());
+            self.forward_rows_simd128(o, end, weights, x, out);
+            return;
         }
         #[allow(unreachable_code)]
-        {
-            self.forward_rows_from(0, weights, x, out);
-            Ok(())
-        }
+        self.forward_rows_from(o, end, weights, x, out);
     }
 }
 
+/// The weights [`Linear::forward_many`] keeps in L1 per block of rows (32 KB).
+const LINEAR_BLOCK_VALUES: usize = 8192;
+
 impl Linear<'_> {
     /// [`forward`](Self::forward) on f32 weights ([`Tensor::as_f32s`]; lengths checked) for
-    /// rows `o ..`: each by [`dot`], on the Cortex-M two at a time by [`dot2`] (each load
-    /// of `x` serves both rows' sums, 16 of its 32 single-precision registers); with no
-    /// inputs, the biases. The x86-64 and wasm32 vector paths call it for their last rows.
-    fn forward_rows_from(&self, mut o: usize, weights: &[f32], x: &[f32], out: &mut [f32]) {
+    /// rows `o .. end`: each by [`dot`], on the Cortex-M two at a time by [`dot2`] (each
+    /// load of `x` serves both rows' sums, 16 of its 32 single-precision registers); with
+    /// no inputs, the biases. The x86-64 and wasm32 vector paths call it for their last
+    /// rows.
+    fn forward_rows_from(
+        &self,
+        mut o: usize,
+        end: usize,
+        weights: &[f32],
+        x: &[f32],
+        out: &mut [f32],
+    ) {
         let n = self.n_in;
         if n == 0 {
-            for (r, y) in out.iter_mut().enumerate().skip(o) {
+            for (r, y) in out[..end].iter_mut().enumerate().skip(o) {
                 *y = self.bias.at(r);
             }
             return;
         }
         if cfg!(target_arch = "arm") {
-            while o + 2 <= out.len() {
+            while o + 2 <= end {
                 let (w0, w1) = (&weights[o * n..][..n], &weights[(o + 1) * n..][..n]);
                 let [s0, s1] = dot2(w0, w1, x);
                 out[o] = s0 + self.bias.at(o);
@@ -358,7 +418,7 @@ impl Linear<'_> {
                 o += 2;
             }
         }
-        for (y, w) in out[o..].iter_mut().zip(weights[o * n..].chunks_exact(n)) {
+        for (y, w) in out[o..end].iter_mut().zip(weights[o * n..].chunks_exact(n)) {
             *y = dot(w, x) + self.bias.at(o);
             o += 1;
         }
@@ -375,19 +435,26 @@ impl Linear<'_> {
     /// The CPU must support AVX2.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx2")]
-    unsafe fn forward_rows_avx2(&self, weights: &[f32], x: &[f32], out: &mut [f32]) {
-        let mut o = 0;
-        while o + 8 <= out.len() {
+    unsafe fn forward_rows_avx2(
+        &self,
+        mut o: usize,
+        end: usize,
+        weights: &[f32],
+        x: &[f32],
+        out: &mut [f32],
+    ) {
+        let end = end.min(out.len());
+        while o + 8 <= end {
             // SAFETY: AVX2 (this function's contract), o + 8 <= out.len().
             unsafe { self.rows_avx2::<8>(weights, x, o, out) };
             o += 8;
         }
-        while o + 4 <= out.len() {
+        while o + 4 <= end {
             // SAFETY: AVX2 (this function's contract), o + 4 <= out.len().
             unsafe { self.rows_avx2::<4>(weights, x, o, out) };
             o += 4;
         }
-        self.forward_rows_from(o, weights, x, out);
+        self.forward_rows_from(o, end, weights, x, out);
     }
 
     /// Rows `o .. o + R` of [`forward_rows_avx2`](Self::forward_rows_avx2) (`n_in > 0`).
@@ -466,15 +533,22 @@ impl Linear<'_> {
     /// products added in the same order (relaxed SIMD is off, so no fused multiply-add),
     /// then the same tree and tail: the same bits.
     #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
-    fn forward_rows_simd128(&self, weights: &[f32], x: &[f32], out: &mut [f32]) {
+    fn forward_rows_simd128(
+        &self,
+        mut o: usize,
+        end: usize,
+        weights: &[f32],
+        x: &[f32],
+        out: &mut [f32],
+    ) {
         use core::arch::wasm32::{
             f32x4, f32x4_add, f32x4_mul, f32x4_splat, i32x4_shuffle, v128, v128_load, v128_store,
         };
         const R: usize = 4;
         let n = self.n_in;
         let full = n - n % 8;
-        let mut o = 0;
-        while o + R <= out.len() {
+        let end = end.min(out.len());
+        while o + R <= end {
             let w = weights[o * n..][..R * n].as_ptr();
             let zero = f32x4_splat(0.0);
             let mut acc = [[zero; 2]; R];
@@ -541,7 +615,7 @@ impl Linear<'_> {
             unsafe { v128_store(out.as_mut_ptr().add(o).cast::<v128>(), y) };
             o += R;
         }
-        self.forward_rows_from(o, weights, x, out);
+        self.forward_rows_from(o, end, weights, x, out);
     }
 }
 
@@ -918,11 +992,11 @@ impl<'a> Conv3x3<'a> {
             return self.forward_rows_simd128(packed, input, height, width, relu, work, out);
         }
         #[cfg(target_arch = "wasm32")]
-        return self.forward_with::<4, 4>(packed, input, height, width, relu, work, out);
+        return self.forward_with::<4, 4, false>(packed, input, height, width, relu, work, out);
         #[cfg(target_arch = "arm")]
         return self.forward_registers(packed, input, height, width, relu, work, out);
         #[cfg(not(any(target_arch = "wasm32", target_arch = "arm")))]
-        return self.forward_with::<4, 1>(packed, input, height, width, relu, work, out);
+        return self.forward_with::<4, 1, false>(packed, input, height, width, relu, work, out);
     }
 
     /// [`forward`](Self::forward) compiled for AVX-512F: tiles of 4 channels × up to 4
@@ -956,7 +1030,7 @@ impl<'a> Conv3x3<'a> {
         if rows && self.stride == 2 {
             return self.forward_rows_avx512(packed, input, height, width, relu, work, out);
         }
-        self.forward_with::<16, 4>(packed, input, height, width, relu, work, out)
+        self.forward_with::<16, 4, false>(packed, input, height, width, relu, work, out)
     }
 
     /// [`forward`](Self::forward) on AVX-512F for the small late layers: vectors of 16
@@ -1290,15 +1364,17 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
-        self.forward_with::<8, 2>(packed, input, height, width, relu, work, out)
+        self.forward_with::<8, 2, true>(packed, input, height, width, relu, work, out)
     }
 
     /// The convolution with tiles of 4 output channels (then 1 for the rest) × up to `V`
     /// vectors of `L` lanes of positions; inlined into each target-specific wrapper.
+    /// `AVX2` (only from [`forward_avx2`](Self::forward_avx2)) runs the 4-channel tiles
+    /// by [`tile_avx2`](Self::tile_avx2).
     #[inline(always)]
     #[allow(clippy::too_many_arguments)]
     #[cfg_attr(target_arch = "arm", allow(dead_code))]
-    fn forward_with<const L: usize, const V: usize>(
+    fn forward_with<const L: usize, const V: usize, const AVX2: bool>(
         &self,
         packed: &[f32],
         input: &[f32],
@@ -1334,7 +1410,13 @@ impl<'a> Conv3x3<'a> {
             while r0 < ho {
                 let rows = chunk.min(ho - r0);
                 let (q0, n) = (r0 * g.cols, rows * g.cols);
-                if nc == CONV_CHANNELS {
+                if nc == CONV_CHANNELS && AVX2 {
+                    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+                    // SAFETY: `AVX2` is set only by `forward_avx2`, which needs AVX2.
+                    unsafe {
+                        self.tiles_avx2(o, q0, n, packed, planes, &g, &taps, stage)
+                    };
+                } else if nc == CONV_CHANNELS {
                     self.tiles::<L, CONV_CHANNELS, V>(o, q0, n, packed, planes, &g, &taps, stage);
                 } else {
                     self.tiles::<L, 1, V>(o, q0, n, packed, planes, &g, &taps, stage);
@@ -1687,6 +1769,107 @@ impl<'a> Conv3x3<'a> {
                 _ => self.tile::<L, N, V>(at, packed, planes, g, taps, stage),
             }
             q += v * L;
+        }
+    }
+
+    /// [`tiles`](Self::tiles) of 4 channels × up to 2 vectors of 8 by
+    /// [`tile_avx2`](Self::tile_avx2) (callable only where AVX2 is enabled).
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn tiles_avx2(
+        &self,
+        o0: usize,
+        q0: usize,
+        positions: usize,
+        packed: &[f32],
+        planes: &[f32],
+        g: &ConvGrid,
+        taps: &[usize; 9],
+        stage: &mut [f32],
+    ) {
+        let vectors = positions.div_ceil(8);
+        // Two vectors a tile at most: three (12 sums, 3 inputs, a weight and a product)
+        // spill from the 16 registers, 10-25 % slower (`bench --layers`).
+        let n = vectors.div_ceil(2);
+        let (base, extra) = (vectors / n, vectors % n);
+        let mut q = 0;
+        for t in 0..n {
+            let v = base + usize::from(t < extra);
+            let at = (o0, q0 + q, q);
+            if v == 1 {
+                self.tile_avx2::<1>(at, packed, planes, g, taps, stage);
+            } else {
+                self.tile_avx2::<2>(at, packed, planes, g, taps, stage);
+            }
+            q += v * 8;
+        }
+    }
+
+    /// [`tile`](Self::tile) for 4 channels × `V` vectors of 8 in AVX2 registers: the same
+    /// products added in the same order (separate multiply and add, no FMA), so the same
+    /// bits, but every read through a pointer checked once for the whole tile instead of a
+    /// bounds check per tap (the generic tile spent about as many instructions on index
+    /// arithmetic and checks as on multiply-adds). A tile whose reads would leave the
+    /// buffers (never, for the sizes `forward_with` gives) runs the generic one.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn tile_avx2<const V: usize>(
+        &self,
+        (o0, q0, at): (usize, usize, usize),
+        packed: &[f32],
+        planes: &[f32],
+        g: &ConvGrid,
+        taps: &[usize; 9],
+        stage: &mut [f32],
+    ) {
+        use core::arch::x86_64::*;
+        const N: usize = 4;
+        let channel = g.phases_len();
+        let reach = taps.iter().copied().max().unwrap_or(0) + V * 8;
+        let fits = self.c_in > 0
+            && (self.c_in - 1) * channel + q0 + reach <= planes.len()
+            && (self.c_in - 1) * 9 * self.c_out + 8 * self.c_out + o0 + N <= packed.len()
+            && (N - 1) * g.stage_len() + at + V * 8 <= stage.len();
+        if !fits {
+            return self.tile::<8, N, V>((o0, q0, at), packed, planes, g, taps, stage);
+        }
+        let mut acc = [[_mm256_setzero_ps(); V]; N];
+        for (n, a) in acc.iter_mut().enumerate() {
+            *a = [_mm256_set1_ps(self.bias.at(o0 + n)); V];
+        }
+        let (pp, wp) = (planes.as_ptr(), packed.as_ptr());
+        for ci in 0..self.c_in {
+            // SAFETY: `fits`: every plane read below ends at or before
+            // (c_in - 1) channel + q0 + max tap + V 8 <= planes.len(), every weight read at
+            // or before (c_in - 1) 9 c_out + 8 c_out + o0 + N <= packed.len().
+            unsafe {
+                let p = pp.add(ci * channel + q0);
+                let w = wp.add(ci * 9 * self.c_out + o0);
+                for (k, &tap) in taps.iter().enumerate() {
+                    let src = p.add(tap);
+                    let mut x = [_mm256_setzero_ps(); V];
+                    for (v, xv) in x.iter_mut().enumerate() {
+                        *xv = _mm256_loadu_ps(src.add(8 * v));
+                    }
+                    let wk = w.add(k * self.c_out);
+                    for (n, a) in acc.iter_mut().enumerate() {
+                        let wv = _mm256_broadcast_ss(&*wk.add(n));
+                        for (av, &xv) in a.iter_mut().zip(&x) {
+                            *av = _mm256_add_ps(*av, _mm256_mul_ps(wv, xv));
+                        }
+                    }
+                }
+            }
+        }
+        for (n, a) in acc.iter().enumerate() {
+            for (v, &av) in a.iter().enumerate() {
+                // SAFETY: `fits`: n stage_len + at + 8 v + 8 <= stage.len().
+                unsafe {
+                    _mm256_storeu_ps(stage.as_mut_ptr().add(n * g.stage_len() + at + 8 * v), av)
+                };
+            }
         }
     }
 
@@ -2651,6 +2834,52 @@ mod tests {
         }
     }
 
+    /// `forward_many` gives every input `forward`'s bits: several row blocks (64 inputs:
+    /// 128 rows a block, 300 rows; 1,000 inputs: 8 rows a block), a partial last block,
+    /// widths with tails, no inputs, no outputs, no rows, and weights one byte off; wrong
+    /// lengths are errors.
+    #[test]
+    fn many_inputs_at_once_are_each_forward() {
+        let shapes = [(64, 300), (1000, 21), (13, 5), (128, 384), (0, 5), (7, 0)];
+        for &(n_in, n_out) in &shapes {
+            let w = pseudo(n_in * n_out, 41);
+            let b = pseudo(n_out, 42);
+            let wb = bytes(&w);
+            let mut shifted = vec![0u8; wb.len() + 1];
+            shifted[1..].copy_from_slice(&wb);
+            let aligned: Vec<f32> = w.clone();
+            // SAFETY: the bytes of a live Vec<f32>, as long as it.
+            let aligned_bytes = unsafe {
+                core::slice::from_raw_parts(aligned.as_ptr().cast::<u8>(), 4 * aligned.len())
+            };
+            let bb = bytes(&b);
+            let bias = Tensor::from_le_bytes(&bb).unwrap();
+            for weights in [aligned_bytes, &shifted[1..]] {
+                let lin = Linear::new(Tensor::from_le_bytes(weights).unwrap(), bias, n_in, n_out)
+                    .unwrap();
+                for n in [0, 1, 6] {
+                    let xs = pseudo(n * n_in, 43 + n as u32);
+                    let mut many = vec![f32::NAN; n * n_out];
+                    lin.forward_many(n, &xs, &mut many).unwrap();
+                    for j in 0..n {
+                        let mut one = vec![0.0; n_out];
+                        lin.forward(&xs[j * n_in..][..n_in], &mut one).unwrap();
+                        let got = &many[j * n_out..][..n_out];
+                        let bits = |v: &[f32]| v.iter().map(|x| x.to_bits()).collect::<Vec<_>>();
+                        assert_eq!(bits(got), bits(&one), "{n_in}x{n_out}, input {j} of {n}");
+                    }
+                }
+                let mut out = vec![0.0; 2 * n_out];
+                let xs = pseudo(2 * n_in + 1, 9);
+                assert!(
+                    lin.forward_many(2, &xs, &mut out).is_err(),
+                    "{n_in}x{n_out}"
+                );
+                assert!(lin.forward_many(3, &xs[..2 * n_in], &mut out).is_err());
+            }
+        }
+    }
+
     /// A Linear layer gives the same bits from aligned weights (read as f32) and from
     /// weights one byte off (assembled from bytes), with and without a tail of fewer than
     /// 8 inputs, and both equal the fixed-order dot product.
@@ -2680,7 +2909,7 @@ mod tests {
             lin.forward(&x, &mut ya).unwrap();
             // The portable row blocks, whatever `forward` dispatched to on this host.
             let mut yp = vec![0.0; n_out];
-            lin.forward_rows_from(0, &aligned, &x, &mut yp);
+            lin.forward_rows_from(0, n_out, &aligned, &x, &mut yp);
             Linear::new(t_shifted, bias, n_in, n_out)
                 .unwrap()
                 .forward(&x, &mut ys)
@@ -2804,7 +3033,7 @@ mod tests {
                 c.forward_portable(p, x, h, w, r, wk, y)
             }),
             ("4 lanes x 4 (wasm32)", |c, p, x, h, w, r, wk, y| {
-                c.forward_with::<4, 4>(p, x, h, w, r, wk, y)
+                c.forward_with::<4, 4, false>(p, x, h, w, r, wk, y)
             }),
             (
                 "register tiles on padded planes (Cortex-M)",

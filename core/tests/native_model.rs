@@ -8,7 +8,9 @@ use sutureformer_core::Error;
 use sutureformer_core::extrapolate::Extrapolator;
 use sutureformer_core::geometry::{FrameSize, Point};
 use sutureformer_core::guide::Guide;
-use sutureformer_core::model::{Architecture, Model, Runtime, Stream, StreamState, kept_frame};
+use sutureformer_core::model::{
+    Architecture, EncoderLinear, EncoderNorm, Model, Runtime, Stream, StreamState, kept_frame,
+};
 use sutureformer_core::observe::GuidanceMode;
 use sutureformer_core::rollout::{Encode, predict};
 
@@ -695,4 +697,43 @@ fn a_stream_state_borrows_nothing_and_refuses_another_model() {
     assert_eq!(state.z_ctx(&[]), None);
     state.clear();
     assert!(state.is_empty() && state.z_ctx(&memory).is_none());
+}
+
+/// Every encoder part has the shape the architecture gives it, and layer indices past the
+/// encoder are errors.
+#[test]
+fn encoder_parts_have_the_architecture_shapes() {
+    let a = tiny();
+    let bytes = random_weights(&a, 3, true);
+    let m = Model::from_safetensors(&bytes, 0.05).unwrap();
+    let last = a.cnn_channels.as_slice()[a.n_convs()];
+    let coord_in = 4 * a.coord_freqs;
+    for (which, n_in, n_out) in [
+        (EncoderLinear::CnnProj, last, a.cnn_feat),
+        (EncoderLinear::CoordHidden, coord_in, a.coord_hidden),
+        (EncoderLinear::CoordOut, a.coord_hidden, a.coord_out),
+        (EncoderLinear::ObsProj, a.cnn_feat + a.coord_out, a.d_model),
+        (EncoderLinear::InProj(1), a.d_model, 3 * a.d_model),
+        (EncoderLinear::OutProj(0), a.d_model, a.d_model),
+        (EncoderLinear::FeedForward(0), a.d_model, a.d_ff),
+        (EncoderLinear::FeedForwardOut(1), a.d_ff, a.d_model),
+    ] {
+        let l = m.encoder_linear(which).unwrap();
+        assert_eq!((l.n_in(), l.n_out()), (n_in, n_out), "{which:?}");
+    }
+    for which in [
+        EncoderNorm::Attention(0),
+        EncoderNorm::FeedForward(1),
+        EncoderNorm::Final,
+    ] {
+        let (w, b) = m.encoder_norm(which).unwrap();
+        assert_eq!((w.len(), b.len()), (a.d_model, a.d_model), "{which:?}");
+    }
+    let past = a.n_layers;
+    assert!(m.encoder_linear(EncoderLinear::InProj(past)).is_err());
+    assert!(
+        m.encoder_linear(EncoderLinear::FeedForwardOut(past))
+            .is_err()
+    );
+    assert!(m.encoder_norm(EncoderNorm::Attention(past)).is_err());
 }

@@ -11,7 +11,9 @@
 //! - policy step, and whole-clip prediction (encode plus a rollout of `P` steps);
 //! - onnxruntime on the same graphs and the frames the native runtime encodes, when the
 //!   training venv has it (`models/train/bench_ort.py`, run as a child process);
-//! - with `--layers`, every convolution alone: GFLOP/s and the fraction of the peak;
+//! - with `--layers`, every convolution alone (GFLOP/s and the fraction of the peak), and
+//!   every other kind of operation of the encoder alone, summed over one streamed push
+//!   (`causal`) or clip encode (`window`), with its share of the measured whole;
 //! - native convolution throughput: `2 × MACs` of the CNN over the time of one frame's
 //!   CNN features (`Model::frame_features`, which also repacks the weights, a cost a
 //!   stream pays once — so the figure is a slight underestimate), against this core's
@@ -42,7 +44,7 @@ pub struct Options {
     pub predict: usize,
     /// Timed runs per figure (the median is reported).
     pub repeats: usize,
-    /// Also time every convolution alone.
+    /// Also time every convolution and every other kind of operation alone.
     pub layers: bool,
     /// Also time onnxruntime (through the training venv).
     pub onnxruntime: bool,
@@ -129,6 +131,236 @@ pub fn layer_timings(
     Ok(out)
 }
 
+/// One kind of operation of the encoder, timed alone on the model's own shapes and
+/// weights and summed over one encode (`bench --layers`): a streamed push for a `causal`
+/// model (one frame, attending to the cached ones), a clip encode for a `window` model
+/// (every kept frame; its Linears run on all tokens at once, as the encoder does).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct OpTiming {
+    /// What it is.
+    pub op: String,
+    /// Its shape, for people.
+    pub shape: String,
+    /// Calls per encode (layers × tokens or frames).
+    pub calls: usize,
+    /// Median µs of all its calls in one encode.
+    pub us: f64,
+    /// Multiply-adds per encode, where it has them.
+    pub macs: u64,
+    /// `2 · macs / us`, GFLOP/s (0 where it has no multiply-adds).
+    pub gflops: f64,
+    /// `gflops / peak_gflops`.
+    pub fraction_of_peak: f64,
+    /// `us` over the measured encode it is part of.
+    pub share: f64,
+}
+
+/// Median µs of one call of `f`: batches of calls of at least ~0.2 ms each.
+fn time_us<E>(repeats: usize, mut f: impl FnMut() -> Result<(), E>) -> Result<f64, E> {
+    let start = Instant::now();
+    f()?;
+    let once = start.elapsed().as_secs_f64().max(1e-7);
+    let batch = (2e-4 / once).ceil().clamp(1.0, 1e6) as usize;
+    let ms = median_ms(repeats, || {
+        for _ in 0..batch {
+            f()?;
+        }
+        Ok(())
+    })?;
+    Ok(ms * 1e3 / batch as f64)
+}
+
+/// Deterministic values in `[-0.5, 0.5)`.
+fn values(n: usize, seed: usize) -> Vec<f32> {
+    (0..n)
+        .map(|i| (((i + seed) * 7919) % 1000) as f32 / 1000.0 - 0.5)
+        .collect()
+}
+
+/// Times every kind of operation of one encode of `model` at `t` observed frames alone
+/// (see [`OpTiming`]); `conv_ms` the convolutions' own timings ([`layer_timings`]) and
+/// `encode_ms` the measured whole (a push or a clip) that the shares divide.
+pub fn op_timings(
+    model: &Model<'_>,
+    t: usize,
+    repeats: usize,
+    peak: f64,
+    conv: &[LayerTiming],
+    encode_ms: f64,
+) -> Result<Vec<OpTiming>, sutureformer_core::Error> {
+    use sutureformer_core::model::{
+        EncoderLinear as L, EncoderNorm as N, coord_features, kept_frame,
+    };
+    use sutureformer_core::nn;
+    let a = model.architecture();
+    let stride = model.obs_stride();
+    let kept = (0..t).filter(|&k| kept_frame(k, t, stride)).count();
+    // Tokens encoded, and the keys each attends to.
+    let causal = model.guidance() == GuidanceMode::Causal;
+    let (frames, visible): (usize, Vec<usize>) = if causal {
+        (1, vec![kept])
+    } else {
+        (kept, (1..=kept).collect())
+    };
+    let n = visible.len();
+    let d = a.d_model;
+    let mut ops = Vec::new();
+    let mut push = |op: &str, shape: String, calls: usize, us: f64, macs: u64| {
+        let gflops = if us > 0.0 {
+            2.0 * macs as f64 / (us * 1e3)
+        } else {
+            0.0
+        };
+        ops.push(OpTiming {
+            op: op.to_string(),
+            shape,
+            calls,
+            us,
+            macs,
+            gflops,
+            fraction_of_peak: gflops / peak,
+            share: us / (encode_ms * 1e3),
+        });
+    };
+    let conv_us: f64 = conv.iter().map(|l| l.ms * 1e3).sum::<f64>() * frames as f64;
+    let conv_macs: u64 = conv.iter().map(|l| l.macs).sum::<u64>() * frames as u64;
+    push(
+        "convolutions",
+        format!("{} layers × {frames} frame(s)", conv.len()),
+        conv.len() * frames,
+        conv_us,
+        conv_macs,
+    );
+    // A Linear on `rows` inputs at once (one a call where the encoder runs it so).
+    let linear = |which: L,
+                  rows: usize,
+                  together: bool|
+     -> Result<(String, f64, u64), sutureformer_core::Error> {
+        let lin = model.encoder_linear(which)?;
+        let (i, o) = (lin.n_in(), lin.n_out());
+        let xs = values(rows * i, 1);
+        let mut ys = vec![0.0; rows * o];
+        let us = if together {
+            time_us(repeats, || lin.forward_many(rows, &xs, &mut ys))?
+        } else {
+            rows as f64 * time_us(repeats, || lin.forward(&xs[..i], &mut ys[..o]))?
+        };
+        Ok((format!("{i} → {o}"), us, (rows * i * o) as u64))
+    };
+    let last = a.cnn_channels.as_slice()[a.n_convs()];
+    let side = conv.last().map_or(0, |l| l.output);
+    let planes = values(last * side * side, 2);
+    let mut pooled = vec![0.0; last];
+    let us = time_us(repeats, || {
+        nn::mean_pool(&planes, last, side * side, &mut pooled)
+    })?;
+    push(
+        "mean pool",
+        format!("{last} × {side}²"),
+        frames,
+        us * frames as f64,
+        0,
+    );
+    let (shape, us, macs) = linear(L::CnnProj, frames, false)?;
+    push("cnn_proj", shape, frames, us, macs);
+    let mut feats = vec![0.0; a.coord_freqs * 4];
+    let p = Point::new(0.41, 0.57);
+    let us = time_us(repeats, || coord_features(p, &mut feats))?;
+    push(
+        "coordinate features (sin, cos)",
+        format!("4 × {}", a.coord_freqs),
+        n,
+        us * n as f64,
+        0,
+    );
+    let (s0, u0, m0) = linear(L::CoordHidden, n, false)?;
+    let (s1, u1, m1) = linear(L::CoordOut, n, false)?;
+    push(
+        "coordinate encoder",
+        format!("{s0}, {s1}"),
+        2 * n,
+        u0 + u1,
+        m0 + m1,
+    );
+    let (shape, us, macs) = linear(L::ObsProj, n, true)?;
+    push("obs_proj", shape, n, us, macs);
+    let (mut qkv, mut out, mut ff, mut ffo) = (
+        (String::new(), 0.0, 0),
+        (String::new(), 0.0, 0),
+        (String::new(), 0.0, 0),
+        (String::new(), 0.0, 0),
+    );
+    let add = |acc: &mut (String, f64, u64), (s, u, m): (String, f64, u64)| {
+        acc.0 = s;
+        acc.1 += u;
+        acc.2 += m;
+    };
+    let mut attn_us = 0.0;
+    let mut norm_us = 0.0;
+    let mut gelu_us = 0.0;
+    let heads = a.n_heads;
+    let kv = values(2 * d * kept.max(1), 3);
+    let q = values(d, 4);
+    let mut scores = vec![0.0; kept.max(1)];
+    let mut o = vec![0.0; d];
+    let mut h = values(d, 5);
+    let pre_gelu = values(n * a.d_ff, 6);
+    let mut hidden = pre_gelu.clone();
+    for l in 0..a.n_layers {
+        add(&mut qkv, linear(L::InProj(l), n, true)?);
+        add(&mut out, linear(L::OutProj(l), n, true)?);
+        add(&mut ff, linear(L::FeedForward(l), n, true)?);
+        add(&mut ffo, linear(L::FeedForwardOut(l), n, true)?);
+        for &v in &visible {
+            attn_us += time_us(repeats, || {
+                nn::attend(&q, &kv[..2 * d * v], heads, &mut scores, &mut o)
+            })?;
+        }
+        for which in [N::Attention(l), N::FeedForward(l)] {
+            let (w, b) = model.encoder_norm(which)?;
+            norm_us += n as f64 * time_us(repeats, || nn::layer_norm(&mut h, w, b))?;
+        }
+        gelu_us += time_us(repeats, || {
+            hidden.copy_from_slice(&pre_gelu);
+            nn::gelu(&mut hidden);
+            Ok::<(), sutureformer_core::Error>(())
+        })?;
+    }
+    let layers = a.n_layers;
+    push("q, k, v projection", qkv.0, layers * n, qkv.1, qkv.2);
+    let attn_macs: u64 = visible.iter().map(|&v| (2 * v * d) as u64).sum::<u64>() * layers as u64;
+    push(
+        "attention",
+        format!(
+            "{heads} heads over {} key(s)",
+            visible.last().copied().unwrap_or(0)
+        ),
+        layers * n,
+        attn_us,
+        attn_macs,
+    );
+    push("attention output", out.0, layers * n, out.1, out.2);
+    push("feed-forward in", ff.0, layers * n, ff.1, ff.2);
+    push(
+        "GELU (libm erff)",
+        format!("{n} × {}", a.d_ff),
+        layers,
+        gelu_us,
+        0,
+    );
+    push("feed-forward out", ffo.0, layers * n, ffo.1, ffo.2);
+    let (w, b) = model.encoder_norm(N::Final)?;
+    norm_us += n as f64 * time_us(repeats, || nn::layer_norm(&mut h, w, b))?;
+    push(
+        "LayerNorm",
+        format!("{d}"),
+        (2 * layers + 1) * n,
+        norm_us,
+        0,
+    );
+    Ok(ops)
+}
+
 /// What `bench` measured.
 #[derive(Debug, Clone, PartialEq, Serialize)]
 pub struct Report {
@@ -175,6 +407,10 @@ pub struct Report {
     /// Every convolution timed alone (`--layers`).
     #[serde(skip_serializing_if = "Vec::is_empty")]
     pub layers: Vec<LayerTiming>,
+    /// Every kind of operation of one push (causal) or clip (window) timed alone
+    /// (`--layers`).
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub ops: Vec<OpTiming>,
     /// onnxruntime on the same bundle, when the training venv has it.
     #[serde(skip_serializing_if = "Option::is_none")]
     pub onnxruntime: Option<OrtTiming>,
@@ -516,6 +752,11 @@ pub fn measure(bundle: &Bundle, options: Options) -> Result<Report, BundleError>
     } else {
         Vec::new()
     };
+    let ops = if options.layers {
+        op_timings(&model, t, n, peak, &layers, native_frame).map_err(core_err)?
+    } else {
+        Vec::new()
+    };
     Ok(Report {
         model: bundle.manifest().name.clone(),
         guidance: bundle.guidance().to_string(),
@@ -538,6 +779,7 @@ pub fn measure(bundle: &Bundle, options: Options) -> Result<Report, BundleError>
         conv_fraction_of_peak: conv_gflops / peak,
         stream,
         layers,
+        ops,
         onnxruntime: if options.onnxruntime {
             time_onnxruntime(bundle.dir(), t, n)
         } else {
@@ -624,6 +866,40 @@ impl Report {
                 ));
             }
         }
+        if !self.ops.is_empty() {
+            let whole = if self.guidance == "causal" {
+                ("streamed push", self.native_ms_per_frame)
+            } else {
+                ("clip encode", self.native_ms_per_clip)
+            };
+            out.push_str(&format!(
+                "\nper operation, each timed alone and summed over one {} ({:.1} µs measured):\n\n| operation | shape | calls | µs | % of the {} | GFLOP/s | % of peak |\n|---|---|---:|---:|---:|---:|---:|\n",
+                whole.0,
+                whole.1 * 1e3,
+                whole.0
+            ));
+            for o in &self.ops {
+                let rate = if o.macs > 0 {
+                    format!("{:.1} | {:.0}", o.gflops, 100.0 * o.fraction_of_peak)
+                } else {
+                    "– | –".to_string()
+                };
+                out.push_str(&format!(
+                    "| {} | {} | {} | {:.2} | {:.1} | {rate} |\n",
+                    o.op,
+                    o.shape,
+                    o.calls,
+                    o.us,
+                    100.0 * o.share
+                ));
+            }
+            let sum: f64 = self.ops.iter().map(|o| o.us).sum();
+            out.push_str(&format!(
+                "| the rest (residual adds, copies, input checks, weight packing) | | | {:.2} | {:.1} | – | – |\n",
+                whole.1 * 1e3 - sum,
+                100.0 * (1.0 - sum / (whole.1 * 1e3))
+            ));
+        }
         out
     }
 }
@@ -655,7 +931,8 @@ pub struct Args {
     /// Output format.
     #[arg(long, value_enum, default_value_t = BenchFormat::Table)]
     pub format: BenchFormat,
-    /// Also time every convolution alone and print a per-layer table.
+    /// Also time every convolution and every other kind of operation of the encoder alone
+    /// and print a per-layer and a per-operation table.
     #[arg(long)]
     pub layers: bool,
     /// Skip onnxruntime (timed by default when the training venv,

@@ -8,7 +8,7 @@ use crate::{Error, Result};
 /// `[sin(2^j x) j<Q, cos(2^j x) j<Q, sin(2^j y) j<Q, cos(2^j y) j<Q]`, no π factor; `2^j x`
 /// is the exact `f32` product, as in the PyTorch code. `out.len()` must be a multiple of
 /// 4 and `Q <= 64`.
-pub(crate) fn coord_features(p: Point, out: &mut [f32]) -> Result<()> {
+pub fn coord_features(p: Point, out: &mut [f32]) -> Result<()> {
     let q = out.len() / 4;
     if !out.len().is_multiple_of(4) || q > 64 {
         return Err(Error::LengthMismatch {

@@ -15,7 +15,9 @@
 //! - Streaming: [`Stream`] takes the frames of a `causal`-guidance model one at a time,
 //!   caching per-frame CNN features and per-layer keys and values; each frame costs one
 //!   CNN pass plus `O(T)` attention and gives exactly (bit for bit) the `z_ctx` of a full
-//!   recompute, because [`Model::encode`] runs the same per-frame code. Its counters are
+//!   recompute: [`Model::encode`] runs the same operations on every token in the same
+//!   order, only its Linears on all tokens at once (each weight block read once for all
+//!   of them, [`nn::Linear::forward_many`]). Its counters are
 //!   a [`StreamState`], which borrows nothing (the model and the memory come with each
 //!   call), for a holder that keeps the model's bytes and the memory itself.
 //! - Reopening: [`Model::layout`] records where the validated tensors lie; a
@@ -46,6 +48,7 @@
 mod arch;
 mod coords;
 pub(crate) mod json;
+mod parts;
 mod regions;
 pub(crate) mod safetensors;
 mod stream;
@@ -54,7 +57,9 @@ pub use arch::{
     Architecture, Dims, MAX_CONVS, MAX_DIM, MAX_FREQS, MAX_HIDDEN, MAX_LAYERS, MAX_RANK,
     MAX_TENSORS, Shape, TensorSpec,
 };
+pub use coords::coord_features;
 pub use json::{Cursor as JsonCursor, MAX_DEPTH as MAX_JSON_DEPTH};
+pub use parts::{EncoderLinear, EncoderNorm};
 pub use stream::{Stream, StreamState};
 
 pub use crate::name::{NAME_CAP, Name};
@@ -553,7 +558,17 @@ impl<'a> Model<'a> {
     /// frames), [`step`](Self::step) and [`frame_features`](Self::frame_features) need
     /// (saturates at `usize::MAX` for impossible sizes).
     pub fn scratch_len(&self, max_t: usize) -> usize {
-        self.stream_len(max_t).max(self.step_regions().total())
+        self.encode_len(max_t).max(self.step_regions().total())
+    }
+
+    /// What [`encode`](Self::encode) of up to `max_t` frames needs: a stream's memory
+    /// whose per-frame work region is at least the batch's
+    /// ([`batch_regions`](Self::batch_regions)).
+    fn encode_len(&self, max_t: usize) -> usize {
+        let n = stream::slots(max_t, self.obs_stride);
+        let stream = self.stream_regions(max_t);
+        let work = stream.len(4).max(self.batch_regions(n, n).total());
+        stream.start(4).saturating_add(work)
     }
 
     /// The `f32` count of the scratch buffer that [`step`](Self::step) alone needs: no
@@ -597,6 +612,26 @@ impl<'a> Model<'a> {
             .total()
             .max(self.attn_regions(slots).total());
         Regions::new([self.arch.d_model, union])
+    }
+
+    /// The work of a whole observation's `n` tokens in a stream of `slots` slots
+    /// (`StreamState::push_all`): hidden rows `[n, D]`, embedding inputs
+    /// `[n, F + Oc]`, the coordinate encoder's work, q k v `[n, 3D]`, attention outputs
+    /// `[n, D]`, layer outputs `[n, D]`, feed-forward hidden `[n, d_ff]`, and one
+    /// attention score per slot.
+    pub(crate) fn batch_regions(&self, n: usize, slots: usize) -> Regions<8> {
+        let a = &self.arch;
+        let rows = |w: usize| n.saturating_mul(w);
+        Regions::new([
+            rows(a.d_model),
+            rows(a.cnn_feat + a.coord_out),
+            self.coord_regions().total(),
+            rows(3 * a.d_model),
+            rows(a.d_model),
+            rows(a.d_model),
+            rows(a.d_ff),
+            slots,
+        ])
     }
 
     /// The frame embedding: its input `[F + Oc]` and the coordinate encoder's work.
@@ -834,11 +869,7 @@ impl<'a> Model<'a> {
             });
         }
         let mut s = Stream::open(self, t, scratch)?;
-        for (k, (image, &c)) in images.chunks_exact(fl).zip(coords).enumerate() {
-            if kept_frame(k, t, self.obs_stride) {
-                s.push_at(k, image, c)?;
-            }
-        }
+        s.push_all(images, coords)?;
         let z = s.z_ctx().ok_or(Error::TooFew {
             what: "observed frames",
             needed: 1,

@@ -22,6 +22,11 @@ impl<const N: usize> Regions<N> {
         self.lens.iter().fold(0usize, |n, &l| n.saturating_add(l))
     }
 
+    /// The length of region `i`.
+    pub(crate) fn len(&self, i: usize) -> usize {
+        self.lens[i]
+    }
+
     /// The offset of region `i` from the start of the buffer.
     pub(crate) fn start(&self, i: usize) -> usize {
         self.lens[..i]

@@ -1,6 +1,7 @@
 //! Frame-by-frame encoding with cached CNN features and attention keys/values.
 
 use super::arch::slot;
+use super::regions::Regions;
 use super::{Model, check_finite, check_point};
 use crate::geometry::Point;
 use crate::nn;
@@ -27,8 +28,10 @@ use crate::{Error, Result};
 /// does not enter the cache: the next frame replaces it. So after every push,
 /// [`z_ctx`](Self::z_ctx) is the `z_ctx` of the observation that ends at that frame.
 ///
-/// A full [`Model::encode`] runs this same code on the frames that
-/// [`super::kept_frame`] selects, so the streamed `z_ctx` equals it bit for bit.
+/// A full [`Model::encode`] pushes the frames that [`super::kept_frame`] selects all at
+/// once (`push_all`: the same operations in the same order on each
+/// token, the Linears on all tokens together), so the streamed `z_ctx` equals it bit for
+/// bit.
 ///
 /// ```no_run
 /// use sutureformer_core::geometry::Point;
@@ -75,6 +78,8 @@ pub(crate) fn slots(capacity: usize, stride: usize) -> usize {
 mod region {
     pub const FEATS: usize = 1;
     pub const OUTS: usize = 2;
+    pub const PACKED: usize = 3;
+    pub const WORK: usize = 4;
 }
 
 /// The error of a model that does not fit a stream state's memory.
@@ -220,6 +225,170 @@ impl StreamState {
         self.push_at(model, memory, self.len, image, coord)
     }
 
+    /// Whether `m` has the shape this state's memory was laid out for.
+    fn check_model(&self, m: &Model<'_>) -> Result<()> {
+        let a = &m.arch;
+        let same = m.crop == self.crop
+            && m.obs_stride == self.stride
+            && (a.d_model, a.cnn_feat) == (self.d_model, self.feat_len)
+            && m.stream_len(self.capacity) == self.memory_len;
+        if same { Ok(()) } else { Err(OTHER_MODEL) }
+    }
+
+    /// Pushes into this empty state every frame of the observation `images` (`[T, 4 S²]`)
+    /// at `coords` (`[T]`) that [`super::kept_frame`] keeps — the state and the bits of
+    /// [`push_at`](Self::push_at) of each kept frame in turn — but runs each Transformer
+    /// layer on all of them at once: every Linear walks its weights once for all tokens
+    /// ([`nn::Linear::forward_many`]) instead of once per token. Each token's sums are
+    /// the same in the same order, and token `j` attends to the keys and values of tokens
+    /// `0..=j` as a push would, so the outputs are the same bits. `memory` holds the
+    /// stream's memory followed by the batch's work ([`Model::scratch_len`]`(T)`).
+    pub(crate) fn push_all(
+        &mut self,
+        m: &Model<'_>,
+        memory: &mut [f32],
+        images: &[f32],
+        coords: &[Point],
+    ) -> Result<()> {
+        self.check_model(m)?;
+        if self.len != 0 {
+            return Err(Error::Unsupported {
+                what: "pushing a whole observation into a stream that holds frames",
+            });
+        }
+        let t = coords.len();
+        if t > self.capacity {
+            return Err(Error::CapacityExceeded {
+                what: "stream frames",
+                capacity: self.capacity,
+                requested: t,
+            });
+        }
+        let fl = m.frame_len();
+        if images.len() != t.saturating_mul(fl) {
+            return Err(Error::LengthMismatch {
+                what: "images vs T * 4 S²",
+                expected: t.saturating_mul(fl),
+                found: images.len(),
+            });
+        }
+        let a = &m.arch;
+        let (d, f, stride) = (a.d_model, a.cnn_feat, m.obs_stride());
+        let slots = slots(self.capacity, stride);
+        let stream = m.stream_regions(self.capacity);
+        let available = memory.len();
+        let (head, work) = memory
+            .split_at_mut_checked(stream.start(region::WORK))
+            .ok_or(Error::BufferTooSmall {
+                what: "stream memory",
+                needed: stream.total(),
+                available,
+            })?;
+        let [kv, feats, outs, packed] = Regions::new([
+            stream.len(0),
+            stream.len(region::FEATS),
+            stream.len(region::OUTS),
+            stream.len(region::PACKED),
+        ])
+        .split(head, "stream memory")?;
+        let kept = || {
+            images
+                .chunks_exact(fl)
+                .zip(coords)
+                .enumerate()
+                .filter(|&(k, _)| super::kept_frame(k, t, stride))
+        };
+        // The CNN of every kept frame, into the feature cache.
+        let mut n = 0;
+        for (_, (image, &c)) in kept() {
+            check_finite("frame", image)?;
+            check_point("coordinate", c)?;
+            let feat = feats
+                .get_mut(n * f..(n + 1) * f)
+                .ok_or(Error::CapacityExceeded {
+                    what: "stream cache slots",
+                    capacity: slots,
+                    requested: n + 1,
+                })?;
+            m.cnn(image, packed, work, feat)?;
+            n += 1;
+        }
+        let [h, cat, cw, qkv, o, tmp, ff, scores] =
+            m.batch_regions(n, slots).split(work, "encode work")?;
+        // The embeddings: [feature | coordinate encoding] -> obs_proj, plus the position
+        // row of each token's frame index.
+        let w_cat = f + a.coord_out;
+        for (j, (_, (_, &c))) in kept().enumerate() {
+            let cat_j = &mut cat[j * w_cat..][..w_cat];
+            cat_j[..f].copy_from_slice(&feats[j * f..][..f]);
+            m.coord(
+                m.arch.after_convs() + slot::COORD_OBS,
+                c,
+                cw,
+                &mut cat_j[f..],
+            )?;
+        }
+        let after = a.after_convs();
+        m.linear(after + slot::OBS_PROJ, w_cat, d)?
+            .forward_many(n, cat, h)?;
+        for ((k, _), h_j) in kept().zip(h.chunks_exact_mut(d)) {
+            let pos = m.tensors[after + slot::POS_TABLE].slice(k * d, d).ok_or(
+                Error::CapacityExceeded {
+                    what: "observed frames (position table rows)",
+                    capacity: a.max_len,
+                    requested: k + 1,
+                },
+            )?;
+            for (x, p) in h_j.iter_mut().zip(pos.iter()) {
+                *x += p;
+            }
+        }
+        for l in 0..a.n_layers {
+            let base = a.layer_slot(l);
+            m.linear(base + slot::IN_PROJ, d, 3 * d)?
+                .forward_many(n, h, qkv)?;
+            let kvl = &mut kv[l * slots * 2 * d..][..slots * 2 * d];
+            for (j, qkv_j) in qkv.chunks_exact(3 * d).enumerate() {
+                kvl[j * 2 * d..][..2 * d].copy_from_slice(&qkv_j[d..]);
+            }
+            for (j, (qkv_j, o_j)) in qkv
+                .chunks_exact(3 * d)
+                .zip(o.chunks_exact_mut(d))
+                .enumerate()
+            {
+                let visible = &kvl[..(j + 1) * 2 * d];
+                nn::attend(&qkv_j[..d], visible, a.n_heads, &mut scores[..j + 1], o_j)?;
+            }
+            m.linear(base + slot::OUT_PROJ, d, d)?
+                .forward_many(n, o, tmp)?;
+            for (x, y) in h.iter_mut().zip(tmp.iter()) {
+                *x += y;
+            }
+            for h_j in h.chunks_exact_mut(d) {
+                m.norm(base + slot::NORM1, h_j)?;
+            }
+            m.linear(base + slot::FF0, d, a.d_ff)?
+                .forward_many(n, h, ff)?;
+            nn::gelu(ff);
+            m.linear(base + slot::FF1, a.d_ff, d)?
+                .forward_many(n, ff, tmp)?;
+            for (x, y) in h.iter_mut().zip(tmp.iter()) {
+                *x += y;
+            }
+            for h_j in h.chunks_exact_mut(d) {
+                m.norm(base + slot::NORM2, h_j)?;
+            }
+        }
+        for (out, h_j) in outs.chunks_exact_mut(d).zip(h.chunks_exact(d)) {
+            out.copy_from_slice(h_j);
+            m.norm(a.after_layers() + slot::FINAL_NORM, out)?;
+        }
+        self.len = t;
+        self.pending = t > 0 && !(t - 1).is_multiple_of(stride);
+        self.cached = n - usize::from(self.pending);
+        Ok(())
+    }
+
     /// Appends frame `t` (at least [`len`](Self::len)); frames skipped on the way must lie
     /// off the stride (a full encode skips them; they would not enter the cache).
     pub(crate) fn push_at(
@@ -230,14 +399,8 @@ impl StreamState {
         image: &[f32],
         coord: Point,
     ) -> Result<()> {
+        self.check_model(m)?;
         let a = &m.arch;
-        let same = m.crop == self.crop
-            && m.obs_stride == self.stride
-            && (a.d_model, a.cnn_feat) == (self.d_model, self.feat_len)
-            && m.stream_len(self.capacity) == self.memory_len;
-        if !same {
-            return Err(OTHER_MODEL);
-        }
         let stride = m.obs_stride();
         if t >= self.capacity {
             return Err(Error::CapacityExceeded {
@@ -422,9 +585,10 @@ impl<'m, 'a, 's> Stream<'m, 'a, 's> {
         self.state.push(self.model, self.memory, image, coord)
     }
 
-    /// Appends frame `t` ([`StreamState::push_at`]).
-    pub(crate) fn push_at(&mut self, t: usize, image: &[f32], coord: Point) -> Result<()> {
-        self.state.push_at(self.model, self.memory, t, image, coord)
+    /// Pushes every kept frame of a whole observation into this empty stream
+    /// ([`StreamState::push_all`]).
+    pub(crate) fn push_all(&mut self, images: &[f32], coords: &[Point]) -> Result<()> {
+        self.state.push_all(self.model, self.memory, images, coords)
     }
 }
 
