@@ -1755,12 +1755,8 @@ impl<'a> Conv3x3<'a> {
         taps: &[usize; 9],
         stage: &mut [f32],
     ) {
-        let vectors = positions.div_ceil(L);
-        let n = vectors.div_ceil(V);
-        let (base, extra) = (vectors / n, vectors % n);
         let mut q = 0;
-        for t in 0..n {
-            let v = base + usize::from(t < extra);
+        for v in balanced_tiles(positions.div_ceil(L), V) {
             let at = (o0, q0 + q, q);
             match v {
                 1 => self.tile::<L, N, 1>(at, packed, planes, g, taps, stage),
@@ -1788,14 +1784,10 @@ impl<'a> Conv3x3<'a> {
         taps: &[usize; 9],
         stage: &mut [f32],
     ) {
-        let vectors = positions.div_ceil(8);
         // Two vectors a tile at most: three (12 sums, 3 inputs, a weight and a product)
         // spill from the 16 registers, 10-25 % slower (`bench --layers`).
-        let n = vectors.div_ceil(2);
-        let (base, extra) = (vectors / n, vectors % n);
         let mut q = 0;
-        for t in 0..n {
-            let v = base + usize::from(t < extra);
+        for v in balanced_tiles(positions.div_ceil(8), 2) {
             let at = (o0, q0 + q, q);
             if v == 1 {
                 self.tile_avx2::<1>(at, packed, planes, g, taps, stage);
@@ -2030,6 +2022,18 @@ unsafe fn channel_tile_avx512(
             _mm512_storeu_ps(s.as_mut_ptr(), *a);
         }
     }
+}
+
+/// The vector counts of the fewest tiles of at most `most` vectors that cover `vectors`,
+/// balanced (5 at `most = 4`: 3 and 2, not 4 and 1); none for no vectors.
+#[cfg_attr(target_arch = "arm", allow(dead_code))]
+fn balanced_tiles(vectors: usize, most: usize) -> impl Iterator<Item = usize> {
+    let n = vectors.div_ceil(most.max(1));
+    let (base, extra) = (
+        vectors.checked_div(n).unwrap_or(0),
+        vectors.checked_rem(n).unwrap_or(0),
+    );
+    (0..n).map(move |t| base + usize::from(t < extra))
 }
 
 /// Splits the pairs of `src` (`2 n` values) into `even[j] = src[2 j]` and `odd[j] =
@@ -3212,6 +3216,22 @@ mod tests {
             }
             // Nothing past the n values is written.
             assert_eq!((even[n], odd[n]), (-1.0, -1.0));
+        }
+    }
+
+    #[test]
+    fn tiles_are_balanced_and_cover_every_vector() {
+        assert_eq!(balanced_tiles(5, 4).collect::<Vec<_>>(), [3, 2]);
+        assert_eq!(balanced_tiles(8, 4).collect::<Vec<_>>(), [4, 4]);
+        assert_eq!(balanced_tiles(3, 2).collect::<Vec<_>>(), [2, 1]);
+        assert_eq!(balanced_tiles(0, 2).count(), 0);
+        for most in 1..5 {
+            for v in 0..40 {
+                let t: Vec<usize> = balanced_tiles(v, most).collect();
+                assert_eq!(t.iter().sum::<usize>(), v);
+                assert!(t.iter().all(|&x| x >= 1 && x <= most));
+                assert!(t.iter().max().unwrap_or(&0) - t.iter().min().unwrap_or(&0) <= 1);
+            }
         }
     }
 

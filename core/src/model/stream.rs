@@ -264,14 +264,9 @@ impl StreamState {
                 requested: t,
             });
         }
+        // `images.len() == T · frame_len` is checked by `Model::encode`, the only caller;
+        // other lengths give wrong frames, never a panic (`chunks_exact`).
         let fl = m.frame_len();
-        if images.len() != t.saturating_mul(fl) {
-            return Err(Error::LengthMismatch {
-                what: "images vs T * 4 S²",
-                expected: t.saturating_mul(fl),
-                found: images.len(),
-            });
-        }
         let a = &m.arch;
         let (d, f, stride) = (a.d_model, a.cnn_feat, m.obs_stride());
         let slots = slots(self.capacity, stride);
