@@ -719,16 +719,41 @@ impl<'a> Conv3x3<'a> {
         }
     }
 
-    /// Writes the weights in the layout this build's kernel reads; `packed` holds at least
-    /// [`packed_len`](Self::packed_len) values, and is meant only for
-    /// [`forward_packed`](Self::forward_packed) of the same build. Everywhere but the
-    /// Cortex-M (`target_arch = "arm"`) output channels are innermost, `packed[(ci · 9 +
-    /// k) · c_out + o] = w[o, ci, k]`, so that a tile of output channels reads each tap's
-    /// weights as one contiguous run; on the Cortex-M, [`pack_blocks`](Self::pack_blocks).
+    /// Writes the weights in the layout this build's kernel reads on this CPU; `packed`
+    /// holds at least [`packed_len`](Self::packed_len) values, and is meant only for
+    /// [`forward_packed`](Self::forward_packed) of the same build on the same machine.
+    /// Output channels are innermost, `packed[(ci · 9 + k) · c_out + o] = w[o, ci, k]`,
+    /// so that a tile of output channels reads each tap's weights as one contiguous run,
+    /// except on the Cortex-M and for the AVX2 row tiles ([`packs_blocks`]
+    /// (Self::packs_blocks)), which read [`pack_blocks`](Self::pack_blocks)' layout.
     pub fn pack(&self, packed: &mut [f32]) -> Result<()> {
-        if cfg!(target_arch = "arm") {
+        if self.packs_blocks() {
             return self.pack_blocks(packed);
         }
+        self.pack_channels_inner(packed)
+    }
+
+    /// Whether [`pack`](Self::pack) writes [`pack_blocks`](Self::pack_blocks)' layout:
+    /// on the Cortex-M, and where `forward_packed` runs the AVX2 row tiles (x86-64 with
+    /// AVX2 but not AVX-512F, output channels in fours), whose tiles then read one
+    /// contiguous run of `36 c_in` weights instead of `9 c_in` cache lines each (the
+    /// kf6 teacher's 64-channel layers held a block's weights in L1 only this way).
+    fn packs_blocks(&self) -> bool {
+        #[cfg(all(feature = "std", target_arch = "x86_64"))]
+        {
+            self.c_out.is_multiple_of(4)
+                && std::is_x86_feature_detected!("avx2")
+                && !std::is_x86_feature_detected!("avx512f")
+        }
+        #[cfg(not(all(feature = "std", target_arch = "x86_64")))]
+        {
+            cfg!(target_arch = "arm")
+        }
+    }
+
+    /// [`pack`](Self::pack)'s layout with output channels innermost, `packed[(ci · 9 + k)
+    /// · c_out + o] = w[o, ci, k]`, for the position tiles and the AVX-512 kernels.
+    fn pack_channels_inner(&self, packed: &mut [f32]) -> Result<()> {
         check_room(
             "packed convolution weights",
             self.packed_len(),
@@ -1349,8 +1374,8 @@ impl<'a> Conv3x3<'a> {
         Ok(())
     }
 
-    /// [`forward`](Self::forward) compiled for AVX2: tiles of 4 channels × up to 2 vectors
-    /// of 8.
+    /// [`forward`](Self::forward) compiled for AVX2: row tiles where the output channels
+    /// come in fours ([`forward_rows_avx2`](Self::forward_rows_avx2)), else position tiles.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments)]
@@ -1364,7 +1389,125 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
+        if self.c_out.is_multiple_of(4) {
+            return self.forward_rows_avx2(packed, input, height, width, relu, work, out);
+        }
+        self.forward_with_avx2(packed, input, height, width, relu, work, out)
+    }
+
+    /// [`forward_with`](Self::forward_with) compiled for AVX2: position tiles of 4
+    /// channels × up to 2 vectors of 8 ([`tile_avx2`](Self::tile_avx2)).
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn forward_with_avx2(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
         self.forward_with::<8, 2, true>(packed, input, height, width, relu, work, out)
+    }
+
+    /// [`forward`](Self::forward) on AVX2 for `c_out` a multiple of 4, on weights packed
+    /// by [`pack_blocks`](Self::pack_blocks): row tiles of 4
+    /// output channels × 2 vectors of 8 output columns ([`row_tile_avx2`]), the vectors
+    /// taken in order along the output rows (a tile of a row of 8 columns covers two
+    /// rows), on the input's padded rows ([`ConvGrid::fill_rows_avx2`]). Where the position tiles
+    /// of [`forward_with`](Self::forward_with) run over a grid of `cols >= wo` columns
+    /// and stage their sums for a copy, these store each vector's outputs (ReLU in
+    /// registers) straight into the output, and every tap of a kernel row is a fixed
+    /// offset from one row pointer, so the loop's addresses fit the 16 general
+    /// registers (the position tile's 9 tap offsets spilled). Same sums, same order, same
+    /// bits.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn forward_rows_avx2(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
+        if ho * wo == 0 {
+            return Ok(());
+        }
+        let packed = &packed[..self.packed_len()];
+        let g = ConvGrid::new(self.stride, height, width);
+        let planes = &mut work[..self.c_in * g.phases_len() + MAX_CONV_TILE];
+        g.fill_rows_avx2(input, self.c_in, height, width, planes);
+        let s = g.stride;
+        let per_row = wo.div_ceil(8);
+        let vectors = ho * per_row;
+        // The vector `t` of the output's row-major run of vectors: its first value in a
+        // channel's phase rows and in an output plane, and its columns.
+        let vector = |t: usize| {
+            let (r, c) = (t / per_row, t % per_row * 8);
+            RowVector {
+                grid: r * s * s * g.cols + c,
+                out: r * wo + c,
+                lanes: (wo - c).min(8),
+            }
+        };
+        // The farthest read: the last vector's tap (2, 2 mod s) plus a vector, in the last
+        // channel; within the planes and their zeroed slack.
+        let reach = vector(vectors - 1).grid + 2 * s * g.cols + if s == 1 { 2 } else { g.cols } + 8;
+        check_room(
+            "convolution work (row tiles' reads)",
+            self.c_in.saturating_sub(1) * g.phases_len() + reach,
+            planes.len(),
+        )?;
+        let st = RowsAvx2 {
+            channel: g.phases_len(),
+            cols: g.cols,
+            c_in: self.c_in,
+            plane_out: ho * wo,
+            relu,
+        };
+        let (x, w, y) = (planes.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
+        for o0 in (0..self.c_out).step_by(4) {
+            let bias = [
+                self.bias.at(o0),
+                self.bias.at(o0 + 1),
+                self.bias.at(o0 + 2),
+                self.bias.at(o0 + 3),
+            ];
+            let mut t = 0;
+            while t < vectors {
+                // SAFETY: AVX2 is enabled (this function's target feature). A tile reads
+                // input channels < c_in at its vectors' grid offsets plus taps within
+                // `reach` of the planes (checked above), the weights of channels o0 ..
+                // o0 + 4 <= c_out (4 divides c_out) of every tap of the checked `packed`,
+                // and writes channels o0 .. o0 + 4 at its vectors' `lanes` outputs, which
+                // lie in output rows < ho and columns < wo of the checked output.
+                unsafe {
+                    if t + 1 < vectors {
+                        let v = [vector(t), vector(t + 1)];
+                        match s {
+                            1 => row_tile_avx2::<1, 2>(&bias, x, w, st, o0, &v, y),
+                            _ => row_tile_avx2::<2, 2>(&bias, x, w, st, o0, &v, y),
+                        }
+                    } else {
+                        let v = [vector(t)];
+                        match s {
+                            1 => row_tile_avx2::<1, 1>(&bias, x, w, st, o0, &v, y),
+                            _ => row_tile_avx2::<2, 1>(&bias, x, w, st, o0, &v, y),
+                        }
+                    }
+                }
+                t += 2;
+            }
+        }
+        Ok(())
     }
 
     /// The convolution with tiles of 4 output channels (then 1 for the rest) × up to `V`
@@ -2342,6 +2485,122 @@ unsafe fn row_tile_avx512<const S: usize, const N: usize, const V: usize>(
     }
 }
 
+/// The sizes [`row_tile_avx2`] reads and writes with, the same for every tile of a layer.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[derive(Debug, Clone, Copy)]
+struct RowsAvx2 {
+    /// Values of one input channel's phase rows ([`ConvGrid::phases_len`]).
+    channel: usize,
+    /// Columns of a phase row ([`ConvGrid`]'s `cols`).
+    cols: usize,
+    /// Input channels.
+    c_in: usize,
+    /// Values of an output plane.
+    plane_out: usize,
+    /// Whether the outputs go through ReLU.
+    relu: bool,
+}
+
+/// One vector of a [`row_tile_avx2`]: up to 8 consecutive output columns of one row.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[derive(Debug, Clone, Copy)]
+struct RowVector {
+    /// Offset of its first tap `(0, 0)` in a channel's phase rows.
+    grid: usize,
+    /// Offset of its first output in an output plane.
+    out: usize,
+    /// Output columns it holds (1 to 8; the lanes after them are computed and dropped).
+    lanes: usize,
+}
+
+/// One tile of [`Conv3x3::forward_rows_avx2`]: output channels `o0 .. o0 + 4` at the `V`
+/// vectors `vecs` of a stride-`S` (1 or 2) convolution, from padded rows `x`
+/// ([`ConvGrid::fill_rows_avx2`]) and the weights `w` packed in blocks of 4 channels
+/// ([`Conv3x3::pack_blocks`]: the block from `o0 · c_in · 9`, `[ci][k][n]`) with the
+/// channels' biases, into the CHW output `y`. Tap `(kr, kc)` of a vector is
+/// `kr · S · cols` after its first at stride 1 plus `kc`, at stride 2 plus `0`, `cols`
+/// (the odd phase) or `1`. Its 8 sums a channel and vector stay in registers (4 × 2 ×
+/// 8, two inputs and a weight: 11 of the 16) over every input channel and tap, added in
+/// the definition's order with separate multiplies and adds.
+///
+/// # Safety
+/// AVX2 must be available; `x` holds `c_in` channels of `st.channel` values whose reads
+/// (every vector's `grid` plus a tap offset plus 8) stay inside it, `w` the weights of
+/// `c_out >= o0 + 4` channels packed in blocks, and `y` `c_out · plane_out` values with every
+/// vector's `out + lanes <= plane_out`.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[target_feature(enable = "avx2")]
+unsafe fn row_tile_avx2<const S: usize, const V: usize>(
+    bias: &[f32; 4],
+    x: *const f32,
+    w: *const f32,
+    st: RowsAvx2,
+    o0: usize,
+    vecs: &[RowVector; V],
+    y: *mut f32,
+) {
+    use core::arch::x86_64::{
+        __m256, _mm256_add_ps, _mm256_broadcast_ss, _mm256_cmpgt_epi32, _mm256_loadu_ps,
+        _mm256_maskstore_ps, _mm256_max_ps, _mm256_mul_ps, _mm256_set1_epi32, _mm256_set1_ps,
+        _mm256_setr_epi32, _mm256_setzero_ps, _mm256_storeu_ps,
+    };
+    // SAFETY: the caller guarantees the feature and the bounds (this function's contract).
+    unsafe {
+        let zero = _mm256_setzero_ps();
+        let mut acc = [[zero; V]; 4];
+        for (a, &b) in acc.iter_mut().zip(bias) {
+            *a = [_mm256_set1_ps(b); V];
+        }
+        let row = S * st.cols;
+        // The offset of tap kc within a kernel row.
+        let col = |kc: usize| {
+            if S == 1 {
+                kc
+            } else {
+                kc % 2 * st.cols + kc / 2
+            }
+        };
+        let mut xc: [*const f32; V] = core::array::from_fn(|v| x.add(vecs[v].grid));
+        // The block of channels o0 .. o0 + 4: `[ci][k][n]` from o0 · c_in · 9.
+        let mut wc = w.add(o0 * st.c_in * 9);
+        for _ in 0..st.c_in {
+            for kr in 0..3 {
+                for kc in 0..3 {
+                    let mut xs: [__m256; V] = [zero; V];
+                    for (xv, p) in xs.iter_mut().zip(&xc) {
+                        *xv = _mm256_loadu_ps(p.add(kr * row + col(kc)));
+                    }
+                    for (n, a) in acc.iter_mut().enumerate() {
+                        let wn = _mm256_broadcast_ss(&*wc.add((3 * kr + kc) * 4 + n));
+                        for (av, &xv) in a.iter_mut().zip(&xs) {
+                            *av = _mm256_add_ps(*av, _mm256_mul_ps(wn, xv));
+                        }
+                    }
+                }
+            }
+            for p in xc.iter_mut() {
+                *p = p.add(st.channel);
+            }
+            wc = wc.add(36);
+        }
+        let lane = _mm256_setr_epi32(0, 1, 2, 3, 4, 5, 6, 7);
+        for (n, a) in acc.iter().enumerate() {
+            let plane = y.add((o0 + n) * st.plane_out);
+            for (&av, vec) in a.iter().zip(vecs) {
+                // ReLU as `v < 0 → +0` (`max(0, v)` returns v for -0 and NaN).
+                let out = if st.relu { _mm256_max_ps(zero, av) } else { av };
+                let dst = plane.add(vec.out);
+                if vec.lanes == 8 {
+                    _mm256_storeu_ps(dst, out);
+                } else {
+                    let mask = _mm256_cmpgt_epi32(_mm256_set1_epi32(vec.lanes as i32), lane);
+                    _mm256_maskstore_ps(dst, mask, out);
+                }
+            }
+        }
+    }
+}
+
 /// Values read past the last padded plane by [`Conv3x3::forward_rows_simd128`]'s tiles
 /// (their stride-2 loads of the last row's last columns), kept as zeros.
 #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
@@ -2647,6 +2906,93 @@ impl ConvGrid {
                             odd[pairs..].fill(0.0);
                         }
                     }
+                }
+            }
+        }
+    }
+}
+
+impl ConvGrid {
+    /// Writes `c_in` CHW input planes of `height × width` into `planes` as padded rows,
+    /// for [`Conv3x3::forward_rows_avx2`]: per input channel `stride · rows` padded rows
+    /// `y` of `stride · cols` values each, at stride 1 the zero-padded row (`cols =
+    /// width + 2`), at stride 2 its even padded columns then its odd ones (`cols` each),
+    /// so that `c_in · phases_len()` values hold the same phase rows as
+    /// [`fill`](Self::fill), row by row instead of phase by phase; then zeroes the tile
+    /// slack after them. Output row `r`'s taps of kernel row `kr` start `kr · stride ·
+    /// cols` after tap `(0, 0)` of its first column. Stride-2 rows are split 8 pairs at
+    /// a time in AVX2 registers (the student's convolutions spent ~30 % of their time in
+    /// the scalar fill).
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx2")]
+    fn fill_rows_avx2(
+        &self,
+        input: &[f32],
+        c_in: usize,
+        height: usize,
+        width: usize,
+        planes: &mut [f32],
+    ) {
+        use core::arch::x86_64::{
+            _mm256_castpd_ps, _mm256_castps_pd, _mm256_loadu_ps, _mm256_permute4x64_pd,
+            _mm256_shuffle_ps, _mm256_storeu_ps,
+        };
+        let (s, cols) = (self.stride, self.cols);
+        let channel = self.phases_len();
+        let (planes, slack) = planes.split_at_mut(c_in * channel);
+        slack.fill(0.0);
+        let planes = planes.chunks_exact_mut(channel.max(1));
+        for (phases, src_plane) in planes.zip(input.chunks_exact((height * width).max(1))) {
+            for (y, row) in phases.chunks_exact_mut((s * cols).max(1)).enumerate() {
+                // Padded row y is input row y - 1 when 1 <= y <= height.
+                if y == 0 || y > height {
+                    row.fill(0.0);
+                    continue;
+                }
+                let src = &src_plane[(y - 1) * width..][..width];
+                if s == 1 {
+                    row[0] = 0.0;
+                    row[1..=width].copy_from_slice(src);
+                    row[width + 1..].fill(0.0);
+                    continue;
+                }
+                // Padded column x + 1 of input column x: even[j + 1] = src[2j + 1],
+                // odd[j] = src[2j].
+                let (even, odd) = row.split_at_mut(cols);
+                let pairs = width / 2;
+                let blocks = pairs / 8;
+                even[0] = 0.0;
+                for k in 0..blocks {
+                    // SAFETY: AVX2 is enabled (this function's target feature); the loads
+                    // read src[16k .. 16k + 16] within its 2 pairs values, the stores
+                    // write odd[8k .. 8k + 8] within odd[..pairs] and even[8k + 1 .. 8k +
+                    // 9] within even[1..=pairs] (cols >= pairs + 1).
+                    unsafe {
+                        let a = _mm256_loadu_ps(src.as_ptr().add(16 * k));
+                        let b = _mm256_loadu_ps(src.as_ptr().add(16 * k + 8));
+                        // [a0 a2 b0 b2 | a4 a6 b4 b6] → [a0 a2 a4 a6 b0 b2 b4 b6].
+                        let e = _mm256_castpd_ps(_mm256_permute4x64_pd::<0xD8>(_mm256_castps_pd(
+                            _mm256_shuffle_ps::<0x88>(a, b),
+                        )));
+                        let o = _mm256_castpd_ps(_mm256_permute4x64_pd::<0xD8>(_mm256_castps_pd(
+                            _mm256_shuffle_ps::<0xDD>(a, b),
+                        )));
+                        _mm256_storeu_ps(odd.as_mut_ptr().add(8 * k), e);
+                        _mm256_storeu_ps(even.as_mut_ptr().add(8 * k + 1), o);
+                    }
+                }
+                let done = 8 * blocks;
+                split_pairs(
+                    &src[2 * done..2 * pairs],
+                    &mut odd[done..pairs],
+                    &mut even[done + 1..=pairs],
+                );
+                even[pairs + 1..].fill(0.0);
+                if width % 2 == 1 {
+                    odd[pairs] = src[width - 1];
+                    odd[pairs + 1..].fill(0.0);
+                } else {
+                    odd[pairs..].fill(0.0);
                 }
             }
         }
@@ -3032,6 +3378,13 @@ mod tests {
             &mut [f32],
             &mut [f32],
         ) -> Result<()>;
+        // The layout of every path but the Cortex-M's and the AVX2 row tiles' (whatever
+        // `pack` writes on this CPU).
+        let pack_inner = |c: &Conv3x3<'_>| {
+            let mut p = vec![0.0; c.packed_len()];
+            c.pack_channels_inner(&mut p).unwrap();
+            p
+        };
         let mut paths: Vec<(&str, Path)> = vec![
             ("portable", |c, p, x, h, w, r, wk, y| {
                 c.forward_portable(p, x, h, w, r, wk, y)
@@ -3098,8 +3451,21 @@ mod tests {
         {
             if std::is_x86_feature_detected!("avx2") {
                 // SAFETY: the CPU supports AVX2, checked just above.
-                paths.push(("avx2", |c, p, x, h, w, r, wk, y| unsafe {
-                    c.forward_avx2(p, x, h, w, r, wk, y)
+                paths.push(("avx2", |c, _, x, h, w, r, wk, y| {
+                    // Row tiles (on blocks) where the channels come in fours.
+                    let mut p = vec![0.0; c.packed_len()];
+                    if c.c_out.is_multiple_of(4) {
+                        c.pack_blocks(&mut p).unwrap();
+                    } else {
+                        c.pack_channels_inner(&mut p).unwrap();
+                    }
+                    // SAFETY: the CPU supports AVX2, checked above.
+                    unsafe { c.forward_avx2(&p, x, h, w, r, wk, y) }
+                }));
+                // The position tiles on every shape (`forward_avx2` takes row tiles where
+                // the channels come in fours).
+                paths.push(("avx2 position tiles", |c, p, x, h, w, r, wk, y| unsafe {
+                    c.forward_with_avx2(p, x, h, w, r, wk, y)
                 }));
             }
             if std::is_x86_feature_detected!("avx512f") {
@@ -3180,8 +3546,7 @@ mod tests {
                 s,
             )
             .unwrap();
-            let mut packed = vec![0.0; conv.packed_len()];
-            conv.pack(&mut packed).unwrap();
+            let packed = pack_inner(&conv);
             let mut work = vec![0.0; conv.packed_work_len(h, w)];
             let (ho, wo) = (conv.out_size(h), conv.out_size(w));
             let want = conv_ref(&x, ci, h, w, &wt, &b, co, s);
