@@ -1390,9 +1390,109 @@ impl<'a> Conv3x3<'a> {
         out: &mut [f32],
     ) -> Result<()> {
         if self.c_out.is_multiple_of(4) {
+            if self.direct_avx2_fits(height, width) && self.c_out <= DIRECT_AVX2_CHANNELS {
+                return self.forward_direct_avx2(packed, input, height, width, relu, work, out);
+            }
             return self.forward_rows_avx2(packed, input, height, width, relu, work, out);
         }
         self.forward_with_avx2(packed, input, height, width, relu, work, out)
+    }
+
+    /// Whether [`forward_direct_avx2`](Self::forward_direct_avx2) takes a layer of
+    /// `height × width` inputs: stride 2, output channels in fours, an even width and
+    /// output rows of whole vectors (8 columns).
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    fn direct_avx2_fits(&self, height: usize, width: usize) -> bool {
+        self.stride == 2
+            && self.c_out.is_multiple_of(4)
+            && width.is_multiple_of(2)
+            && self.out_size(width).is_multiple_of(8)
+            && self.out_size(width) > 0
+            && height > 0
+    }
+
+    /// [`forward`](Self::forward) on AVX2 for stride-2 layers with few output channels,
+    /// on weights packed by [`pack_blocks`](Self::pack_blocks): row tiles of 4 channels ×
+    /// 2 vectors of 8 output columns ([`direct_tile_avx2`]) read straight from the
+    /// input, no padded copy. Where [`forward_rows_avx2`](Self::forward_rows_avx2)'s
+    /// copy (a read and a write of every input value) is shared by only one or two
+    /// blocks of channels, it costs more than the tiles' shuffles: per input row and
+    /// vector four loads and three in-lane shuffles give the three taps, in lanes of
+    /// columns `c, c + 1, c + 4, c + 5, c + 2, c + 3, c + 6, c + 7` (every tap the same
+    /// order, so each lane is one output's sum), put back in order once per tile at the
+    /// store. The padding's column −1 is a masked-off lane of the row's first load and the
+    /// rows above and below the input are zero vectors, so every output sums its bias,
+    /// input channels and taps in the definition's order, padding included: the same
+    /// bits as every other path.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn forward_direct_avx2(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
+        if !self.direct_avx2_fits(height, width) {
+            return Err(Error::OutOfRange {
+                what: "direct row tiles (stride 2, channels in fours, even width, 8-column rows)",
+                index: 0,
+                value: width as f64,
+            });
+        }
+        check_room(
+            "packed convolution weights",
+            self.packed_len(),
+            packed.len(),
+        )?;
+        let st = RowSteps {
+            plane: height * width,
+            height,
+            width,
+            c_in: self.c_in,
+            c_out: self.c_out,
+            plane_out: ho * wo,
+            wo,
+            relu,
+        };
+        let (x, w, y) = (input.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
+        for o0 in (0..self.c_out).step_by(4) {
+            let bias = [
+                self.bias.at(o0),
+                self.bias.at(o0 + 1),
+                self.bias.at(o0 + 2),
+                self.bias.at(o0 + 3),
+            ];
+            for r in 0..ho {
+                let mut c0 = 0;
+                while c0 < wo {
+                    let at = RowTile { o0, r, c0 };
+                    // SAFETY: AVX2 is enabled (this function's target feature). A tile
+                    // reads input channels < c_in, rows 2r - 1 .. 2r + 1 where inside the
+                    // input, and columns 2 c0 - 1 .. 2 (c0 + 8 V) + 8 of them, of which
+                    // column -1 is masked off and the one past the row (2 wo = width) too
+                    // on the last vector (`direct_tile_avx2`'s contract); the weights of
+                    // channels o0 .. o0 + 4 <= c_out of the checked `packed`; and writes
+                    // channels o0 .. o0 + 4, row r < ho, columns c0 .. c0 + 8 V <= wo of
+                    // the checked output.
+                    unsafe {
+                        if c0 + 16 <= wo {
+                            direct_tile_avx2::<2>(&bias, x, w, st, at, y);
+                            c0 += 16;
+                        } else {
+                            direct_tile_avx2::<1>(&bias, x, w, st, at, y);
+                            c0 += 8;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// [`forward_with`](Self::forward_with) compiled for AVX2: position tiles of 4
@@ -2485,6 +2585,108 @@ unsafe fn row_tile_avx512<const S: usize, const N: usize, const V: usize>(
     }
 }
 
+/// The most output channels of a layer [`Conv3x3::forward_direct_avx2`] takes (one or
+/// two blocks of 4): with more blocks sharing it, the padded copy of
+/// [`Conv3x3::forward_rows_avx2`] costs less than the direct tiles' shuffles.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+const DIRECT_AVX2_CHANNELS: usize = 8;
+
+/// One tile of [`Conv3x3::forward_direct_avx2`]: output channels `at.o0 .. at.o0 + 4` ×
+/// columns `at.c0 .. at.c0 + 8 V` of output row `at.r` of a stride-2 convolution, from
+/// the CHW input `x`, the weights `w` packed in blocks of 4 channels
+/// ([`Conv3x3::pack_blocks`]) and the channels' biases, into the CHW output `y`.
+///
+/// # Safety
+/// AVX2 must be available; `x` holds `c_in · height · width` values with `width = 2 wo`
+/// even, `w` the block-packed weights of `c_out >= at.o0 + 4` channels, and `y` `c_out ·
+/// plane_out` values with `at.c0 + 8 V <= wo` and `at.r < ho`.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[target_feature(enable = "avx2")]
+unsafe fn direct_tile_avx2<const V: usize>(
+    bias: &[f32; 4],
+    x: *const f32,
+    w: *const f32,
+    st: RowSteps,
+    at: RowTile,
+    y: *mut f32,
+) {
+    use core::arch::x86_64::{
+        _mm256_add_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd, _mm256_loadu_ps,
+        _mm256_maskload_ps, _mm256_max_ps, _mm256_mul_ps, _mm256_permute4x64_pd, _mm256_set1_ps,
+        _mm256_setr_epi32, _mm256_setzero_ps, _mm256_shuffle_ps, _mm256_storeu_ps,
+    };
+    // SAFETY: the caller guarantees the feature and the bounds (this function's
+    // contract); masked-off lanes are not read.
+    unsafe {
+        let zero = _mm256_setzero_ps();
+        let mut acc = [[zero; V]; 4];
+        for (a, &b) in acc.iter_mut().zip(bias) {
+            *a = [_mm256_set1_ps(b); V];
+        }
+        // The row's first vector reads column -1 (padding): lane 0 off. The last vector
+        // of the row reads one value past it (unused lane 7 of its tap-2 load): off.
+        let first = at.c0 == 0;
+        let last = at.c0 + 8 * V == st.wo;
+        let wc0 = w.add(at.o0 * st.c_in * 9);
+        for ci in 0..st.c_in {
+            let xc = x.add(ci * st.plane);
+            let wc = wc0.add(ci * 36);
+            for kr in 0..3 {
+                let row = (2 * at.r + kr) as isize - 1;
+                let mut taps = [[zero; 3]; V];
+                if row >= 0 && (row as usize) < st.height {
+                    let xr = xc.add(row as usize * st.width);
+                    for (v, t) in taps.iter_mut().enumerate() {
+                        // Columns 2c - 1 .. 2c + 15 and 2c + 1 .. 2c + 17 of output column c.
+                        let p = xr.wrapping_add(2 * (at.c0 + 8 * v)).wrapping_sub(1);
+                        let a = if first && v == 0 {
+                            _mm256_maskload_ps(p, _mm256_setr_epi32(0, -1, -1, -1, -1, -1, -1, -1))
+                        } else {
+                            _mm256_loadu_ps(p)
+                        };
+                        let b = _mm256_loadu_ps(p.add(8));
+                        let a2 = _mm256_loadu_ps(p.add(2));
+                        let b2 = if last && v + 1 == V {
+                            _mm256_maskload_ps(
+                                p.add(10),
+                                _mm256_setr_epi32(-1, -1, -1, -1, -1, -1, -1, 0),
+                            )
+                        } else {
+                            _mm256_loadu_ps(p.add(10))
+                        };
+                        *t = [
+                            _mm256_shuffle_ps::<0x88>(a, b),
+                            _mm256_shuffle_ps::<0xDD>(a, b),
+                            _mm256_shuffle_ps::<0x88>(a2, b2),
+                        ];
+                    }
+                }
+                for kc in 0..3 {
+                    for (n, a) in acc.iter_mut().enumerate() {
+                        let wn = _mm256_broadcast_ss(&*wc.add((3 * kr + kc) * 4 + n));
+                        for (av, t) in a.iter_mut().zip(&taps) {
+                            *av = _mm256_add_ps(*av, _mm256_mul_ps(wn, t[kc]));
+                        }
+                    }
+                }
+            }
+        }
+        for (n, a) in acc.iter().enumerate() {
+            let dst = y.add((at.o0 + n) * st.plane_out + at.r * st.wo + at.c0);
+            for (v, &av) in a.iter().enumerate() {
+                // Lanes c, c+1, c+4, c+5, c+2, c+3, c+6, c+7 back in order.
+                let ordered = _mm256_castpd_ps(_mm256_permute4x64_pd::<0xD8>(_mm256_castps_pd(av)));
+                let out = if st.relu {
+                    _mm256_max_ps(zero, ordered)
+                } else {
+                    ordered
+                };
+                _mm256_storeu_ps(dst.add(8 * v), out);
+            }
+        }
+    }
+}
+
 /// The sizes [`row_tile_avx2`] reads and writes with, the same for every tile of a layer.
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 #[derive(Debug, Clone, Copy)]
@@ -3462,6 +3664,33 @@ mod tests {
                     // SAFETY: the CPU supports AVX2, checked above.
                     unsafe { c.forward_avx2(&p, x, h, w, r, wk, y) }
                 }));
+                // The padded-row tiles on every shape they take (`forward_avx2` reads
+                // narrow stride-2 layers directly).
+                paths.push(("avx2 padded rows", |c, _, x, h, w, r, wk, y| {
+                    let mut p = vec![0.0; c.packed_len()];
+                    if c.c_out.is_multiple_of(4) {
+                        c.pack_blocks(&mut p).unwrap();
+                        // SAFETY: the CPU supports AVX2, checked above.
+                        unsafe { c.forward_rows_avx2(&p, x, h, w, r, wk, y) }
+                    } else {
+                        c.pack_channels_inner(&mut p).unwrap();
+                        // SAFETY: as above.
+                        unsafe { c.forward_with_avx2(&p, x, h, w, r, wk, y) }
+                    }
+                }));
+                // The direct tiles on every shape they take, whatever the channels.
+                paths.push(("avx2 direct", |c, _, x, h, w, r, wk, y| {
+                    let mut p = vec![0.0; c.packed_len()];
+                    if c.direct_avx2_fits(h, w) {
+                        c.pack_blocks(&mut p).unwrap();
+                        // SAFETY: the CPU supports AVX2, checked above.
+                        unsafe { c.forward_direct_avx2(&p, x, h, w, r, wk, y) }
+                    } else {
+                        c.pack_channels_inner(&mut p).unwrap();
+                        // SAFETY: as above.
+                        unsafe { c.forward_with_avx2(&p, x, h, w, r, wk, y) }
+                    }
+                }));
                 // The position tiles on every shape (`forward_avx2` takes row tiles where
                 // the channels come in fours).
                 paths.push(("avx2 position tiles", |c, p, x, h, w, r, wk, y| unsafe {
@@ -3533,6 +3762,8 @@ mod tests {
             (5, 8, 15, 16, 2),
             (2, 4, 3, 16, 2),
             (64, 64, 16, 16, 2),
+            // Direct stride-2 tiles of 2 and 1 vectors in a row (24 columns).
+            (3, 4, 6, 48, 2),
         ] {
             let x = pseudo(ci * h * w, 11);
             let wt = pseudo(co * ci * 9, 12);
