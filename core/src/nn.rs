@@ -789,13 +789,27 @@ impl<'a> Conv3x3<'a> {
             self.packed_len(),
             packed.len(),
         )?;
+        let words = self.weight.as_f32s();
         let mut o0 = 0;
         while o0 < self.c_out {
             let n = block_channels(o0, self.c_out);
             let block = &mut packed[o0 * self.c_in * 9..][..n * self.c_in * 9];
-            for (at, v) in block.iter_mut().enumerate() {
-                let (ci, k, c) = (at / (9 * n), at / n % 9, at % n);
-                *v = self.weight.at(((o0 + c) * self.c_in + ci) * 9 + k);
+            // Written in order, `[ci][k][c]`, from word loads where the weights are
+            // aligned (the kf6 teacher's clip spent ~5 % of its encode here with a
+            // division and a byte load per value).
+            let mut values = block.iter_mut();
+            for ci in 0..self.c_in {
+                for k in 0..9 {
+                    for c in 0..n {
+                        let i = ((o0 + c) * self.c_in + ci) * 9 + k;
+                        if let Some(v) = values.next() {
+                            *v = match words {
+                                Some(w) => w[i],
+                                None => self.weight.at(i),
+                            };
+                        }
+                    }
+                }
             }
             o0 += n;
         }
