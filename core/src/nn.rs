@@ -1012,6 +1012,99 @@ impl<'a> Conv3x3<'a> {
         Ok(())
     }
 
+    /// Whether [`forward_direct_simd128`](Self::forward_direct_simd128) takes a layer:
+    /// stride 2, output channels in fours, an even width and output rows of whole
+    /// vectors (4 columns).
+    #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+    fn direct_simd128_fits(&self, height: usize, width: usize) -> bool {
+        let wo = self.out_size(width);
+        self.stride == 2
+            && self.c_out.is_multiple_of(4)
+            && width.is_multiple_of(2)
+            && wo.is_multiple_of(4)
+            && wo > 0
+            && height > 0
+    }
+
+    /// [`forward`](Self::forward) with SIMD128 row tiles read straight from the input at
+    /// stride 2 (wasm32 built with `simd128`): tiles of 4 output channels × 4 or 8
+    /// columns of one output row ([`direct_tile_simd128`]), no padded copy. Per input row
+    /// a vector's taps 1 and 2 are the even and odd lanes of its two loads (columns `2c ..
+    /// 2c + 8`) and tap 0 is tap 2 one lane on with the last value of the previous
+    /// vector's second load (zero, the padding, at the row's start): two loads and three
+    /// shuffles, where the padded rows of
+    /// [`forward_rows_simd128`](Self::forward_rows_simd128) take four loads and three
+    /// shuffles after copying every input value once. Rows above and below the input
+    /// are zero vectors; every output sums its bias, input channels and taps in the
+    /// definition's order, padding included: the same bits as every other path.
+    #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+    #[allow(clippy::too_many_arguments)]
+    fn forward_direct_simd128(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
+        if !self.direct_simd128_fits(height, width) {
+            return Err(Error::OutOfRange {
+                what: "direct row tiles (stride 2, channels in fours, even width, 4-column rows)",
+                index: 0,
+                value: width as f64,
+            });
+        }
+        check_room(
+            "packed convolution weights",
+            self.packed_len(),
+            packed.len(),
+        )?;
+        let st = RowSteps {
+            plane: height * width,
+            height,
+            width,
+            c_in: self.c_in,
+            c_out: self.c_out,
+            plane_out: ho * wo,
+            wo,
+            relu,
+        };
+        let (x, w, y) = (input.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
+        for o0 in (0..self.c_out).step_by(4) {
+            let bias = [
+                self.bias.at(o0),
+                self.bias.at(o0 + 1),
+                self.bias.at(o0 + 2),
+                self.bias.at(o0 + 3),
+            ];
+            for r in 0..ho {
+                let mut c0 = 0;
+                while c0 < wo {
+                    let at = RowTile { o0, r, c0 };
+                    // SAFETY: the tile reads input channels < c_in, rows 2r - 1 .. 2r + 1
+                    // where inside the input, columns 2 c0 - 4 (when c0 > 0) .. 2 (c0 +
+                    // 4 V) <= 2 wo = width of them; the weights of channels o0 .. o0 + 4
+                    // <= c_out of every tap of the checked `packed`; and writes channels
+                    // o0 .. o0 + 4, row r < ho, columns c0 .. c0 + 4 V <= wo of the checked
+                    // output.
+                    unsafe {
+                        if c0 + 8 <= wo {
+                            direct_tile_simd128::<2>(&bias, x, w, st, at, y);
+                            c0 += 8;
+                        } else {
+                            direct_tile_simd128::<1>(&bias, x, w, st, at, y);
+                            c0 += 4;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
+    }
+
     /// [`forward`](Self::forward) with 4-lane tiles: SIMD128 on wasm32 built with
     /// `simd128` (up to four vectors a tile: 1.9 ms a frame of the browser bench under
     /// Node with two, 1.0 with four), scalar registers elsewhere (one).
@@ -1026,6 +1119,10 @@ impl<'a> Conv3x3<'a> {
         work: &mut [f32],
         out: &mut [f32],
     ) -> Result<()> {
+        #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+        if self.direct_simd128_fits(height, width) {
+            return self.forward_direct_simd128(packed, input, height, width, relu, work, out);
+        }
         #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
         if self.rows_simd128_fit(height, width, work.len()) {
             return self.forward_rows_simd128(packed, input, height, width, relu, work, out);
@@ -2881,6 +2978,84 @@ unsafe fn row_tile_simd128<const S: usize, const V: usize>(
             }
         }
         let zero = f32x4_splat(0.0);
+        for (n, a) in acc.iter().enumerate() {
+            let dst = y.add((at.o0 + n) * st.plane_out + at.r * st.wo + at.c0);
+            for (v, &av) in a.iter().enumerate() {
+                // ReLU as `v < 0 → +0`, like every other path (-0 and NaN stay).
+                let out = if st.relu {
+                    v128_andnot(av, f32x4_lt(av, zero))
+                } else {
+                    av
+                };
+                v128_store(dst.add(4 * v).cast::<v128>(), out);
+            }
+        }
+    }
+}
+
+/// One tile of [`Conv3x3::forward_direct_simd128`]: output channels `at.o0 .. at.o0 + 4`
+/// × columns `at.c0 .. at.c0 + 4 V` of output row `at.r` of a stride-2 convolution, from
+/// the CHW input `x` and the packed weights `w` (`[(ci · 9 + k) · c_out + o]`) with the
+/// channels' biases, into the CHW output `y`.
+///
+/// # Safety
+/// `x` holds `c_in · height · width` values with `width = 2 wo`, `w` the packed weights
+/// of `c_out >= at.o0 + 4` channels, and `y` `c_out · plane_out` values with `at.c0 + 4 V
+/// <= wo` and `at.r < ho`.
+#[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+#[inline(always)]
+unsafe fn direct_tile_simd128<const V: usize>(
+    bias: &[f32; 4],
+    x: *const f32,
+    w: *const f32,
+    st: RowSteps,
+    at: RowTile,
+    y: *mut f32,
+) {
+    use core::arch::wasm32::{
+        f32x4_add, f32x4_lt, f32x4_mul, f32x4_splat, i32x4_shuffle, v128, v128_andnot, v128_load,
+        v128_load32_splat, v128_store,
+    };
+    // SAFETY: the caller guarantees the bounds (this function's contract).
+    unsafe {
+        let load = |p: *const f32| v128_load(p.cast::<v128>());
+        let zero = f32x4_splat(0.0);
+        let mut acc = [[zero; V]; 4];
+        for (a, &b) in acc.iter_mut().zip(bias) {
+            *a = [f32x4_splat(b); V];
+        }
+        for ci in 0..st.c_in {
+            let xc = x.add(ci * st.plane);
+            let wc = w.add(ci * 9 * st.c_out + at.o0);
+            for kr in 0..3 {
+                let row = (2 * at.r + kr) as isize - 1;
+                let mut taps = [[zero; 3]; V];
+                if row >= 0 && (row as usize) < st.height {
+                    let xr = xc.add(row as usize * st.width + 2 * at.c0);
+                    // Columns 2 c0 - 4 .. 2 c0: the last is tap 0 of column c0.
+                    let mut prev = if at.c0 == 0 { zero } else { load(xr.sub(4)) };
+                    for (v, t) in taps.iter_mut().enumerate() {
+                        let (a, b) = (load(xr.add(8 * v)), load(xr.add(8 * v + 4)));
+                        let odd = i32x4_shuffle::<1, 3, 5, 7>(a, b);
+                        *t = [
+                            i32x4_shuffle::<3, 4, 5, 6>(prev, odd),
+                            i32x4_shuffle::<0, 2, 4, 6>(a, b),
+                            odd,
+                        ];
+                        prev = b;
+                    }
+                }
+                let wr = wc.add(kr * 3 * st.c_out);
+                for kc in 0..3 {
+                    for (n, a) in acc.iter_mut().enumerate() {
+                        let wn = v128_load32_splat(wr.add(kc * st.c_out + n).cast::<u32>());
+                        for (av, t) in a.iter_mut().zip(&taps) {
+                            *av = f32x4_add(*av, f32x4_mul(wn, t[kc]));
+                        }
+                    }
+                }
+            }
+        }
         for (n, a) in acc.iter().enumerate() {
             let dst = y.add((at.o0 + n) * st.plane_out + at.r * st.wo + at.c0);
             for (v, &av) in a.iter().enumerate() {

@@ -71,6 +71,9 @@ fn convolution_matches_the_definition_bit_for_bit() {
         (3, 5, 6, 8, 1),
         (2, 4, 5, 6, 1),
         (4, 8, 8, 8, 2),
+        // Stride-2 direct tiles (wasm32: 8 + 4 columns; AVX2: its padded rows), an odd
+        // number of input rows.
+        (3, 4, 9, 24, 2),
     ];
     for (k, &(ci, co, h, w, s)) in shapes.iter().enumerate() {
         let seed = 10 * k as u32;
