@@ -624,6 +624,7 @@ fn bench_reports_both_backends_on_a_golden_bundle() {
         assert_eq!(
             names,
             [
+                "input check (finite frame)",
                 "convolutions",
                 "mean pool",
                 "cnn_proj",

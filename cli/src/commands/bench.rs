@@ -189,7 +189,7 @@ pub fn op_timings(
     encode_ms: f64,
 ) -> Result<Vec<OpTiming>, sutureformer_core::Error> {
     use sutureformer_core::model::{
-        EncoderLinear as L, EncoderNorm as N, coord_features, kept_frame,
+        EncoderLinear as L, EncoderNorm as N, check_finite, coord_features, kept_frame,
     };
     use sutureformer_core::nn;
     let a = model.architecture();
@@ -224,6 +224,16 @@ pub fn op_timings(
     };
     let conv_us: f64 = conv.iter().map(|l| l.ms * 1e3).sum::<f64>() * frames as f64;
     let conv_macs: u64 = conv.iter().map(|l| l.macs).sum::<u64>() * frames as u64;
+    // Every encoded frame's values are checked finite before its convolutions.
+    let frame = values(model.frame_len(), 3);
+    let check_us = frames as f64 * time_us(repeats, || check_finite("frame", &frame))?;
+    push(
+        "input check (finite frame)",
+        format!("{} values", model.frame_len()),
+        frames,
+        check_us,
+        0,
+    );
     push(
         "convolutions",
         format!("{} layers × {frames} frame(s)", conv.len()),
@@ -895,7 +905,7 @@ impl Report {
             }
             let sum: f64 = self.ops.iter().map(|o| o.us).sum();
             out.push_str(&format!(
-                "| the rest (residual adds, copies, input checks, weight packing) | | | {:.2} | {:.1} | – | – |\n",
+                "| the rest (residual adds, copies, coordinate checks, weight packing) | | | {:.2} | {:.1} | – | – |\n",
                 whole.1 * 1e3 - sum,
                 100.0 * (1.0 - sum / (whole.1 * 1e3))
             ));

@@ -90,7 +90,11 @@ fn take<'b>(
     })
 }
 
-fn check_finite(what: &'static str, v: &[f32]) -> Result<()> {
+/// Checks that every value of `v` is finite: [`Error::NonFinite`] naming `what` and the
+/// first infinity's or NaN's index otherwise. Every entry point of the model runs it on
+/// its inputs (a frame, coordinates); public so that a caller (or `sutureformer bench`)
+/// can check or time it alone.
+pub fn check_finite(what: &'static str, v: &[f32]) -> Result<()> {
     match first_non_finite(v) {
         Some(index) => Err(Error::NonFinite { what, index }),
         None => Ok(()),
