@@ -2748,22 +2748,27 @@ unsafe fn direct_tile_avx2<const V: usize>(
                 if row >= 0 && (row as usize) < st.height {
                     let xr = xc.add(row as usize * st.width);
                     for (v, t) in taps.iter_mut().enumerate() {
-                        // Columns 2c - 1 .. 2c + 15 and 2c + 1 .. 2c + 17 of output column c.
-                        let p = xr.wrapping_add(2 * (at.c0 + 8 * v)).wrapping_sub(1);
+                        // Columns 2c - 1 .. 2c + 15 and 2c + 1 .. 2c + 17 of output column
+                        // c, from `q` at column 2c (inside the row; column -1 is formed by
+                        // a wrapping offset and only read through its mask).
+                        let q = xr.add(2 * (at.c0 + 8 * v));
                         let a = if first && v == 0 {
-                            _mm256_maskload_ps(p, _mm256_setr_epi32(0, -1, -1, -1, -1, -1, -1, -1))
+                            _mm256_maskload_ps(
+                                q.wrapping_sub(1),
+                                _mm256_setr_epi32(0, -1, -1, -1, -1, -1, -1, -1),
+                            )
                         } else {
-                            _mm256_loadu_ps(p)
+                            _mm256_loadu_ps(q.sub(1))
                         };
-                        let b = _mm256_loadu_ps(p.add(8));
-                        let a2 = _mm256_loadu_ps(p.add(2));
+                        let b = _mm256_loadu_ps(q.add(7));
+                        let a2 = _mm256_loadu_ps(q.add(1));
                         let b2 = if last && v + 1 == V {
                             _mm256_maskload_ps(
-                                p.add(10),
+                                q.add(9),
                                 _mm256_setr_epi32(-1, -1, -1, -1, -1, -1, -1, 0),
                             )
                         } else {
-                            _mm256_loadu_ps(p.add(10))
+                            _mm256_loadu_ps(q.add(9))
                         };
                         *t = [
                             _mm256_shuffle_ps::<0x88>(a, b),
