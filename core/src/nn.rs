@@ -1504,6 +1504,13 @@ impl<'a> Conv3x3<'a> {
             if self.direct_avx2_fits(height, width) && self.c_out <= DIRECT_AVX2_CHANNELS {
                 return self.forward_direct_avx2(packed, input, height, width, relu, work, out);
             }
+            // Stride 1 direct only on rows of one vector (the late 8 × 8 layers): measured
+            // level on 16 columns and 9–10 % slower on the teacher's 16 and 32 (the rows'
+            // pointers chosen per kernel row and the masked loads cost more there than
+            // the copy of long rows).
+            if self.direct1_avx2_fits(height, width) && width == 8 {
+                return self.forward_direct1_avx2(packed, input, height, width, relu, work, out);
+            }
             return self.forward_rows_avx2(packed, input, height, width, relu, work, out);
         }
         self.forward_with_avx2(packed, input, height, width, relu, work, out)
@@ -1520,6 +1527,145 @@ impl<'a> Conv3x3<'a> {
             && self.out_size(width).is_multiple_of(8)
             && self.out_size(width) > 0
             && height > 0
+    }
+
+    /// Whether [`forward_direct1_avx2`](Self::forward_direct1_avx2) takes a layer of
+    /// `height × width` inputs: stride 1, output channels in fours, rows of whole vectors
+    /// (8 columns).
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    fn direct1_avx2_fits(&self, height: usize, width: usize) -> bool {
+        self.stride == 1
+            && self.c_out.is_multiple_of(4)
+            && width.is_multiple_of(8)
+            && width > 0
+            && height > 0
+    }
+
+    /// [`forward`](Self::forward) on AVX2 for stride-1 layers, on weights packed by
+    /// [`pack_blocks`](Self::pack_blocks): row tiles of 4 channels × 2 vectors of 8
+    /// output columns ([`direct1_tile_avx2`]; a row of 8 columns: two rows) read straight
+    /// from the input, no padded copy. A tap's vector is one load at columns `c − 1`, `c`
+    /// or `c + 1`; the row's first vector masks its column −1 off, its last its column
+    /// `width`, and a row above or below the input reads a row of zeros in `work`. The
+    /// padded copy of [`forward_rows_avx2`](Self::forward_rows_avx2) costs ~20 cycles a
+    /// row whatever its length, a fifth of the kf6 student's 16 → 16 layer on 8 × 8
+    /// (4.5 → 3.9 µs this way); `forward_avx2` takes it only for such rows of 8.
+    /// Every output sums its bias, input channels and taps in the definition's order,
+    /// padding included: the same bits as every other path.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    #[target_feature(enable = "avx2")]
+    #[allow(clippy::too_many_arguments)]
+    fn forward_direct1_avx2(
+        &self,
+        packed: &[f32],
+        input: &[f32],
+        height: usize,
+        width: usize,
+        relu: bool,
+        work: &mut [f32],
+        out: &mut [f32],
+    ) -> Result<()> {
+        let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
+        if !self.direct1_avx2_fits(height, width) {
+            return Err(Error::OutOfRange {
+                what: "direct row tiles (stride 1, channels in fours, 8-column rows)",
+                index: 0,
+                value: width as f64,
+            });
+        }
+        check_room(
+            "packed convolution weights",
+            self.packed_len(),
+            packed.len(),
+        )?;
+        // The zero row the padding rows read: `width` values (each tap's load stays
+        // inside it; column -1 and `width` are masked off).
+        check_room("convolution work (a zero row)", width, work.len())?;
+        let zero_row = &mut work[..width];
+        zero_row.fill(0.0);
+        let st = RowSteps {
+            plane: height * width,
+            height,
+            width,
+            c_in: self.c_in,
+            c_out: self.c_out,
+            plane_out: ho * wo,
+            wo,
+            relu,
+        };
+        let (x, z, w, y) = (
+            input.as_ptr(),
+            zero_row.as_ptr(),
+            packed.as_ptr(),
+            out.as_mut_ptr(),
+        );
+        let per_row = wo / 8;
+        for o0 in (0..self.c_out).step_by(4) {
+            let bias = [
+                self.bias.at(o0),
+                self.bias.at(o0 + 1),
+                self.bias.at(o0 + 2),
+                self.bias.at(o0 + 3),
+            ];
+            // SAFETY (every tile below): AVX2 is enabled (this function's target feature).
+            // A tile reads input channels < c_in, rows r - 1 .. r + 1 of its vectors where
+            // inside the input (else the `width` zeros of `z`), columns c - 1 .. c + 8 of
+            // them with column -1 (first vector of a row) and `width` (last) masked off;
+            // the weights of channels o0 .. o0 + 4 <= c_out of the checked `packed`; and
+            // writes channels o0 .. o0 + 4 at its vectors' rows < ho and columns c .. c + 8
+            // <= wo of the checked output.
+            if per_row == 1 {
+                // Rows of one vector: two rows a tile, every vector on both edges.
+                let mut r = 0;
+                while r < ho {
+                    unsafe {
+                        if r + 1 < ho {
+                            let at = [(r, 0), (r + 1, 0)];
+                            direct1_tile_avx2::<2, true, true, true>(&bias, x, z, w, st, o0, at, y);
+                        } else {
+                            let at = [(r, 0)];
+                            direct1_tile_avx2::<1, true, true, true>(&bias, x, z, w, st, o0, at, y);
+                        }
+                    }
+                    r += 2;
+                }
+                continue;
+            }
+            for r in 0..ho {
+                let mut c = 0;
+                while c < wo {
+                    let (left, right) = (c == 0, c + 16 >= wo);
+                    unsafe {
+                        if c + 16 <= wo {
+                            let at = [(r, c), (r, c + 8)];
+                            match (left, right) {
+                                (true, true) => direct1_tile_avx2::<2, true, true, false>(
+                                    &bias, x, z, w, st, o0, at, y,
+                                ),
+                                (true, false) => direct1_tile_avx2::<2, true, false, false>(
+                                    &bias, x, z, w, st, o0, at, y,
+                                ),
+                                (false, true) => direct1_tile_avx2::<2, false, true, false>(
+                                    &bias, x, z, w, st, o0, at, y,
+                                ),
+                                (false, false) => direct1_tile_avx2::<2, false, false, false>(
+                                    &bias, x, z, w, st, o0, at, y,
+                                ),
+                            }
+                            c += 16;
+                        } else {
+                            // The row's last vector, after tiles of two.
+                            let at = [(r, c)];
+                            direct1_tile_avx2::<1, false, true, false>(
+                                &bias, x, z, w, st, o0, at, y,
+                            );
+                            c += 8;
+                        }
+                    }
+                }
+            }
+        }
+        Ok(())
     }
 
     /// [`forward`](Self::forward) on AVX2 for stride-2 layers with few output channels,
@@ -2803,6 +2949,102 @@ unsafe fn direct_tile_avx2<const V: usize>(
     }
 }
 
+/// One tile of [`Conv3x3::forward_direct1_avx2`]: output channels `o0 .. o0 + 4` at the
+/// `V` vectors `at` (`(row, first column)`, 8 columns each) of a stride-1 convolution,
+/// from the CHW input `x` (rows outside it read the zeros `z`), the weights `w` packed in
+/// blocks of 4 channels and the channels' biases, into the CHW output `y`. `LEFT`: the
+/// first vector starts its row (its column −1 is masked off); `RIGHT`: the last vector
+/// ends it (column `width` masked off); `ROWS`: every vector is a whole row (both).
+///
+/// # Safety
+/// AVX2 must be available; `x` holds `c_in · height · width` values, `z` `width` zeros,
+/// `w` the block-packed weights of `c_out >= o0 + 4` channels, `y` `c_out · plane_out`
+/// values; every vector's row `< ho = height` and `column + 8 <= wo = width`, and the
+/// flags as the vectors are.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+#[target_feature(enable = "avx2")]
+#[allow(clippy::too_many_arguments)]
+unsafe fn direct1_tile_avx2<
+    const V: usize,
+    const LEFT: bool,
+    const RIGHT: bool,
+    const ROWS: bool,
+>(
+    bias: &[f32; 4],
+    x: *const f32,
+    z: *const f32,
+    w: *const f32,
+    st: RowSteps,
+    o0: usize,
+    at: [(usize, usize); V],
+    y: *mut f32,
+) {
+    use core::arch::x86_64::{
+        __m256, _mm256_add_ps, _mm256_broadcast_ss, _mm256_loadu_ps, _mm256_maskload_ps,
+        _mm256_max_ps, _mm256_mul_ps, _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps,
+        _mm256_storeu_ps,
+    };
+    // SAFETY: the caller guarantees the feature and the bounds (this function's
+    // contract); masked-off lanes are not read.
+    unsafe {
+        let zero = _mm256_setzero_ps();
+        let mut acc = [[zero; V]; 4];
+        for (a, &b) in acc.iter_mut().zip(bias) {
+            *a = [_mm256_set1_ps(b); V];
+        }
+        let left = |v: usize| LEFT && (ROWS || v == 0);
+        let right = |v: usize| RIGHT && (ROWS || v + 1 == V);
+        let wc0 = w.add(o0 * st.c_in * 9);
+        for ci in 0..st.c_in {
+            let xc = x.add(ci * st.plane);
+            let wc = wc0.add(ci * 36);
+            for kr in 0..3 {
+                // Each vector's column c in its input row (or in the zero row).
+                let q: [*const f32; V] = core::array::from_fn(|v| {
+                    let (r, c) = at[v];
+                    let row = (r + kr) as isize - 1;
+                    if row >= 0 && (row as usize) < st.height {
+                        xc.add(row as usize * st.width + c)
+                    } else {
+                        z.add(c)
+                    }
+                });
+                for kc in 0..3 {
+                    let mut xs: [__m256; V] = [zero; V];
+                    for (v, xv) in xs.iter_mut().enumerate() {
+                        *xv = match kc {
+                            0 if left(v) => _mm256_maskload_ps(
+                                q[v].wrapping_sub(1),
+                                _mm256_setr_epi32(0, -1, -1, -1, -1, -1, -1, -1),
+                            ),
+                            0 => _mm256_loadu_ps(q[v].sub(1)),
+                            1 => _mm256_loadu_ps(q[v]),
+                            _ if right(v) => _mm256_maskload_ps(
+                                q[v].add(1),
+                                _mm256_setr_epi32(-1, -1, -1, -1, -1, -1, -1, 0),
+                            ),
+                            _ => _mm256_loadu_ps(q[v].add(1)),
+                        };
+                    }
+                    for (n, a) in acc.iter_mut().enumerate() {
+                        let wn = _mm256_broadcast_ss(&*wc.add((3 * kr + kc) * 4 + n));
+                        for (av, &xv) in a.iter_mut().zip(&xs) {
+                            *av = _mm256_add_ps(*av, _mm256_mul_ps(wn, xv));
+                        }
+                    }
+                }
+            }
+        }
+        for (n, a) in acc.iter().enumerate() {
+            let plane = y.add((o0 + n) * st.plane_out);
+            for (&av, &(r, c)) in a.iter().zip(&at) {
+                let out = if st.relu { _mm256_max_ps(zero, av) } else { av };
+                _mm256_storeu_ps(plane.add(r * st.wo + c), out);
+            }
+        }
+    }
+}
+
 /// The sizes [`row_tile_avx2`] reads and writes with, the same for every tile of a layer.
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 #[derive(Debug, Clone, Copy)]
@@ -3885,6 +4127,18 @@ mod tests {
                         unsafe { c.forward_with_avx2(&p, x, h, w, r, wk, y) }
                     }
                 }));
+                paths.push(("avx2 direct stride 1", |c, _, x, h, w, r, wk, y| {
+                    let mut p = vec![0.0; c.packed_len()];
+                    if c.direct1_avx2_fits(h, w) {
+                        c.pack_blocks(&mut p).unwrap();
+                        // SAFETY: the CPU supports AVX2, checked above.
+                        unsafe { c.forward_direct1_avx2(&p, x, h, w, r, wk, y) }
+                    } else {
+                        c.pack_channels_inner(&mut p).unwrap();
+                        // SAFETY: as above.
+                        unsafe { c.forward_with_avx2(&p, x, h, w, r, wk, y) }
+                    }
+                }));
                 // The position tiles on every shape (`forward_avx2` takes row tiles where
                 // the channels come in fours).
                 paths.push(("avx2 position tiles", |c, p, x, h, w, r, wk, y| unsafe {
@@ -3958,6 +4212,12 @@ mod tests {
             (64, 64, 16, 16, 2),
             // Direct stride-2 tiles of 2 and 1 vectors in a row (24 columns).
             (3, 4, 6, 48, 2),
+            // Direct stride-1 tiles: rows of 8 (pairs, a lone last row), 16, 24, 32, 40.
+            (5, 8, 7, 8, 1),
+            (3, 4, 4, 16, 1),
+            (2, 8, 3, 24, 1),
+            (4, 4, 5, 32, 1),
+            (3, 12, 2, 40, 1),
         ] {
             let x = pseudo(ci * h * w, 11);
             let wt = pseudo(co * ci * 9, 12);
