@@ -1501,15 +1501,8 @@ impl<'a> Conv3x3<'a> {
         out: &mut [f32],
     ) -> Result<()> {
         if self.c_out.is_multiple_of(4) {
-            if self.direct_avx2_fits(height, width) && self.c_out <= DIRECT_AVX2_CHANNELS {
+            if self.direct_avx2_fits(height, width) && self.direct_avx2_pays(width) {
                 return self.forward_direct_avx2(packed, input, height, width, relu, work, out);
-            }
-            // Stride 1 direct only on rows of one vector (the late 8 × 8 layers): measured
-            // level on 16 columns and 9–10 % slower on the teacher's 16 and 32 (the rows'
-            // pointers chosen per kernel row and the masked loads cost more there than
-            // the copy of long rows).
-            if self.direct1_avx2_fits(height, width) && width == 8 {
-                return self.forward_direct1_avx2(packed, input, height, width, relu, work, out);
             }
             return self.forward_rows_avx2(packed, input, height, width, relu, work, out);
         }
@@ -1517,170 +1510,47 @@ impl<'a> Conv3x3<'a> {
     }
 
     /// Whether [`forward_direct_avx2`](Self::forward_direct_avx2) takes a layer of
-    /// `height × width` inputs: stride 2, output channels in fours, an even width and
-    /// output rows of whole vectors (8 columns).
+    /// `height × width` inputs: stride 1 or 2, output channels in fours, output rows of
+    /// whole vectors (8 columns), at stride 2 an even width.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     fn direct_avx2_fits(&self, height: usize, width: usize) -> bool {
-        self.stride == 2
+        let wo = self.out_size(width);
+        (self.stride == 1 || (self.stride == 2 && width.is_multiple_of(2)))
             && self.c_out.is_multiple_of(4)
-            && width.is_multiple_of(2)
-            && self.out_size(width).is_multiple_of(8)
-            && self.out_size(width) > 0
+            && wo.is_multiple_of(8)
+            && wo > 0
             && height > 0
     }
 
-    /// Whether [`forward_direct1_avx2`](Self::forward_direct1_avx2) takes a layer of
-    /// `height × width` inputs: stride 1, output channels in fours, rows of whole vectors
-    /// (8 columns).
+    /// Whether the direct tiles beat the padded rows on a layer they fit (measured with
+    /// `bench --layers`, Zen 3): rows of one vector (8 output columns: the copy costs ~20
+    /// cycles a row whatever its length, a fifth of the student's 8 × 8 layers) at stride
+    /// 1 and, with at most 16 output channels, at stride 2; and stride-2 layers of at most
+    /// [`DIRECT_AVX2_CHANNELS`] output channels (the copy shared by one or two blocks
+    /// costs more than the shuffles). Elsewhere the padded rows win: level at 12 channels
+    /// or 16 columns, 9–10 % faster on the teacher's stride-1 layers of 16 and 32
+    /// columns, 10–70 % on its stride-2 ones (25 % on its 64-channel 8 × 8 row pairs).
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    fn direct1_avx2_fits(&self, height: usize, width: usize) -> bool {
-        self.stride == 1
-            && self.c_out.is_multiple_of(4)
-            && width.is_multiple_of(8)
-            && width > 0
-            && height > 0
+    fn direct_avx2_pays(&self, width: usize) -> bool {
+        let pairs = self.out_size(width) == 8;
+        match self.stride {
+            1 => pairs,
+            _ => self.c_out <= DIRECT_AVX2_CHANNELS || (pairs && self.c_out <= 16),
+        }
     }
 
-    /// [`forward`](Self::forward) on AVX2 for stride-1 layers, on weights packed by
-    /// [`pack_blocks`](Self::pack_blocks): row tiles of 4 channels × 2 vectors of 8
-    /// output columns ([`direct1_tile_avx2`]; a row of 8 columns: two rows) read straight
-    /// from the input, no padded copy. A tap's vector is one load at columns `c − 1`, `c`
-    /// or `c + 1`; the row's first vector masks its column −1 off, its last its column
-    /// `width`, and a row above or below the input reads a row of zeros in `work`. The
-    /// padded copy of [`forward_rows_avx2`](Self::forward_rows_avx2) costs ~20 cycles a
-    /// row whatever its length, a fifth of the kf6 student's 16 → 16 layer on 8 × 8
-    /// (4.5 → 3.9 µs this way); `forward_avx2` takes it only for such rows of 8.
-    /// Every output sums its bias, input channels and taps in the definition's order,
-    /// padding included: the same bits as every other path.
-    #[cfg(all(feature = "std", target_arch = "x86_64"))]
-    #[target_feature(enable = "avx2")]
-    #[allow(clippy::too_many_arguments)]
-    fn forward_direct1_avx2(
-        &self,
-        packed: &[f32],
-        input: &[f32],
-        height: usize,
-        width: usize,
-        relu: bool,
-        work: &mut [f32],
-        out: &mut [f32],
-    ) -> Result<()> {
-        let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
-        if !self.direct1_avx2_fits(height, width) {
-            return Err(Error::OutOfRange {
-                what: "direct row tiles (stride 1, channels in fours, 8-column rows)",
-                index: 0,
-                value: width as f64,
-            });
-        }
-        check_room(
-            "packed convolution weights",
-            self.packed_len(),
-            packed.len(),
-        )?;
-        // The zero row the padding rows read: `width` values (each tap's load stays
-        // inside it; column -1 and `width` are masked off).
-        check_room("convolution work (a zero row)", width, work.len())?;
-        let zero_row = &mut work[..width];
-        zero_row.fill(0.0);
-        let st = RowSteps {
-            plane: height * width,
-            height,
-            width,
-            c_in: self.c_in,
-            c_out: self.c_out,
-            plane_out: ho * wo,
-            wo,
-            relu,
-        };
-        let (x, z, w, y) = (
-            input.as_ptr(),
-            zero_row.as_ptr(),
-            packed.as_ptr(),
-            out.as_mut_ptr(),
-        );
-        let per_row = wo / 8;
-        for o0 in (0..self.c_out).step_by(4) {
-            let bias = [
-                self.bias.at(o0),
-                self.bias.at(o0 + 1),
-                self.bias.at(o0 + 2),
-                self.bias.at(o0 + 3),
-            ];
-            // SAFETY (every tile below): AVX2 is enabled (this function's target feature).
-            // A tile reads input channels < c_in, rows r - 1 .. r + 1 of its vectors where
-            // inside the input (else the `width` zeros of `z`), columns c - 1 .. c + 8 of
-            // them with column -1 (first vector of a row) and `width` (last) masked off;
-            // the weights of channels o0 .. o0 + 4 <= c_out of the checked `packed`; and
-            // writes channels o0 .. o0 + 4 at its vectors' rows < ho and columns c .. c + 8
-            // <= wo of the checked output.
-            if per_row == 1 {
-                // Rows of one vector: two rows a tile, every vector on both edges.
-                let mut r = 0;
-                while r < ho {
-                    unsafe {
-                        if r + 1 < ho {
-                            let at = [(r, 0), (r + 1, 0)];
-                            direct1_tile_avx2::<2, true, true, true>(&bias, x, z, w, st, o0, at, y);
-                        } else {
-                            let at = [(r, 0)];
-                            direct1_tile_avx2::<1, true, true, true>(&bias, x, z, w, st, o0, at, y);
-                        }
-                    }
-                    r += 2;
-                }
-                continue;
-            }
-            for r in 0..ho {
-                let mut c = 0;
-                while c < wo {
-                    let (left, right) = (c == 0, c + 16 >= wo);
-                    unsafe {
-                        if c + 16 <= wo {
-                            let at = [(r, c), (r, c + 8)];
-                            match (left, right) {
-                                (true, true) => direct1_tile_avx2::<2, true, true, false>(
-                                    &bias, x, z, w, st, o0, at, y,
-                                ),
-                                (true, false) => direct1_tile_avx2::<2, true, false, false>(
-                                    &bias, x, z, w, st, o0, at, y,
-                                ),
-                                (false, true) => direct1_tile_avx2::<2, false, true, false>(
-                                    &bias, x, z, w, st, o0, at, y,
-                                ),
-                                (false, false) => direct1_tile_avx2::<2, false, false, false>(
-                                    &bias, x, z, w, st, o0, at, y,
-                                ),
-                            }
-                            c += 16;
-                        } else {
-                            // The row's last vector, after tiles of two.
-                            let at = [(r, c)];
-                            direct1_tile_avx2::<1, false, true, false>(
-                                &bias, x, z, w, st, o0, at, y,
-                            );
-                            c += 8;
-                        }
-                    }
-                }
-            }
-        }
-        Ok(())
-    }
-
-    /// [`forward`](Self::forward) on AVX2 for stride-2 layers with few output channels,
+    /// [`forward`](Self::forward) on AVX2 read straight from the input, no padded copy,
     /// on weights packed by [`pack_blocks`](Self::pack_blocks): row tiles of 4 channels ×
-    /// 2 vectors of 8 output columns ([`direct_tile_avx2`]) read straight from the
-    /// input, no padded copy. Where [`forward_rows_avx2`](Self::forward_rows_avx2)'s
-    /// copy (a read and a write of every input value) is shared by only one or two
-    /// blocks of channels, it costs more than the tiles' shuffles: per input row and
-    /// vector four loads and three in-lane shuffles give the three taps, in lanes of
-    /// columns `c, c + 1, c + 4, c + 5, c + 2, c + 3, c + 6, c + 7` (every tap the same
-    /// order, so each lane is one output's sum), put back in order once per tile at the
-    /// store. The padding's column −1 is a masked-off lane of the row's first load and the
-    /// rows above and below the input are zero vectors, so every output sums its bias,
-    /// input channels and taps in the definition's order, padding included: the same
-    /// bits as every other path.
+    /// 2 vectors of 8 output columns ([`direct_tile_avx2`]; a row of 8 columns: two
+    /// rows). At stride 1 a tap's vector is one load at columns `c − 1`, `c` or `c + 1`;
+    /// at stride 2 four loads and three in-lane shuffles give a vector's three taps in
+    /// the lane order `c, c + 1, c + 4, c + 5, c + 2, c + 3, c + 6, c + 7` (every tap the
+    /// same order, so each lane is one output's sum), put back in order once per tile at
+    /// the store. A row's first vector masks its column −1 off, its last the column past
+    /// the row, and rows above or below the input are zero vectors.
+    /// [`forward_avx2`](Self::forward_avx2) takes it where [`direct_avx2_pays`]
+    /// (Self::direct_avx2_pays). Every output sums its bias, input channels and taps in
+    /// the definition's order, padding included: the same bits as every other path.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments)]
@@ -1697,7 +1567,7 @@ impl<'a> Conv3x3<'a> {
         let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
         if !self.direct_avx2_fits(height, width) {
             return Err(Error::OutOfRange {
-                what: "direct row tiles (stride 2, channels in fours, even width, 8-column rows)",
+                what: "direct row tiles (stride 1 or 2, channels in fours, 8-column rows, even width at stride 2)",
                 index: 0,
                 value: width as f64,
             });
@@ -1717,7 +1587,14 @@ impl<'a> Conv3x3<'a> {
             wo,
             relu,
         };
-        let (x, w, y) = (input.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
+        // The row of zeros a stride-1 tile reads above and below the input: `width`
+        // values (its loads stay inside them; column -1 and `width` are masked off).
+        check_room("convolution work (a zero row)", width, work.len())?;
+        let zero_row = &mut work[..width];
+        zero_row.fill(0.0);
+        let (x, z) = (input.as_ptr(), zero_row.as_ptr());
+        let (w, y) = (packed.as_ptr(), out.as_mut_ptr());
+        let per_row = wo / 8;
         for o0 in (0..self.c_out).step_by(4) {
             let bias = [
                 self.bias.at(o0),
@@ -1725,26 +1602,57 @@ impl<'a> Conv3x3<'a> {
                 self.bias.at(o0 + 2),
                 self.bias.at(o0 + 3),
             ];
-            for r in 0..ho {
-                let mut c0 = 0;
-                while c0 < wo {
-                    let at = RowTile { o0, r, c0 };
-                    // SAFETY: AVX2 is enabled (this function's target feature). A tile
-                    // reads input channels < c_in, rows 2r - 1 .. 2r + 1 where inside the
-                    // input, and columns 2 c0 - 1 .. 2 (c0 + 8 V) + 8 of them, of which
-                    // column -1 is masked off and the one past the row (2 wo = width) too
-                    // on the last vector (`direct_tile_avx2`'s contract); the weights of
-                    // channels o0 .. o0 + 4 <= c_out of the checked `packed`; and writes
-                    // channels o0 .. o0 + 4, row r < ho, columns c0 .. c0 + 8 V <= wo of
-                    // the checked output.
+            // One tile at output positions `at` (row, column) with the edge flags.
+            macro_rules! tile {
+                ($v:literal, $left:literal, $right:literal, $rows:literal, $at:expr) => {
+                    // SAFETY: AVX2 is enabled (this function's target feature). A tile reads
+                    // input channels < c_in, rows s·r - 1 .. s·r + 1 of its vectors where
+                    // inside the input (zero vectors elsewhere), columns s·c - 1 ..
+                    // s·(c + 8) + 1 of them with column -1 (a row's first vector) and `width`
+                    // (its last) masked off; the weights of channels o0 .. o0 + 4 <= c_out of
+                    // the checked `packed`; and writes channels o0 .. o0 + 4 at its vectors'
+                    // rows < ho and columns c .. c + 8 <= wo of the checked output.
                     unsafe {
-                        if c0 + 16 <= wo {
-                            direct_tile_avx2::<2>(&bias, x, w, st, at, y);
-                            c0 += 16;
-                        } else {
-                            direct_tile_avx2::<1>(&bias, x, w, st, at, y);
-                            c0 += 8;
+                        match self.stride {
+                            1 => direct_tile_avx2::<1, $v, $left, $right, $rows>(
+                                &bias, x, z, w, st, o0, $at, y,
+                            ),
+                            _ => direct_tile_avx2::<2, $v, $left, $right, $rows>(
+                                &bias, x, z, w, st, o0, $at, y,
+                            ),
                         }
+                    }
+                };
+            }
+            if per_row == 1 {
+                // Rows of one vector: two rows a tile, every vector on both edges.
+                let mut r = 0;
+                while r < ho {
+                    if r + 1 < ho {
+                        tile!(2, true, true, true, [(r, 0), (r + 1, 0)]);
+                    } else {
+                        tile!(1, true, true, true, [(r, 0)]);
+                    }
+                    r += 2;
+                }
+                continue;
+            }
+            for r in 0..ho {
+                let mut c = 0;
+                while c < wo {
+                    if c + 16 <= wo {
+                        let at = [(r, c), (r, c + 8)];
+                        match (c == 0, c + 16 == wo) {
+                            (true, true) => tile!(2, true, true, false, at),
+                            (true, false) => tile!(2, true, false, false, at),
+                            (false, true) => tile!(2, false, true, false, at),
+                            (false, false) => tile!(2, false, false, false, at),
+                        }
+                        c += 16;
+                    } else {
+                        // The row's last vector, after tiles of two.
+                        tile!(1, false, true, false, [(r, c)]);
+                        c += 8;
                     }
                 }
             }
@@ -2848,123 +2756,25 @@ unsafe fn row_tile_avx512<const S: usize, const N: usize, const V: usize>(
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 const DIRECT_AVX2_CHANNELS: usize = 8;
 
-/// One tile of [`Conv3x3::forward_direct_avx2`]: output channels `at.o0 .. at.o0 + 4` ×
-/// columns `at.c0 .. at.c0 + 8 V` of output row `at.r` of a stride-2 convolution, from
-/// the CHW input `x`, the weights `w` packed in blocks of 4 channels
-/// ([`Conv3x3::pack_blocks`]) and the channels' biases, into the CHW output `y`.
+/// One tile of [`Conv3x3::forward_direct_avx2`]: output channels `o0 .. o0 + 4` at the
+/// `V` vectors `at` (`(row, first column)` of the output, 8 columns each) of a stride-`S`
+/// (1 or 2) convolution, from the CHW input `x` (rows outside it are zero vectors, read
+/// from the zero row `z` at stride 1),
+/// the weights `w` packed in blocks of 4 channels ([`Conv3x3::pack_blocks`]) and the
+/// channels' biases, into the CHW output `y`. `LEFT`: the first vector starts its row
+/// (input column −1 masked off); `RIGHT`: the last vector ends it (the input column
+/// past the row masked off); `ROWS`: every vector is a whole row (both).
 ///
 /// # Safety
-/// AVX2 must be available; `x` holds `c_in · height · width` values with `width = 2 wo`
-/// even, `w` the block-packed weights of `c_out >= at.o0 + 4` channels, and `y` `c_out ·
-/// plane_out` values with `at.c0 + 8 V <= wo` and `at.r < ho`.
-#[cfg(all(feature = "std", target_arch = "x86_64"))]
-#[target_feature(enable = "avx2")]
-unsafe fn direct_tile_avx2<const V: usize>(
-    bias: &[f32; 4],
-    x: *const f32,
-    w: *const f32,
-    st: RowSteps,
-    at: RowTile,
-    y: *mut f32,
-) {
-    use core::arch::x86_64::{
-        _mm256_add_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd, _mm256_loadu_ps,
-        _mm256_maskload_ps, _mm256_max_ps, _mm256_mul_ps, _mm256_permute4x64_pd, _mm256_set1_ps,
-        _mm256_setr_epi32, _mm256_setzero_ps, _mm256_shuffle_ps, _mm256_storeu_ps,
-    };
-    // SAFETY: the caller guarantees the feature and the bounds (this function's
-    // contract); masked-off lanes are not read.
-    unsafe {
-        let zero = _mm256_setzero_ps();
-        let mut acc = [[zero; V]; 4];
-        for (a, &b) in acc.iter_mut().zip(bias) {
-            *a = [_mm256_set1_ps(b); V];
-        }
-        // The row's first vector reads column -1 (padding): lane 0 off. The last vector
-        // of the row reads one value past it (unused lane 7 of its tap-2 load): off.
-        let first = at.c0 == 0;
-        let last = at.c0 + 8 * V == st.wo;
-        let wc0 = w.add(at.o0 * st.c_in * 9);
-        for ci in 0..st.c_in {
-            let xc = x.add(ci * st.plane);
-            let wc = wc0.add(ci * 36);
-            for kr in 0..3 {
-                let row = (2 * at.r + kr) as isize - 1;
-                let mut taps = [[zero; 3]; V];
-                if row >= 0 && (row as usize) < st.height {
-                    let xr = xc.add(row as usize * st.width);
-                    for (v, t) in taps.iter_mut().enumerate() {
-                        // Columns 2c - 1 .. 2c + 15 and 2c + 1 .. 2c + 17 of output column
-                        // c, from `q` at column 2c (inside the row; column -1 is formed by
-                        // a wrapping offset and only read through its mask).
-                        let q = xr.add(2 * (at.c0 + 8 * v));
-                        let a = if first && v == 0 {
-                            _mm256_maskload_ps(
-                                q.wrapping_sub(1),
-                                _mm256_setr_epi32(0, -1, -1, -1, -1, -1, -1, -1),
-                            )
-                        } else {
-                            _mm256_loadu_ps(q.sub(1))
-                        };
-                        let b = _mm256_loadu_ps(q.add(7));
-                        let a2 = _mm256_loadu_ps(q.add(1));
-                        let b2 = if last && v + 1 == V {
-                            _mm256_maskload_ps(
-                                q.add(9),
-                                _mm256_setr_epi32(-1, -1, -1, -1, -1, -1, -1, 0),
-                            )
-                        } else {
-                            _mm256_loadu_ps(q.add(9))
-                        };
-                        *t = [
-                            _mm256_shuffle_ps::<0x88>(a, b),
-                            _mm256_shuffle_ps::<0xDD>(a, b),
-                            _mm256_shuffle_ps::<0x88>(a2, b2),
-                        ];
-                    }
-                }
-                for kc in 0..3 {
-                    for (n, a) in acc.iter_mut().enumerate() {
-                        let wn = _mm256_broadcast_ss(&*wc.add((3 * kr + kc) * 4 + n));
-                        for (av, t) in a.iter_mut().zip(&taps) {
-                            *av = _mm256_add_ps(*av, _mm256_mul_ps(wn, t[kc]));
-                        }
-                    }
-                }
-            }
-        }
-        for (n, a) in acc.iter().enumerate() {
-            let dst = y.add((at.o0 + n) * st.plane_out + at.r * st.wo + at.c0);
-            for (v, &av) in a.iter().enumerate() {
-                // Lanes c, c+1, c+4, c+5, c+2, c+3, c+6, c+7 back in order.
-                let ordered = _mm256_castpd_ps(_mm256_permute4x64_pd::<0xD8>(_mm256_castps_pd(av)));
-                let out = if st.relu {
-                    _mm256_max_ps(zero, ordered)
-                } else {
-                    ordered
-                };
-                _mm256_storeu_ps(dst.add(8 * v), out);
-            }
-        }
-    }
-}
-
-/// One tile of [`Conv3x3::forward_direct1_avx2`]: output channels `o0 .. o0 + 4` at the
-/// `V` vectors `at` (`(row, first column)`, 8 columns each) of a stride-1 convolution,
-/// from the CHW input `x` (rows outside it read the zeros `z`), the weights `w` packed in
-/// blocks of 4 channels and the channels' biases, into the CHW output `y`. `LEFT`: the
-/// first vector starts its row (its column −1 is masked off); `RIGHT`: the last vector
-/// ends it (column `width` masked off); `ROWS`: every vector is a whole row (both).
-///
-/// # Safety
-/// AVX2 must be available; `x` holds `c_in · height · width` values, `z` `width` zeros,
-/// `w` the block-packed weights of `c_out >= o0 + 4` channels, `y` `c_out · plane_out`
-/// values; every vector's row `< ho = height` and `column + 8 <= wo = width`, and the
-/// flags as the vectors are.
+/// AVX2 must be available; `x` holds `c_in · height · width` values (`width = S · wo`),
+/// `z` `width` zeros, `w` the block-packed weights of `c_out >= o0 + 4` channels and `y`
+/// `c_out · plane_out` values; every vector's row is `< ho` and its column `+ 8 <= wo`,
+/// and the flags are as the vectors are.
 #[cfg(all(feature = "std", target_arch = "x86_64"))]
 #[target_feature(enable = "avx2")]
 #[allow(clippy::too_many_arguments)]
-unsafe fn direct1_tile_avx2<
+unsafe fn direct_tile_avx2<
+    const S: usize,
     const V: usize,
     const LEFT: bool,
     const RIGHT: bool,
@@ -2980,9 +2790,9 @@ unsafe fn direct1_tile_avx2<
     y: *mut f32,
 ) {
     use core::arch::x86_64::{
-        __m256, _mm256_add_ps, _mm256_broadcast_ss, _mm256_loadu_ps, _mm256_maskload_ps,
-        _mm256_max_ps, _mm256_mul_ps, _mm256_set1_ps, _mm256_setr_epi32, _mm256_setzero_ps,
-        _mm256_storeu_ps,
+        _mm256_add_ps, _mm256_broadcast_ss, _mm256_castpd_ps, _mm256_castps_pd, _mm256_loadu_ps,
+        _mm256_maskload_ps, _mm256_max_ps, _mm256_mul_ps, _mm256_permute4x64_pd, _mm256_set1_ps,
+        _mm256_setr_epi32, _mm256_setzero_ps, _mm256_shuffle_ps, _mm256_storeu_ps,
     };
     // SAFETY: the caller guarantees the feature and the bounds (this function's
     // contract); masked-off lanes are not read.
@@ -2994,42 +2804,76 @@ unsafe fn direct1_tile_avx2<
         }
         let left = |v: usize| LEFT && (ROWS || v == 0);
         let right = |v: usize| RIGHT && (ROWS || v + 1 == V);
+        // Lanes 1..8 (column -1 off) and 0..7 (the column past the row off).
+        let no_first = || _mm256_setr_epi32(0, -1, -1, -1, -1, -1, -1, -1);
+        let no_last = || _mm256_setr_epi32(-1, -1, -1, -1, -1, -1, -1, 0);
         let wc0 = w.add(o0 * st.c_in * 9);
         for ci in 0..st.c_in {
             let xc = x.add(ci * st.plane);
             let wc = wc0.add(ci * 36);
             for kr in 0..3 {
-                // Each vector's column c in its input row (or in the zero row).
-                let q: [*const f32; V] = core::array::from_fn(|v| {
-                    let (r, c) = at[v];
-                    let row = (r + kr) as isize - 1;
-                    if row >= 0 && (row as usize) < st.height {
-                        xc.add(row as usize * st.width + c)
-                    } else {
-                        z.add(c)
-                    }
-                });
-                for kc in 0..3 {
-                    let mut xs: [__m256; V] = [zero; V];
-                    for (v, xv) in xs.iter_mut().enumerate() {
-                        *xv = match kc {
-                            0 if left(v) => _mm256_maskload_ps(
-                                q[v].wrapping_sub(1),
-                                _mm256_setr_epi32(0, -1, -1, -1, -1, -1, -1, -1),
-                            ),
+                // Each vector's input row, if inside the input (the same for every vector
+                // of a tile on one row), and its column S·c there.
+                let inside = |v: usize| {
+                    let row = (S * at[if ROWS { v } else { 0 }].0 + kr) as isize - 1;
+                    (row >= 0 && (row as usize) < st.height).then_some(row as usize)
+                };
+                let q = |v: usize, row: usize| xc.add(row * st.width + S * at[v].1);
+                if S == 1 {
+                    // A row outside the input reads the zero row (a select instead of a
+                    // branch per tap: 5.1 against 3.9 µs on the student's 8 × 8 layer).
+                    let q: [*const f32; V] = core::array::from_fn(|v| match inside(v) {
+                        Some(row) => q(v, row),
+                        None => z.add(at[v].1),
+                    });
+                    for kc in 0..3 {
+                        let xs: [_; V] = core::array::from_fn(|v| match kc {
+                            0 if left(v) => _mm256_maskload_ps(q[v].wrapping_sub(1), no_first()),
                             0 => _mm256_loadu_ps(q[v].sub(1)),
                             1 => _mm256_loadu_ps(q[v]),
-                            _ if right(v) => _mm256_maskload_ps(
-                                q[v].add(1),
-                                _mm256_setr_epi32(-1, -1, -1, -1, -1, -1, -1, 0),
-                            ),
+                            _ if right(v) => _mm256_maskload_ps(q[v].add(1), no_last()),
                             _ => _mm256_loadu_ps(q[v].add(1)),
-                        };
+                        });
+                        for (n, a) in acc.iter_mut().enumerate() {
+                            let wn = _mm256_broadcast_ss(&*wc.add((3 * kr + kc) * 4 + n));
+                            for (av, &xv) in a.iter_mut().zip(&xs) {
+                                *av = _mm256_add_ps(*av, _mm256_mul_ps(wn, xv));
+                            }
+                        }
                     }
+                    continue;
+                }
+                // Stride 2: columns 2c - 1 .. 2c + 15 and 2c + 1 .. 2c + 17 of output
+                // column c, from column 2c (column -1 formed by a wrapping offset and
+                // only read through its mask).
+                let taps: [[_; 3]; V] = core::array::from_fn(|v| {
+                    let Some(row) = inside(v) else {
+                        return [zero; 3];
+                    };
+                    let q = q(v, row);
+                    let a = if left(v) {
+                        _mm256_maskload_ps(q.wrapping_sub(1), no_first())
+                    } else {
+                        _mm256_loadu_ps(q.sub(1))
+                    };
+                    let b = _mm256_loadu_ps(q.add(7));
+                    let a2 = _mm256_loadu_ps(q.add(1));
+                    let b2 = if right(v) {
+                        _mm256_maskload_ps(q.add(9), no_last())
+                    } else {
+                        _mm256_loadu_ps(q.add(9))
+                    };
+                    [
+                        _mm256_shuffle_ps::<0x88>(a, b),
+                        _mm256_shuffle_ps::<0xDD>(a, b),
+                        _mm256_shuffle_ps::<0x88>(a2, b2),
+                    ]
+                });
+                for kc in 0..3 {
                     for (n, a) in acc.iter_mut().enumerate() {
                         let wn = _mm256_broadcast_ss(&*wc.add((3 * kr + kc) * 4 + n));
-                        for (av, &xv) in a.iter_mut().zip(&xs) {
-                            *av = _mm256_add_ps(*av, _mm256_mul_ps(wn, xv));
+                        for (av, t) in a.iter_mut().zip(&taps) {
+                            *av = _mm256_add_ps(*av, _mm256_mul_ps(wn, t[kc]));
                         }
                     }
                 }
@@ -3038,7 +2882,17 @@ unsafe fn direct1_tile_avx2<
         for (n, a) in acc.iter().enumerate() {
             let plane = y.add((o0 + n) * st.plane_out);
             for (&av, &(r, c)) in a.iter().zip(&at) {
-                let out = if st.relu { _mm256_max_ps(zero, av) } else { av };
+                // Stride 2: lanes c, c+1, c+4, c+5, c+2, c+3, c+6, c+7 back in order.
+                let ordered = if S == 1 {
+                    av
+                } else {
+                    _mm256_castpd_ps(_mm256_permute4x64_pd::<0xD8>(_mm256_castps_pd(av)))
+                };
+                let out = if st.relu {
+                    _mm256_max_ps(zero, ordered)
+                } else {
+                    ordered
+                };
                 _mm256_storeu_ps(plane.add(r * st.wo + c), out);
             }
         }
@@ -4121,18 +3975,6 @@ mod tests {
                         c.pack_blocks(&mut p).unwrap();
                         // SAFETY: the CPU supports AVX2, checked above.
                         unsafe { c.forward_direct_avx2(&p, x, h, w, r, wk, y) }
-                    } else {
-                        c.pack_channels_inner(&mut p).unwrap();
-                        // SAFETY: as above.
-                        unsafe { c.forward_with_avx2(&p, x, h, w, r, wk, y) }
-                    }
-                }));
-                paths.push(("avx2 direct stride 1", |c, _, x, h, w, r, wk, y| {
-                    let mut p = vec![0.0; c.packed_len()];
-                    if c.direct1_avx2_fits(h, w) {
-                        c.pack_blocks(&mut p).unwrap();
-                        // SAFETY: the CPU supports AVX2, checked above.
-                        unsafe { c.forward_direct1_avx2(&p, x, h, w, r, wk, y) }
                     } else {
                         c.pack_channels_inner(&mut p).unwrap();
                         // SAFETY: as above.
