@@ -724,8 +724,8 @@ impl<'a> Conv3x3<'a> {
     /// [`forward_packed`](Self::forward_packed) of the same build on the same machine.
     /// Output channels are innermost, `packed[(ci · 9 + k) · c_out + o] = w[o, ci, k]`,
     /// so that a tile of output channels reads each tap's weights as one contiguous run,
-    /// except on the Cortex-M and for the AVX2 row tiles ([`packs_blocks`]
-    /// (Self::packs_blocks)), which read [`pack_blocks`](Self::pack_blocks)' layout.
+    /// except on the Cortex-M and for the AVX2 row tiles (`packs_blocks`), which read
+    /// [`pack_blocks`](Self::pack_blocks)' layout.
     pub fn pack(&self, packed: &mut [f32]) -> Result<()> {
         if self.packs_blocks() {
             return self.pack_blocks(packed);
@@ -821,15 +821,17 @@ impl<'a> Conv3x3<'a> {
     /// `relu` is set. `work` holds at least [`work_len(height, width)`](Self::work_len)
     /// values.
     ///
-    /// The kernel vectorises over output positions: it computes tiles of output channels
-    /// × positions of the output grid in registers (see [`ConvGrid`]), each element
-    /// summing its bias, then input channels in order, then the 9 taps row-major, with
-    /// separate multiplies and adds (no FMA). Under `std` on x86-64 the same code is also
-    /// compiled for AVX2 (4 channels × up to 2 vectors of 8) and AVX-512F (4 × up to 4
-    /// vectors of 16) and chosen at run time; elsewhere tiles are 4 channels × 4 lanes (up
-    /// to four vectors of SIMD128 on wasm32 built with `simd128`). The tile shapes change only which elements are computed
-    /// together, never an element's order, so every path gives the same bits (the golden
-    /// hash tests compare them across targets).
+    /// The kernels vectorise over output positions: they compute tiles of output channels
+    /// × positions in registers, each element summing its bias, then input channels in
+    /// order, then the 9 taps row-major, with separate multiplies and adds (no FMA).
+    /// Under `std` on x86-64 the kernel is chosen at run time per CPU and layer shape:
+    /// AVX-512F row tiles, row pairs or channel vectors (`forward_avx512`), else AVX2
+    /// row tiles, direct or on padded rows (`forward_avx2`); elsewhere SIMD128 row tiles
+    /// on wasm32 built with `simd128`, register tiles on the Cortex-M, and the position
+    /// tiles of [`ConvGrid`] (4 channels × 4 lanes) for every other shape and target. The tile
+    /// shapes change only which elements are computed together, never an element's
+    /// order, so every path gives the same bits (the golden hash tests compare them
+    /// across targets).
     pub fn forward(
         &self,
         input: &[f32],
@@ -1548,9 +1550,10 @@ impl<'a> Conv3x3<'a> {
     /// same order, so each lane is one output's sum), put back in order once per tile at
     /// the store. A row's first vector masks its column −1 off, its last the column past
     /// the row, and rows above or below the input are zero vectors.
-    /// [`forward_avx2`](Self::forward_avx2) takes it where [`direct_avx2_pays`]
-    /// (Self::direct_avx2_pays). Every output sums its bias, input channels and taps in
-    /// the definition's order, padding included: the same bits as every other path.
+    /// [`forward_avx2`](Self::forward_avx2) takes it where
+    /// [`direct_avx2_pays`](Self::direct_avx2_pays). Every output sums its bias, input
+    /// channels and taps in the definition's order, padding included: the same bits as
+    /// every other path.
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx2")]
     #[allow(clippy::too_many_arguments)]
