@@ -1685,7 +1685,9 @@ impl<'a> Conv3x3<'a> {
     /// by [`pack_blocks`](Self::pack_blocks): row tiles of 4
     /// output channels × 2 vectors of 8 output columns ([`row_tile_avx2`]), the vectors
     /// taken in order along the output rows (a tile of a row of 8 columns covers two
-    /// rows), on the input's padded rows ([`ConvGrid::fill_rows_avx2`]). Where the position tiles
+    /// rows), on the input's padded rows ([`ConvGrid::fill_rows_avx2`]), copied a band
+    /// of output rows at a time ([`ROW_BAND_BYTES`]) just before every block of output
+    /// channels runs over that band. Where the position tiles
     /// of [`forward_with`](Self::forward_with) run over a grid of `cols >= wo` columns
     /// and stage their sums for a copy, these store each vector's outputs (ReLU in
     /// registers) straight into the output, and every tap of a kernel row is a fixed
@@ -1712,7 +1714,7 @@ impl<'a> Conv3x3<'a> {
         let packed = &packed[..self.packed_len()];
         let g = ConvGrid::new(self.stride, height, width);
         let planes = &mut work[..self.c_in * g.phases_len() + MAX_CONV_TILE];
-        g.fill_rows_avx2(input, self.c_in, height, width, planes);
+        planes[self.c_in * g.phases_len()..].fill(0.0);
         let s = g.stride;
         let per_row = wo.div_ceil(8);
         let vectors = ho * per_row;
@@ -1741,39 +1743,67 @@ impl<'a> Conv3x3<'a> {
             plane_out: ho * wo,
             relu,
         };
-        let (x, w, y) = (planes.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
-        for o0 in (0..self.c_out).step_by(4) {
-            let bias = [
-                self.bias.at(o0),
-                self.bias.at(o0 + 1),
-                self.bias.at(o0 + 2),
-                self.bias.at(o0 + 3),
-            ];
-            let mut t = 0;
-            while t < vectors {
-                // SAFETY: AVX2 is enabled (this function's target feature). A tile reads
-                // input channels < c_in at its vectors' grid offsets plus taps within
-                // `reach` of the planes (checked above), the weights of channels o0 ..
-                // o0 + 4 <= c_out (4 divides c_out) of every tap of the checked `packed`,
-                // and writes channels o0 .. o0 + 4 at its vectors' `lanes` outputs, which
-                // lie in output rows < ho and columns < wo of the checked output.
-                unsafe {
-                    if t + 1 < vectors {
-                        let v = [vector(t), vector(t + 1)];
-                        match s {
-                            1 => row_tile_avx2::<1, 2>(&bias, x, w, st, o0, &v, y),
-                            _ => row_tile_avx2::<2, 2>(&bias, x, w, st, o0, &v, y),
-                        }
-                    } else {
-                        let v = [vector(t)];
-                        match s {
-                            1 => row_tile_avx2::<1, 1>(&bias, x, w, st, o0, &v, y),
-                            _ => row_tile_avx2::<2, 1>(&bias, x, w, st, o0, &v, y),
+        // Bands of output rows whose padded rows take about [`ROW_BAND_BYTES`]: a band is
+        // copied, then every block of output channels runs over it while it is in L1;
+        // one band where fewer than [`ROW_BAND_BLOCKS`] blocks share the rows or the
+        // weights, read again for each band, outweigh them.
+        let row_bytes = 4 * self.c_in * s * s * g.cols;
+        let banded =
+            self.c_out / 4 >= ROW_BAND_BLOCKS && self.packed_len() <= self.c_in * g.phases_len();
+        let band_rows = if banded {
+            (ROW_BAND_BYTES / row_bytes.max(1)).max(1)
+        } else {
+            ho
+        };
+        let band = (band_rows * per_row).next_multiple_of(2);
+        let mut filled = 0;
+        let mut t0 = 0;
+        while t0 < vectors {
+            let t1 = (t0 + band).min(vectors);
+            let need = if t1 == vectors {
+                g.padded_rows()
+            } else {
+                (s * ((t1 - 1) / per_row) + 3).min(g.padded_rows())
+            };
+            if need > filled {
+                g.fill_rows_avx2(input, self.c_in, height, width, planes, filled..need);
+                filled = need;
+            }
+            let (x, w, y) = (planes.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
+            for o0 in (0..self.c_out).step_by(4) {
+                let bias = [
+                    self.bias.at(o0),
+                    self.bias.at(o0 + 1),
+                    self.bias.at(o0 + 2),
+                    self.bias.at(o0 + 3),
+                ];
+                let mut t = t0;
+                while t < t1 {
+                    // SAFETY: AVX2 is enabled (this function's target feature). A tile reads
+                    // input channels < c_in at its vectors' grid offsets plus taps within
+                    // `reach` of the planes (checked above), the weights of channels o0 ..
+                    // o0 + 4 <= c_out (4 divides c_out) of every tap of the checked `packed`,
+                    // and writes channels o0 .. o0 + 4 at its vectors' `lanes` outputs, which
+                    // lie in output rows < ho and columns < wo of the checked output.
+                    unsafe {
+                        if t + 1 < t1 {
+                            let v = [vector(t), vector(t + 1)];
+                            match s {
+                                1 => row_tile_avx2::<1, 2>(&bias, x, w, st, o0, &v, y),
+                                _ => row_tile_avx2::<2, 2>(&bias, x, w, st, o0, &v, y),
+                            }
+                        } else {
+                            let v = [vector(t)];
+                            match s {
+                                1 => row_tile_avx2::<1, 1>(&bias, x, w, st, o0, &v, y),
+                                _ => row_tile_avx2::<2, 1>(&bias, x, w, st, o0, &v, y),
+                            }
                         }
                     }
+                    t += 2;
                 }
-                t += 2;
             }
+            t0 = t1;
         }
         Ok(())
     }
@@ -3018,6 +3048,20 @@ unsafe fn row_tile_avx2<const S: usize, const V: usize>(
     }
 }
 
+/// The padded input rows a band of [`Conv3x3::forward_rows_avx2`] copies and then runs
+/// every block of output channels over, in bytes: about half of a 32 KB L1. Zen 3, `bench
+/// --layers` and single layers: the teacher's 32 → 32 stride-2 and 16 → 32 stride-1
+/// layers 5–7 % faster than with the whole input copied first; no gain with 4 blocks of
+/// channels or fewer (the 4 → 16 stride-2 layer on 128² inputs 3–4 % slower), and the 64
+/// → 64 one, whose 147 KB of weights each band would read again, 3 % slower.
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+const ROW_BAND_BYTES: usize = 16 * 1024;
+
+/// The fewest blocks of 4 output channels for which [`Conv3x3::forward_rows_avx2`]
+/// copies its input in bands of [`ROW_BAND_BYTES`] (see there).
+#[cfg(all(feature = "std", target_arch = "x86_64"))]
+const ROW_BAND_BLOCKS: usize = 8;
+
 /// Values read past the last padded plane by [`Conv3x3::forward_rows_simd128`]'s tiles
 /// (their stride-2 loads of the last row's last columns), kept as zeros.
 #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
@@ -3408,16 +3452,25 @@ impl ConvGrid {
 }
 
 impl ConvGrid {
-    /// Writes `c_in` CHW input planes of `height × width` into `planes` as padded rows,
-    /// for [`Conv3x3::forward_rows_avx2`]: per input channel `stride · rows` padded rows
-    /// `y` of `stride · cols` values each, at stride 1 the zero-padded row (`cols =
-    /// width + 2`), at stride 2 its even padded columns then its odd ones (`cols` each),
-    /// so that `c_in · phases_len()` values hold the same phase rows as
-    /// [`fill`](Self::fill), row by row instead of phase by phase; then zeroes the tile
-    /// slack after them. Output row `r`'s taps of kernel row `kr` start `kr · stride ·
-    /// cols` after tap `(0, 0)` of its first column. Stride-2 rows are split 8 pairs at
-    /// a time in AVX2 registers (the student's convolutions spent ~30 % of their time in
-    /// the scalar fill).
+    /// Padded rows of one input channel in [`fill_rows_avx2`](Self::fill_rows_avx2)'s
+    /// layout: `stride · rows`, of `stride · cols` values each.
+    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    fn padded_rows(&self) -> usize {
+        self.stride * self.rows
+    }
+
+    /// Writes padded rows `ys` of `c_in` CHW input planes of `height × width` into
+    /// `planes` (`c_in · phases_len()` values), for [`Conv3x3::forward_rows_avx2`]: per
+    /// input channel [`padded_rows`](Self::padded_rows) rows `y` of `stride · cols`
+    /// values each, at stride 1 the zero-padded row (`cols = width + 2`), at stride 2 its
+    /// even padded columns then its odd ones (`cols` each), so that the planes hold the
+    /// same phase rows as [`fill`](Self::fill), row by row instead of phase by phase.
+    /// Output row `r`'s taps of kernel row `kr` start `kr · stride · cols` after tap `(0,
+    /// 0)` of its first column. Stride-2 rows are split 8 pairs at a time in AVX2
+    /// registers (the student's convolutions spent ~30 % of their time in the scalar
+    /// fill), and every value a row holds past its input is a single store (`cols` is
+    /// `width + 2` at stride 1, `pairs + 1` or `pairs + 2` at stride 2: a `fill` of one
+    /// value was a call to `memset`).
     #[cfg(all(feature = "std", target_arch = "x86_64"))]
     #[target_feature(enable = "avx2")]
     fn fill_rows_avx2(
@@ -3427,6 +3480,7 @@ impl ConvGrid {
         height: usize,
         width: usize,
         planes: &mut [f32],
+        ys: core::ops::Range<usize>,
     ) {
         use core::arch::x86_64::{
             _mm256_castpd_ps, _mm256_castps_pd, _mm256_loadu_ps, _mm256_permute4x64_pd,
@@ -3434,11 +3488,11 @@ impl ConvGrid {
         };
         let (s, cols) = (self.stride, self.cols);
         let channel = self.phases_len();
-        let (planes, slack) = planes.split_at_mut(c_in * channel);
-        slack.fill(0.0);
-        let planes = planes.chunks_exact_mut(channel.max(1));
+        let planes = planes[..c_in * channel].chunks_exact_mut(channel.max(1));
         for (phases, src_plane) in planes.zip(input.chunks_exact((height * width).max(1))) {
-            for (y, row) in phases.chunks_exact_mut((s * cols).max(1)).enumerate() {
+            let rows =
+                phases[ys.start * s * cols..ys.end * s * cols].chunks_exact_mut((s * cols).max(1));
+            for (y, row) in ys.clone().zip(rows) {
                 // Padded row y is input row y - 1 when 1 <= y <= height.
                 if y == 0 || y > height {
                     row.fill(0.0);
@@ -3448,7 +3502,7 @@ impl ConvGrid {
                 if s == 1 {
                     row[0] = 0.0;
                     row[1..=width].copy_from_slice(src);
-                    row[width + 1..].fill(0.0);
+                    row[width + 1] = 0.0;
                     continue;
                 }
                 // Padded column x + 1 of input column x: even[j + 1] = src[2j + 1],
@@ -3477,17 +3531,19 @@ impl ConvGrid {
                     }
                 }
                 let done = 8 * blocks;
-                split_pairs(
-                    &src[2 * done..2 * pairs],
-                    &mut odd[done..pairs],
-                    &mut even[done + 1..=pairs],
-                );
-                even[pairs + 1..].fill(0.0);
+                if done < pairs {
+                    split_pairs(
+                        &src[2 * done..2 * pairs],
+                        &mut odd[done..pairs],
+                        &mut even[done + 1..=pairs],
+                    );
+                }
                 if width % 2 == 1 {
+                    even[pairs + 1] = 0.0;
                     odd[pairs] = src[width - 1];
-                    odd[pairs + 1..].fill(0.0);
+                    odd[pairs + 1] = 0.0;
                 } else {
-                    odd[pairs..].fill(0.0);
+                    odd[pairs] = 0.0;
                 }
             }
         }
@@ -4041,6 +4097,11 @@ mod tests {
             (4, 4, 128, 128, 2),
             (3, 20, 9, 40, 2),
             (2, 16, 40, 21, 2),
+            // Row tiles of 8 blocks of channels, their padded rows copied in bands
+            // (`ROW_BAND_BYTES`): 2 bands at stride 2 (2 vectors a row, the second
+            // partial) and at stride 1 (3 vectors a row: tiles across rows).
+            (4, 32, 64, 30, 2),
+            (8, 32, 40, 20, 1),
             // Row tiles at stride 1: 8 × 2 partial, 16 × 1 partial, 4 × 4 and 4 × 3,
             // five blocks of 4 on full rows.
             (3, 8, 5, 37, 1),
@@ -4082,11 +4143,15 @@ mod tests {
             let want = conv_ref(&x, ci, h, w, &wt, &b, co, s);
             for (name, path) in &paths {
                 let mut y = vec![f32::NAN; co * ho * wo];
+                // Work left as NaN: a path that reads what it did not write (another
+                // path's copy of the same rows, a row not yet copied) gives NaN.
+                work.fill(f32::NAN);
                 path(&conv, &packed, &x, h, w, false, &mut work, &mut y).unwrap();
                 assert!(
                     y.iter().zip(&want).all(|(a, b)| a.to_bits() == b.to_bits()),
                     "{name}: ci {ci} co {co} {h}x{w} stride {s}"
                 );
+                work.fill(f32::NAN);
                 path(&conv, &packed, &x, h, w, true, &mut work, &mut y).unwrap();
                 assert!(
                     y.iter().zip(&want).all(|(a, b)| *a == b.max(0.0)),
