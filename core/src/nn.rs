@@ -975,43 +975,46 @@ impl<'a> Conv3x3<'a> {
             relu,
         };
         let (x, w, y) = (work.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
+        self.simd128_row_tiles(ho, wo, |bias, at, two| {
+            // SAFETY: the tile reads input channels < c_in, padded rows `stride · r + kr
+            // <= stride · (ho - 1) + 2 < height + 2` and padded columns up to `stride ·
+            // (c0 + 4 V - 1) + 3 <= width + 2`, within the planes or the ROW_SLACK zeros
+            // after them (checked above); weights of channels o0 .. o0 + 4 <= c_out of
+            // every tap of `packed` (checked); and writes channels o0 .. o0 + 4, row r <
+            // ho, columns c0 .. c0 + 4 V <= wo of the checked output.
+            unsafe {
+                match (self.stride, two) {
+                    (1, true) => row_tile_simd128::<1, 2>(bias, x, w, st, at, y),
+                    (_, true) => row_tile_simd128::<2, 2>(bias, x, w, st, at, y),
+                    (1, false) => row_tile_simd128::<1, 1>(bias, x, w, st, at, y),
+                    (_, false) => row_tile_simd128::<2, 1>(bias, x, w, st, at, y),
+                }
+            }
+        });
+        Ok(())
+    }
+
+    /// Calls `tile(bias, at, two)` for every SIMD128 row tile of a layer of `ho` output
+    /// rows of `wo` columns (a multiple of 4): each block of 4 output channels, each row in
+    /// tiles of 8 columns (`two` vectors) and a last one of 4 where 8 do not fit.
+    #[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+    fn simd128_row_tiles(
+        &self,
+        ho: usize,
+        wo: usize,
+        mut tile: impl FnMut(&[f32; 4], RowTile, bool),
+    ) {
         for o0 in (0..self.c_out).step_by(4) {
-            let bias = [
-                self.bias.at(o0),
-                self.bias.at(o0 + 1),
-                self.bias.at(o0 + 2),
-                self.bias.at(o0 + 3),
-            ];
+            let bias = self.bias4(o0);
             for r in 0..ho {
                 let mut c0 = 0;
                 while c0 < wo {
-                    let at = RowTile { o0, r, c0 };
-                    // SAFETY: the tile reads input channels < c_in, padded rows
-                    // `stride · r + kr <= stride · (ho - 1) + 2 < height + 2` and padded
-                    // columns up to `stride · (c0 + 4 V - 1) + 3 <= width + 2`, within the
-                    // planes or the ROW_SLACK zeros after them (checked above); weights of
-                    // channels o0 .. o0 + 4 <= c_out of every tap of `packed` (checked);
-                    // and writes channels o0 .. o0 + 4, row r < ho, columns c0 .. c0 + 4 V
-                    // <= wo of the checked output.
-                    unsafe {
-                        if c0 + 8 <= wo {
-                            match self.stride {
-                                1 => row_tile_simd128::<1, 2>(&bias, x, w, st, at, y),
-                                _ => row_tile_simd128::<2, 2>(&bias, x, w, st, at, y),
-                            }
-                            c0 += 8;
-                        } else {
-                            match self.stride {
-                                1 => row_tile_simd128::<1, 1>(&bias, x, w, st, at, y),
-                                _ => row_tile_simd128::<2, 1>(&bias, x, w, st, at, y),
-                            }
-                            c0 += 4;
-                        }
-                    }
+                    let two = c0 + 8 <= wo;
+                    tile(&bias, RowTile { o0, r, c0 }, two);
+                    c0 += if two { 8 } else { 4 };
                 }
             }
         }
-        Ok(())
     }
 
     /// Whether [`forward_direct_simd128`](Self::forward_direct_simd128) takes a layer:
@@ -1052,58 +1055,27 @@ impl<'a> Conv3x3<'a> {
         out: &mut [f32],
     ) -> Result<()> {
         let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
-        if !self.direct_simd128_fits(height, width) {
-            return Err(Error::OutOfRange {
-                what: "direct row tiles (stride 2, channels in fours, even width, 4-column rows)",
-                index: 0,
-                value: width as f64,
-            });
-        }
-        check_room(
-            "packed convolution weights",
-            self.packed_len(),
-            packed.len(),
+        let (_, st) = self.row_steps(
+            packed,
+            (height, width, ho, wo, relu),
+            self.direct_simd128_fits(height, width),
+            "direct row tiles (stride 2, channels in fours, even width, 4-column rows)",
         )?;
-        let st = RowSteps {
-            plane: height * width,
-            height,
-            width,
-            c_in: self.c_in,
-            c_out: self.c_out,
-            plane_out: ho * wo,
-            wo,
-            relu,
-        };
         let (x, w, y) = (input.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
-        for o0 in (0..self.c_out).step_by(4) {
-            let bias = [
-                self.bias.at(o0),
-                self.bias.at(o0 + 1),
-                self.bias.at(o0 + 2),
-                self.bias.at(o0 + 3),
-            ];
-            for r in 0..ho {
-                let mut c0 = 0;
-                while c0 < wo {
-                    let at = RowTile { o0, r, c0 };
-                    // SAFETY: the tile reads input channels < c_in, rows 2r - 1 .. 2r + 1
-                    // where inside the input, columns 2 c0 - 4 (when c0 > 0) .. 2 (c0 +
-                    // 4 V) <= 2 wo = width of them; the weights of channels o0 .. o0 + 4
-                    // <= c_out of every tap of the checked `packed`; and writes channels
-                    // o0 .. o0 + 4, row r < ho, columns c0 .. c0 + 4 V <= wo of the checked
-                    // output.
-                    unsafe {
-                        if c0 + 8 <= wo {
-                            direct_tile_simd128::<2>(&bias, x, w, st, at, y);
-                            c0 += 8;
-                        } else {
-                            direct_tile_simd128::<1>(&bias, x, w, st, at, y);
-                            c0 += 4;
-                        }
-                    }
+        self.simd128_row_tiles(ho, wo, |bias, at, two| {
+            // SAFETY: the tile reads input channels < c_in, rows 2r - 1 .. 2r + 1 where
+            // inside the input, columns 2 c0 - 4 (when c0 > 0) .. 2 (c0 + 4 V) <= 2 wo =
+            // width of them; the weights of channels o0 .. o0 + 4 <= c_out of every tap
+            // of the checked `packed`; and writes channels o0 .. o0 + 4, row r < ho,
+            // columns c0 .. c0 + 4 V <= wo of the checked output.
+            unsafe {
+                if two {
+                    direct_tile_simd128::<2>(bias, x, w, st, at, y);
+                } else {
+                    direct_tile_simd128::<1>(bias, x, w, st, at, y);
                 }
             }
-        }
+        });
         Ok(())
     }
 
@@ -1377,8 +1349,11 @@ impl<'a> Conv3x3<'a> {
     /// and of the packed weights' length, the channels of a tile (the most of 16, 12, 8,
     /// 4 that divide `c_out`: the taps' loads and permutes spread over the most
     /// multiplies) and the layer's [`RowSteps`]. `sizes` is `(height, width, ho, wo,
-    /// relu)`.
-    #[cfg(all(feature = "std", target_arch = "x86_64"))]
+    /// relu)`. The direct tiles of AVX2 and SIMD128 take only the checks and the steps.
+    #[cfg(any(
+        all(feature = "std", target_arch = "x86_64"),
+        all(target_arch = "wasm32", target_feature = "simd128")
+    ))]
     fn row_steps(
         &self,
         packed: &[f32],
@@ -1413,6 +1388,15 @@ impl<'a> Conv3x3<'a> {
             relu,
         };
         Ok((n, steps))
+    }
+
+    /// The biases of output channels `o0 .. o0 + 4` (a row or direct tile's block).
+    #[cfg(any(
+        all(feature = "std", target_arch = "x86_64"),
+        all(target_arch = "wasm32", target_feature = "simd128")
+    ))]
+    fn bias4(&self, o0: usize) -> [f32; 4] {
+        core::array::from_fn(|n| self.bias.at(o0 + n))
     }
 
     /// The biases of output channels `o0 .. o0 + n` (`n <= 16`), zeros after them.
@@ -1568,28 +1552,12 @@ impl<'a> Conv3x3<'a> {
         out: &mut [f32],
     ) -> Result<()> {
         let (ho, wo) = self.check_lengths(input.len(), height, width, work.len(), out.len())?;
-        if !self.direct_avx2_fits(height, width) {
-            return Err(Error::OutOfRange {
-                what: "direct row tiles (stride 1 or 2, channels in fours, 8-column rows, even width at stride 2)",
-                index: 0,
-                value: width as f64,
-            });
-        }
-        check_room(
-            "packed convolution weights",
-            self.packed_len(),
-            packed.len(),
+        let (_, st) = self.row_steps(
+            packed,
+            (height, width, ho, wo, relu),
+            self.direct_avx2_fits(height, width),
+            "direct row tiles (stride 1 or 2, channels in fours, 8-column rows, even width at stride 2)",
         )?;
-        let st = RowSteps {
-            plane: height * width,
-            height,
-            width,
-            c_in: self.c_in,
-            c_out: self.c_out,
-            plane_out: ho * wo,
-            wo,
-            relu,
-        };
         // The row of zeros a stride-1 tile reads above and below the input: `width`
         // values (its loads stay inside them; column -1 and `width` are masked off).
         check_room("convolution work (a zero row)", width, work.len())?;
@@ -1599,12 +1567,7 @@ impl<'a> Conv3x3<'a> {
         let (w, y) = (packed.as_ptr(), out.as_mut_ptr());
         let per_row = wo / 8;
         for o0 in (0..self.c_out).step_by(4) {
-            let bias = [
-                self.bias.at(o0),
-                self.bias.at(o0 + 1),
-                self.bias.at(o0 + 2),
-                self.bias.at(o0 + 3),
-            ];
+            let bias = self.bias4(o0);
             // One tile at output positions `at` (row, column) with the edge flags.
             macro_rules! tile {
                 ($v:literal, $left:literal, $right:literal, $rows:literal, $at:expr) => {
@@ -1771,12 +1734,7 @@ impl<'a> Conv3x3<'a> {
             }
             let (x, w, y) = (planes.as_ptr(), packed.as_ptr(), out.as_mut_ptr());
             for o0 in (0..self.c_out).step_by(4) {
-                let bias = [
-                    self.bias.at(o0),
-                    self.bias.at(o0 + 1),
-                    self.bias.at(o0 + 2),
-                    self.bias.at(o0 + 3),
-                ];
+                let bias = self.bias4(o0);
                 let mut t = t0;
                 while t < t1 {
                     // SAFETY: AVX2 is enabled (this function's target feature). A tile reads
@@ -3084,8 +3042,7 @@ unsafe fn row_tile_simd128<const S: usize, const V: usize>(
     y: *mut f32,
 ) {
     use core::arch::wasm32::{
-        f32x4_add, f32x4_lt, f32x4_mul, f32x4_splat, i32x4_shuffle, v128, v128_andnot, v128_load,
-        v128_load32_splat, v128_store,
+        f32x4_add, f32x4_mul, f32x4_splat, i32x4_shuffle, v128, v128_load, v128_load32_splat,
     };
     // SAFETY: the caller guarantees the bounds (this function's contract).
     unsafe {
@@ -3125,11 +3082,32 @@ unsafe fn row_tile_simd128<const S: usize, const V: usize>(
                 }
             }
         }
-        let zero = f32x4_splat(0.0);
-        for (n, a) in acc.iter().enumerate() {
+        store_tile_simd128(&acc, st, at, y);
+    }
+}
+
+/// Stores a SIMD128 row tile's sums `acc` (4 channels × `V` vectors of 4 columns) at
+/// `at` of the CHW output `y`, through ReLU as `v < 0 → +0` where `st.relu`, like every
+/// other path (-0 and NaN stay).
+///
+/// # Safety
+/// `y` holds `c_out · plane_out` values with `at.o0 + 4 <= c_out`, `at.r < ho` and `at.c0
+/// + 4 V <= wo`.
+#[cfg(all(target_arch = "wasm32", target_feature = "simd128"))]
+#[inline(always)]
+unsafe fn store_tile_simd128<const V: usize>(
+    acc: &[[core::arch::wasm32::v128; V]; 4],
+    st: RowSteps,
+    at: RowTile,
+    y: *mut f32,
+) {
+    use core::arch::wasm32::{f32x4_lt, f32x4_splat, v128, v128_andnot, v128_store};
+    let zero = f32x4_splat(0.0);
+    for (n, a) in acc.iter().enumerate() {
+        // SAFETY: the caller guarantees the bounds (this function's contract).
+        unsafe {
             let dst = y.add((at.o0 + n) * st.plane_out + at.r * st.wo + at.c0);
             for (v, &av) in a.iter().enumerate() {
-                // ReLU as `v < 0 → +0`, like every other path (-0 and NaN stay).
                 let out = if st.relu {
                     v128_andnot(av, f32x4_lt(av, zero))
                 } else {
@@ -3161,8 +3139,7 @@ unsafe fn direct_tile_simd128<const V: usize>(
     y: *mut f32,
 ) {
     use core::arch::wasm32::{
-        f32x4_add, f32x4_lt, f32x4_mul, f32x4_splat, i32x4_shuffle, v128, v128_andnot, v128_load,
-        v128_load32_splat, v128_store,
+        f32x4_add, f32x4_mul, f32x4_splat, i32x4_shuffle, v128, v128_load, v128_load32_splat,
     };
     // SAFETY: the caller guarantees the bounds (this function's contract).
     unsafe {
@@ -3204,18 +3181,7 @@ unsafe fn direct_tile_simd128<const V: usize>(
                 }
             }
         }
-        for (n, a) in acc.iter().enumerate() {
-            let dst = y.add((at.o0 + n) * st.plane_out + at.r * st.wo + at.c0);
-            for (v, &av) in a.iter().enumerate() {
-                // ReLU as `v < 0 → +0`, like every other path (-0 and NaN stay).
-                let out = if st.relu {
-                    v128_andnot(av, f32x4_lt(av, zero))
-                } else {
-                    av
-                };
-                v128_store(dst.add(4 * v).cast::<v128>(), out);
-            }
-        }
+        store_tile_simd128(&acc, st, at, y);
     }
 }
 
