@@ -119,6 +119,12 @@ class TrainConfig:
     #: dominated by the initialisation); validation and the exported bundle use it, and it
     #: is part of checkpoint.pt. 0 = off.
     ema_decay: float = 0.0
+    #: Warm start (warm_start.py): a bundle folder (relative to the repository root or
+    #: absolute) whose encoder and policy weights start the run, its BatchNorm statistics
+    #: re-derived from the train split's frames; the critics start fresh. The bundle's
+    #: architecture must equal the run's; its name and weights SHA-256 enter the training
+    #: record. "" = the seeded initialisation.
+    init_bundle: str = ""
     #: Coordinate jitter: N(0, std²) on the encoder's observed coordinates only (normalised
     #: units; 0.002 ≈ 2.5 px on a 1264-px-wide clip; ours v2 0.0004 ≈ 0.5 px). 0 = none.
     coord_jitter: float = 0.002

@@ -56,6 +56,7 @@ from .reference import ACTION_VECTORS, expert_action
 from .shards import ShardError
 from .trainconfig import TrainConfig, config_from_dict
 from .validation import validate
+from .warm_start import WarmStartError, load_folded, warm_start
 
 CHECKPOINT_FORMAT = 1
 LOG_COLUMNS = [
@@ -269,6 +270,12 @@ class Learner:
             ids = [device.index] if device.type == "cuda" else None
             self.actor_net = DDP(self.actor_net, device_ids=ids, broadcast_buffers=False)
             self.critic_net = DDP(self.critic_net, device_ids=ids, broadcast_buffers=False)
+
+    def warm_start(self, folded: SutureFormer, frames: torch.Tensor) -> None:
+        """Start the encoder and policy (and their EMA copy) from a folded bundle model."""
+        warm_start(self.model, folded.to(self.device), frames.to(self.device))
+        if self.ema is not None:
+            self.ema.model.load_state_dict(self.model.state_dict())
 
     def set_epoch_lr(self, epoch: int) -> dict[str, float]:
         lrs = {g: lr * lr_factor(self.cfg, epoch) for g, lr in base_lr(self.cfg).items()}
@@ -498,20 +505,31 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
     best = {"ade": math.inf, "epoch": -1, "model": None, "metrics": None}
     rows: list[dict] = []
     epoch0 = 0
+    init_info = None
     if resume:
         ck = torch.load(out / "checkpoint.pt", map_location=device, weights_only=False)
         if ck.get("format") != CHECKPOINT_FORMAT:
             raise TrainError(f"{out / 'checkpoint.pt'}: checkpoint format {ck.get('format')}")
         learner.load_state_dict(ck["learner"])
         best, rows, epoch0 = ck["best"], ck["log"], ck["epoch"]
+        init_info = ck.get("init")
         log(f"resumed {out} after epoch {epoch0}")
+    elif cfg.init_bundle:
+        try:
+            folded, init_info = load_folded(cfg.init_bundle)
+            learner.warm_start(folded, warm_start_frames(train_set, cfg, guidance))
+        except WarmStartError as e:
+            raise TrainError(str(e)) from e
+        log(f"warm start from {init_info['path']} ({init_info['name']}, weights "
+            f"{init_info['weights_sha256'][:12]})")
     lengths = np.array([t.n_obs + t.n_pred for t in train_set.data.trajectories])
 
     def checkpoint(epoch_done: int) -> None:
         if not main:
             return
         _atomic_torch_save({"format": CHECKPOINT_FORMAT, "config": cfg.to_dict(), "epoch": epoch_done,
-                            "learner": learner.state_dict(), "best": best, "log": rows},
+                            "learner": learner.state_dict(), "best": best, "log": rows,
+                            **({"init": init_info} if init_info else {})},
                            out / "checkpoint.pt")
 
     if main:
@@ -555,9 +573,21 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
     if main:
         if export:
             summary["bundle"] = str(out / "bundle")
-            export_best(cfg, learner, best, rows, train_set, val_set, out / "bundle")
+            export_best(cfg, learner, best, rows, train_set, val_set, out / "bundle", init_info)
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
+
+
+#: Trajectories of the train split whose kept frames give a warm start's BatchNorm statistics.
+WARM_START_TRAJECTORIES = 48
+
+
+def warm_start_frames(train_set, cfg: TrainConfig, guidance: str) -> torch.Tensor:
+    """The kept observed frames, unaugmented, of `WARM_START_TRAJECTORIES` trajectories
+    spread evenly over the train split (the same frames on every run)."""
+    n = len(train_set.data.trajectories)
+    rows = np.unique(np.linspace(0, n - 1, min(n, WARM_START_TRAJECTORIES)).round().astype(np.int64))
+    return make_batch(train_set, rows, cfg, None, 0.0, guidance).frames
 
 
 def kinematic_folders(train_set, val_set) -> list[Path]:
@@ -571,10 +601,12 @@ def kinematic_folders(train_set, val_set) -> list[Path]:
     return folders
 
 
-def export_best(cfg, learner, best, rows, train_set, val_set, folder: Path) -> dict:
+def export_best(cfg, learner, best, rows, train_set, val_set, folder: Path,
+                init_info: dict | None = None) -> dict:
     """Export the best model (the last one if no validation ever improved; the EMA model
     when `ema_decay > 0`) as a bundle whose model.json training record holds the resolved
-    configuration; a kinematic-guided bundle carries the splits' kinematic weights."""
+    configuration (and, for a warm-started run, the bundle it started from); a
+    kinematic-guided bundle carries the splits' kinematic weights."""
     model = copy.deepcopy(learner.eval_model()).cpu()
     if best["model"] is not None:
         model.load_state_dict({k: v.cpu() for k, v in best["model"].items()})
@@ -591,6 +623,7 @@ def export_best(cfg, learner, best, rows, train_set, val_set, folder: Path) -> d
                               **({"rollout_share": cfg.rollout_share} if cfg.rollout_share > 0 else {})},
         "obs_stride": cfg.obs_stride,
         "vision": cfg.vision,
+        **({"init": init_info} if init_info else {}),
         "config": cfg.to_dict(),
         "data": {"train": train_set.data.summary(), "val": val_set.data.summary()},
         "best_epoch": best["epoch"],
