@@ -31,7 +31,7 @@ DISTILL=$ROOT/models/train/distill.py
 # name | stage | command (relative to the shard folder $T and the run folder $R)
 MODELS=(
   "teacher-kf6|1|$TRAIN --preset ours2-kf6"
-  "teacher-kf3|1|$TRAIN --preset ours2-kf3"
+  "teacher-kf3|1|$TRAIN --preset ours2-kf3 --set lambda_step=0.03"
   "paper-kf6|1|$TRAIN --preset paper-kf6"
   "paper-kf3|1|$TRAIN --preset paper-kf3"
   "no-cql-kf6|1|$TRAIN --preset ours2-kf6 --ablation no-cql"
