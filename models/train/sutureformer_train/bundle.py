@@ -23,8 +23,8 @@ import numpy as np
 import torch
 
 from . import st
-from .config import CROP_SIZE, FORMAT_VERSION, KINEMATIC_FORMAT_VERSION, ModelSpec
-from .model import SutureFormer, bundle_state, fold_batchnorm
+from .config import CROP_SIZE, FORMAT_VERSION, KINEMATIC_FORMAT_VERSION, Architecture, ModelSpec
+from .model import SutureFormer, bundle_state, fold_batchnorm, load_bundle_state
 from .shards import KINEMATIC_FILE
 
 OPSET = 18
@@ -262,6 +262,35 @@ def verify_manifest(bundle_dir: Path) -> dict:
         if sha256(bundle_dir / f) != info["sha256"]:
             raise ValueError(f"{bundle_dir / f}: SHA-256 mismatch")
     return man
+
+
+#: The repository root, against which a relative bundle path that does not exist as given
+#: is resolved (`bundle_path`).
+REPO_ROOT = Path(__file__).resolve().parents[3]
+
+
+def bundle_path(path: str | Path) -> Path:
+    """``path`` as given if it exists or is absolute, else relative to the repository root
+    (so presets can name ``models/<bundle>`` from any working directory)."""
+    p = Path(path)
+    return REPO_ROOT / p if not p.is_absolute() and not p.exists() else p
+
+
+def load_bundle_model(bundle_dir: Path) -> tuple[SutureFormer, dict]:
+    """A bundle folder as a folded model (dropout off) and its manifest, the hashes checked
+    by `verify_manifest` first. Errors (ValueError, OSError, KeyError) name the file."""
+    from safetensors.torch import load_file
+
+    bundle_dir = Path(bundle_dir)
+    man = verify_manifest(bundle_dir)
+    model = SutureFormer(Architecture.from_dict(man["architecture"]), float(man["delta_max"]),
+                         dropout=0.0)
+    weights = bundle_dir / "weights.safetensors"
+    try:
+        load_bundle_state(model, load_file(str(weights)))
+    except (KeyError, RuntimeError) as e:
+        raise ValueError(f"{weights}: {e}") from e
+    return model, man
 
 
 def errors(got: np.ndarray, ref: np.ndarray) -> dict:

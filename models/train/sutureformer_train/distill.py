@@ -53,16 +53,15 @@ import torch.nn.functional as F
 
 from .batches import Prepared, encode, make_batch, open_split, prepare_split, buckets_batches
 from .budget import budget
-from .bundle import kinematic_source, verify_manifest, write_bundle
+from .bundle import bundle_path, kinematic_source, load_bundle_model, write_bundle
 from .config import TEACHER, Architecture, ModelSpec
-from .model import SutureFormer, fold_batchnorm, load_bundle_state, step_input
+from .model import SutureFormer, fold_batchnorm, step_input
 from .shards import ShardError
 from .trainconfig import PRESET_DIR, ConfigError, TrainConfig, config_from_dict, load_config
 from .trainer import base_lr, build_model, lr_factor, model_spec, pick_device
 from .validation import rollout_ragged, validate
 
 DISTILL_PRESET_DIR = PRESET_DIR / "distill"
-REPO_ROOT = PRESET_DIR.parents[2]
 CHECKPOINT_FORMAT = 1
 LOG_COLUMNS = [
     "epoch", "steps", "seconds", "lr_encoder", "lr_actor", "lr_magnitude", "loss", "kl",
@@ -221,25 +220,16 @@ def _file_sha256(path: Path) -> str:
 def load_teacher(path: str | Path) -> Teacher:
     """A bundle folder (hashes verified; ``weights.safetensors``) or a trainer checkpoint
     (``checkpoint.pt``: its best model, else its last)."""
-    from safetensors.torch import load_file
-
-    p = Path(path)
-    if not p.is_absolute() and not p.exists():
-        p = REPO_ROOT / p
+    p = bundle_path(path)
     if p.is_dir():
         try:
-            man = verify_manifest(p)
+            model, man = load_bundle_model(p)
         except (OSError, ValueError, KeyError) as e:
             raise DistillError(f"teacher bundle {p}: {e}") from e
-        arch = Architecture.from_dict(man["architecture"])
+        arch = model.arch
         spec = ModelSpec(arch=arch, setting=man["setting"], guidance_mode=man["guidance_mode"],
                          delta_max=float(man["delta_max"]), extrapolator=man["extrapolator"],
                          obs_stride=int(man.get("obs_stride", 1)))
-        model = SutureFormer(arch, spec.delta_max, dropout=0.0)
-        try:
-            load_bundle_state(model, load_file(str(p / "weights.safetensors")))
-        except (KeyError, RuntimeError) as e:
-            raise DistillError(f"teacher bundle {p}/weights.safetensors: {e}") from e
         info = {"kind": "bundle", "path": str(p), "name": man.get("name", ""),
                 "weights_sha256": man["files"]["weights.safetensors"]["sha256"]}
     elif p.is_file():

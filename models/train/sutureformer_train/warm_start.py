@@ -25,37 +25,21 @@ from pathlib import Path
 import torch
 import torch.nn.functional as F
 
-from .bundle import verify_manifest
-from .config import Architecture
-from .model import SutureFormer, load_bundle_state
-
-#: The repository root, against which a relative ``init_bundle`` path is resolved.
-REPO_ROOT = Path(__file__).resolve().parents[3]
+from .bundle import bundle_path, load_bundle_model
+from .model import SutureFormer
 
 
 class WarmStartError(RuntimeError):
     """A bundle that cannot start this run (message says which file and why)."""
 
 
-def resolve_bundle(path: str | Path) -> Path:
-    """``path`` as given if it exists, else relative to the repository root."""
-    p = Path(path)
-    if not p.is_absolute() and not p.exists():
-        p = REPO_ROOT / p
-    return p
-
-
 def load_folded(path: str | Path) -> tuple[SutureFormer, dict]:
-    """The bundle at ``path`` (hashes verified) as a folded model, and its provenance."""
-    from safetensors.torch import load_file
-
-    p = resolve_bundle(path)
+    """The bundle at ``path`` (`bundle_path`; hashes verified) as a folded model, and its
+    provenance for the training record."""
+    p = bundle_path(path)
     try:
-        man = verify_manifest(p)
-        arch = Architecture.from_dict(man["architecture"])
-        model = SutureFormer(arch, float(man["delta_max"]), dropout=0.0)
-        load_bundle_state(model, load_file(str(p / "weights.safetensors")))
-    except (OSError, ValueError, KeyError, RuntimeError) as e:
+        model, man = load_bundle_model(p)
+    except (OSError, ValueError, KeyError) as e:
         raise WarmStartError(f"init bundle {p}: {e}") from e
     info = {"path": str(path), "name": man.get("name", ""), "setting": man.get("setting", ""),
             "weights_sha256": man["files"]["weights.safetensors"]["sha256"]}
