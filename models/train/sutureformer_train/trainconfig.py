@@ -31,6 +31,8 @@ MATCHED_EXTRAPOLATORS = EXTRAPOLATORS
 OPTIONAL_ARCH = {"step_inputs": 1}
 #: `step_loss` values (see TrainConfig.step_loss).
 STEP_LOSSES = ("magnitude", "pixel")
+#: Which epoch a run exports (TrainConfig.select).
+SELECTIONS = ("best", "last")
 
 
 class ConfigError(ValueError):
@@ -125,6 +127,13 @@ class TrainConfig:
     #: architecture must equal the run's; its name and weights SHA-256 enter the training
     #: record. "" = the seeded initialisation.
     init_bundle: str = ""
+    #: Which epoch's model the bundle is: `best` (the strictly lowest validation keyframe
+    #: ADE) or `last` (the final epoch's, validation only logged). `last` is what a run
+    #: whose train shards also hold the validation trajectories must use (prepare
+    #: --splits with the val patients in train: the final retraining on every labelled
+    #: patient once the recipe is fixed); with `best` such a run is refused, since the
+    #: selection would read the training data.
+    select: str = "best"
     #: Coordinate jitter: N(0, std²) on the encoder's observed coordinates only (normalised
     #: units; 0.002 ≈ 2.5 px on a 1264-px-wide clip; ours v2 0.0004 ≈ 0.5 px). 0 = none.
     coord_jitter: float = 0.002
@@ -214,6 +223,7 @@ class TrainConfig:
              and self.guidance_noise_std >= 0.0),
             ("rollout_share", 0.0 <= self.rollout_share <= 1.0),
             ("ema_decay", 0.0 <= self.ema_decay < 1.0),
+            ("select", self.select in SELECTIONS),
         ]
         for key, ok in checks:
             if not ok:

@@ -501,6 +501,12 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
                                  "(data-format.md §4 guidance_<name>)")
     if cfg.extrapolator == "kinematic":  # the bundle will carry the weights: check them now
         kinematic_folders(train_set, val_set)
+    shared = val_in_train(train_set, val_set)
+    if shared and cfg.select != "last":
+        raise TrainError(
+            f"{train_set.data.folder} and {val_set.data.folder} share {len(shared)} "
+            f"trajectories (first {shared[0]}): choosing the best epoch on validation would "
+            "read training data; set select = \"last\"")
     learner = Learner(cfg, device, di)
     best = {"ade": math.inf, "epoch": -1, "model": None, "metrics": None}
     rows: list[dict] = []
@@ -570,10 +576,15 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
         if stop_after is not None and done >= stop_after and done < cfg.epochs:
             return {"stopped_after": done}
     summary = {"best_epoch": best["epoch"], "best_val_ade": best["ade"], "epochs_run": len(rows)}
+    chosen = best
+    if cfg.select == "last":
+        chosen = last_epoch(rows)
+        summary.update(selected_epoch=chosen["epoch"], selected_val_ade=chosen["ade"])
     if main:
         if export:
             summary["bundle"] = str(out / "bundle")
-            export_best(cfg, learner, best, rows, train_set, val_set, out / "bundle", init_info)
+            export_best(cfg, learner, chosen, rows, train_set, val_set, out / "bundle", init_info,
+                        val_in_train=len(shared))
         (out / "summary.json").write_text(json.dumps(summary, indent=2) + "\n")
     return summary
 
@@ -590,6 +601,22 @@ def warm_start_frames(train_set, cfg: TrainConfig, guidance: str) -> torch.Tenso
     return make_batch(train_set, rows, cfg, None, 0.0, guidance).frames
 
 
+def val_in_train(train_set, val_set) -> list[str]:
+    """Ids of the trajectories both splits hold (sorted): empty unless the train shards
+    were prepared with the validation patients in train (select = "last" runs)."""
+    return sorted({t.id for t in train_set.data.trajectories}
+                  & {t.id for t in val_set.data.trajectories})
+
+
+def last_epoch(rows: list[dict]) -> dict:
+    """The final epoch as `export_best`'s choice (select = "last"): its number and its
+    logged validation scores, the model being the learner's own (`model` None)."""
+    row = rows[-1]
+    metrics = {k: row[f"val_{k}"] for k in ("ade", "fde", "fd", "n") if f"val_{k}" in row}
+    return {"ade": metrics.get("ade", math.nan), "epoch": row["epoch"], "model": None,
+            "metrics": metrics}
+
+
 def kinematic_folders(train_set, val_set) -> list[Path]:
     """The split folders whose ``kinematic.safetensors`` a kinematic-guided bundle copies:
     each present, matching its shards' kinematic record, and the two byte-identical."""
@@ -602,11 +629,13 @@ def kinematic_folders(train_set, val_set) -> list[Path]:
 
 
 def export_best(cfg, learner, best, rows, train_set, val_set, folder: Path,
-                init_info: dict | None = None) -> dict:
-    """Export the best model (the last one if no validation ever improved; the EMA model
-    when `ema_decay > 0`) as a bundle whose model.json training record holds the resolved
-    configuration (and, for a warm-started run, the bundle it started from); a
-    kinematic-guided bundle carries the splits' kinematic weights."""
+                init_info: dict | None = None, val_in_train: int = 0) -> dict:
+    """Export the best model (the last one if no validation ever improved, or `best` is
+    `last_epoch`'s; the EMA model when `ema_decay > 0`) as a bundle whose model.json
+    training record holds the resolved configuration (and, for a warm-started run, the
+    bundle it started from; for a run trained on validation trajectories their count,
+    `val_in_train`, so its validation figure reads as a training fit); a kinematic-guided
+    bundle carries the splits' kinematic weights."""
     model = copy.deepcopy(learner.eval_model()).cpu()
     if best["model"] is not None:
         model.load_state_dict({k: v.cpu() for k, v in best["model"].items()})
@@ -627,6 +656,9 @@ def export_best(cfg, learner, best, rows, train_set, val_set, folder: Path,
         "config": cfg.to_dict(),
         "data": {"train": train_set.data.summary(), "val": val_set.data.summary()},
         "best_epoch": best["epoch"],
+        # only when used, so the records of earlier runs are unchanged
+        **({"select": cfg.select} if cfg.select != "best" else {}),
+        **({"val_in_train": val_in_train} if val_in_train else {}),
         "validation": {"protocol": "keyframe", "guidance": cfg.extrapolator, **(best["metrics"] or {})},
         "epochs_run": len(rows),
         "torch": torch.__version__,
