@@ -628,17 +628,18 @@ def kinematic_folders(train_set, val_set) -> list[Path]:
     return folders
 
 
-def export_best(cfg, learner, best, rows, train_set, val_set, folder: Path,
+def export_best(cfg, learner, chosen, rows, train_set, val_set, folder: Path,
                 init_info: dict | None = None, val_in_train: int = 0) -> dict:
-    """Export the best model (the last one if no validation ever improved, or `best` is
-    `last_epoch`'s; the EMA model when `ema_decay > 0`) as a bundle whose model.json
-    training record holds the resolved configuration (and, for a warm-started run, the
-    bundle it started from; for a run trained on validation trajectories their count,
+    """Export the chosen epoch's model — the best one, or `last_epoch`'s under select =
+    "last"; the learner's own when `chosen` holds no model (no validation ever improved,
+    or `last`); the EMA model when `ema_decay > 0` — as a bundle whose model.json training
+    record holds the resolved configuration (and, for a warm-started run, the bundle it
+    started from; for a run trained on validation trajectories their count,
     `val_in_train`, so its validation figure reads as a training fit); a kinematic-guided
     bundle carries the splits' kinematic weights."""
     model = copy.deepcopy(learner.eval_model()).cpu()
-    if best["model"] is not None:
-        model.load_state_dict({k: v.cpu() for k, v in best["model"].items()})
+    if chosen["model"] is not None:
+        model.load_state_dict({k: v.cpu() for k, v in chosen["model"].items()})
     if not cfg.vision:
         if model.encoder.cnn[0].weight[:, :3].abs().max() != 0:
             raise AssertionError("no-vision: RGB weights moved although RGB was zero")
@@ -655,11 +656,11 @@ def export_best(cfg, learner, best, rows, train_set, val_set, folder: Path,
         **({"init": init_info} if init_info else {}),
         "config": cfg.to_dict(),
         "data": {"train": train_set.data.summary(), "val": val_set.data.summary()},
-        "best_epoch": best["epoch"],
+        "best_epoch": chosen["epoch"],
         # only when used, so the records of earlier runs are unchanged
         **({"select": cfg.select} if cfg.select != "best" else {}),
         **({"val_in_train": val_in_train} if val_in_train else {}),
-        "validation": {"protocol": "keyframe", "guidance": cfg.extrapolator, **(best["metrics"] or {})},
+        "validation": {"protocol": "keyframe", "guidance": cfg.extrapolator, **(chosen["metrics"] or {})},
         "epochs_run": len(rows),
         "torch": torch.__version__,
         "generator": "models/train/train.py",
