@@ -11,7 +11,9 @@ true points, one-sided at the ends) into ``along = e·t`` (positive: ahead of th
 negative: behind it) and ``cross = |e − along t|``. Reported: the mean of ``|along|``, of
 ``along`` (its sign says whether the model runs ahead or lags) and of ``cross``, and the
 same for the bundle's guidance path itself (the kinematic predictor's, when the bundle is
-kinematic-guided). The rollout is the trainer's validation rollout (method.md §6), which
+kinematic-guided). ``by_keyframe`` repeats the mean distance and the mean along-track error
+for the j-th predicted keyframe of every trajectory (j = 0 the first): where along the
+horizon the model beats its guidance and where it does not. The rollout is the trainer's validation rollout (method.md §6), which
 equals the Rust runtimes' to 1e-6 px (models/README.md).
 """
 
@@ -56,6 +58,18 @@ def split_errors(pred: np.ndarray, gt: np.ndarray, is_kf: np.ndarray) -> np.ndar
     cross = np.linalg.norm(e - along[:, None] * t, axis=-1)
     sel = np.asarray(is_kf, bool)
     return np.stack([along[sel], cross[sel]], -1)
+
+
+def by_keyframe(rows: list[np.ndarray]) -> list[dict]:
+    """Per keyframe position j (the j-th predicted keyframe of each trajectory): the
+    trajectories that have one, their mean distance and mean along-track error."""
+    out = []
+    for j in range(max((len(r) for r in rows), default=0)):
+        a = np.stack([r[j] for r in rows if len(r) > j])
+        out.append({"keyframe": j, "trajectories": len(a),
+                    "mean_distance": float(np.hypot(a[:, 0], a[:, 1]).mean()),
+                    "mean_along": float(a[:, 0].mean())})
+    return out
 
 
 def summary(rows: list[np.ndarray]) -> dict:
@@ -103,7 +117,9 @@ def main() -> int:
                 model_rows.append(split_errors(pos[b, :n].astype(np.float64) * scale, gt, kf))
                 guide_rows.append(split_errors(g[b, :n].numpy().astype(np.float64) * scale, gt, kf))
     print(json.dumps({"bundle": str(args.bundle), "split": args.split, "guidance": guide,
-                      "model": summary(model_rows), "guidance_path": summary(guide_rows)}, indent=2))
+                      "model": summary(model_rows), "guidance_path": summary(guide_rows),
+                      "by_keyframe": {"model": by_keyframe(model_rows),
+                                      "guidance_path": by_keyframe(guide_rows)}}, indent=2))
     return 0
 
 

@@ -58,7 +58,7 @@ from .config import TEACHER, Architecture, ModelSpec
 from .model import SutureFormer, fold_batchnorm, step_input
 from .shards import ShardError
 from .trainconfig import PRESET_DIR, ConfigError, TrainConfig, config_from_dict, load_config
-from .trainer import base_lr, build_model, lr_factor, model_spec, pick_device
+from .trainer import base_lr, build_model, lr_factor, model_spec, pick_device, val_in_train
 from .validation import rollout_ragged, validate
 
 DISTILL_PRESET_DIR = PRESET_DIR / "distill"
@@ -487,6 +487,12 @@ def distill(cfg: DistillConfig | None, data_root: Path, out: Path, resume: bool 
     targets = {split: teacher_targets(teacher, t, tcfg, device) for split, (_, t) in sets.items()}
     log(f"teacher targets in {time.perf_counter() - t0:.1f} s")
     train_set, val_set = sets["train"][0], sets["val"][0]
+    shared = val_in_train(train_set, val_set)
+    if shared:  # distillation always chooses its epoch on validation (lowest loss)
+        raise DistillError(
+            f"{train_set.data.folder} and {val_set.data.folder} share {len(shared)} "
+            f"trajectories (first {shared[0]}): choosing the best epoch on validation would "
+            "read training data")
     student = build_model(scfg).to(device)
     groups = student_groups(student)
     lr0 = base_lr(scfg)

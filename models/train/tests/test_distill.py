@@ -284,3 +284,20 @@ def test_cli_prints_the_configuration_and_budget():
                         "--student-set", "arch=\"teacher\"", "--print-config"],
                        capture_output=True, text=True)
     assert r.returncode == 2 and "over budget" in r.stderr
+
+
+def test_distillation_refuses_validation_in_train(tiny_dataset, teacher_bundle, tmp_path):
+    """Shards prepared with the val patient in train as well (`prepare --splits`): the
+    trainer then needs select = "last"; distillation, which always chooses its epoch on
+    validation, refuses them before training."""
+    split = json.loads((tiny_dataset / "dataset.json").read_text())["split"]
+    (tmp_path / "split.json").write_text(json.dumps({**split, "train": split["train"] + split["val"]}))
+    out = tmp_path / "tensors"
+    b = sutureformer_binary()
+    for mode, stride in (("window", 2), ("causal", 3)):
+        _run(b, ["prepare", "--data", str(tiny_dataset), "--splits", str(tmp_path / "split.json"),
+                 "--setting", "kf6", "--out", str(out), "--split", "train,val", "--guidance", mode,
+                 "--obs-stride", str(stride)])
+    with pytest.raises(DistillError, match=r"share 2 trajectories \(first 0.*read training data"):
+        distill(tiny_config(teacher_bundle), out, tmp_path / "run", log=lambda *_: None)
+    assert not (tmp_path / "run" / "checkpoint.pt").exists()
