@@ -11,10 +11,11 @@ true points, one-sided at the ends) into ``along = e·t`` (positive: ahead of th
 negative: behind it) and ``cross = |e − along t|``. Reported: the mean of ``|along|``, of
 ``along`` (its sign says whether the model runs ahead or lags) and of ``cross``, and the
 same for the bundle's guidance path itself (the kinematic predictor's, when the bundle is
-kinematic-guided). ``by_keyframe`` repeats the mean distance and the mean along-track error
-for the j-th predicted keyframe of every trajectory (j = 0 the first): where along the
-horizon the model beats its guidance and where it does not. The rollout is the trainer's validation rollout (method.md §6), which
-equals the Rust runtimes' to 1e-6 px (models/README.md).
+kinematic-guided). ``by_keyframe`` repeats the mean distance and the mean along-track
+error for the j-th predicted keyframe of every trajectory (j = 0 the first): where along
+the horizon the model beats its guidance and where it does not. The rollout is the
+trainer's validation rollout (method.md §6), which equals the Rust runtimes' to 1e-6 px
+(models/README.md).
 """
 
 from __future__ import annotations

@@ -474,6 +474,12 @@ def distill(cfg: DistillConfig | None, data_root: Path, out: Path, resume: bool 
             sets[split] = (s, t)
     except ShardError as err:
         raise DistillError(str(err)) from err
+    shared = val_in_train(sets["train"][0], sets["val"][0])
+    if shared:  # distillation always chooses its epoch on validation (lowest loss)
+        raise DistillError(
+            f"{sets['train'][0].data.folder} and {sets['val'][0].data.folder} share "
+            f"{len(shared)} trajectories (first {shared[0]}): choosing the best epoch on "
+            "validation would read training data")
     kin_folders = []
     if e == "kinematic":  # the bundle will carry the weights: check them now
         kin_folders = [sets[sp][0].data.folder for sp in ("train", "val")]
@@ -487,12 +493,6 @@ def distill(cfg: DistillConfig | None, data_root: Path, out: Path, resume: bool 
     targets = {split: teacher_targets(teacher, t, tcfg, device) for split, (_, t) in sets.items()}
     log(f"teacher targets in {time.perf_counter() - t0:.1f} s")
     train_set, val_set = sets["train"][0], sets["val"][0]
-    shared = val_in_train(train_set, val_set)
-    if shared:  # distillation always chooses its epoch on validation (lowest loss)
-        raise DistillError(
-            f"{train_set.data.folder} and {val_set.data.folder} share {len(shared)} "
-            f"trajectories (first {shared[0]}): choosing the best epoch on validation would "
-            "read training data")
     student = build_model(scfg).to(device)
     groups = student_groups(student)
     lr0 = base_lr(scfg)
