@@ -58,7 +58,8 @@ from .config import TEACHER, Architecture, ModelSpec
 from .model import SutureFormer, fold_batchnorm, step_input
 from .shards import ShardError
 from .trainconfig import PRESET_DIR, ConfigError, TrainConfig, config_from_dict, load_config
-from .trainer import base_lr, build_model, lr_factor, model_spec, pick_device, val_in_train
+from .trainer import (base_lr, build_model, lr_factor, model_spec, overlap_message,
+                      pick_device, val_in_train)
 from .validation import rollout_ragged, validate
 
 DISTILL_PRESET_DIR = PRESET_DIR / "distill"
@@ -476,10 +477,7 @@ def distill(cfg: DistillConfig | None, data_root: Path, out: Path, resume: bool 
         raise DistillError(str(err)) from err
     shared = val_in_train(sets["train"][0], sets["val"][0])
     if shared:  # distillation always chooses its epoch on validation (lowest loss)
-        raise DistillError(
-            f"{sets['train'][0].data.folder} and {sets['val'][0].data.folder} share "
-            f"{len(shared)} trajectories (first {shared[0]}): choosing the best epoch on "
-            "validation would read training data")
+        raise DistillError(overlap_message(sets["train"][0], sets["val"][0], shared))
     kin_folders = []
     if e == "kinematic":  # the bundle will carry the weights: check them now
         kin_folders = [sets[sp][0].data.folder for sp in ("train", "val")]

@@ -503,10 +503,7 @@ def train(cfg: TrainConfig | None, data_root: Path, out: Path, resume: bool = Fa
         kinematic_folders(train_set, val_set)
     shared = val_in_train(train_set, val_set)
     if shared and cfg.select != "last":
-        raise TrainError(
-            f"{train_set.data.folder} and {val_set.data.folder} share {len(shared)} "
-            f"trajectories (first {shared[0]}): choosing the best epoch on validation would "
-            "read training data; set select = \"last\"")
+        raise TrainError(overlap_message(train_set, val_set, shared) + '; set select = "last"')
     learner = Learner(cfg, device, di)
     best = {"ade": math.inf, "epoch": -1, "model": None, "metrics": None}
     rows: list[dict] = []
@@ -606,6 +603,14 @@ def val_in_train(train_set, val_set) -> list[str]:
     were prepared with the validation patients in train (select = "last" runs)."""
     return sorted({t.id for t in train_set.data.trajectories}
                   & {t.id for t in val_set.data.trajectories})
+
+
+def overlap_message(train_set, val_set, shared: list[str]) -> str:
+    """Why a run that chooses its epoch on validation refuses shards sharing the
+    trajectories ``shared`` (:func:`val_in_train`): the trainer's and distillation's words."""
+    return (f"{train_set.data.folder} and {val_set.data.folder} share {len(shared)} "
+            f"trajectories (first {shared[0]}): choosing the best epoch on validation would "
+            "read training data")
 
 
 def last_epoch(rows: list[dict]) -> dict:
